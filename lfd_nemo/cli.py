@@ -1,0 +1,129 @@
+"""The `lfd-nemo` command line: parse arguments, set up logging and progress bars, call the library.
+
+Exit codes (DESIGN.md): 0 success; 2 bad input or usage (one line on stderr, no traceback);
+1 internal error (traceback); 130 interrupted by Ctrl-C (finished work is kept).
+
+Each subcommand has a `_cmd_<name>(args) -> int` handler that turns the argparse namespace
+into typed library arguments; the library never sees the namespace.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from lfd_nemo import __version__
+from lfd_nemo.errors import InputError
+
+logger = logging.getLogger("lfd_nemo")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports usage errors as one line and exit code 2 (its default too)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+# --------------------------------------------------------------------------------------------
+# subcommands
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    raise InputError("'lfd-nemo train' is not implemented yet")
+
+
+def _cmd_detect(args: argparse.Namespace) -> int:
+    raise InputError("'lfd-nemo detect' is not implemented yet")
+
+
+def _cmd_extract(args: argparse.Namespace) -> int:
+    raise InputError("'lfd-nemo extract' is not implemented yet")
+
+
+def _cmd_reward(args: argparse.Namespace) -> int:
+    raise InputError("'lfd-nemo reward' is not implemented yet")
+
+
+def _cmd_render_demos(args: argparse.Namespace) -> int:
+    raise InputError("'lfd-nemo render-demos' is not implemented yet")
+
+
+# --------------------------------------------------------------------------------------------
+# parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="lfd-nemo",
+        description="Learn object detectors from motion (NEMO) and task goals from demonstrations.",
+    )
+    parser.add_argument("--version", action="version", version=f"lfd-nemo {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars, warnings only")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    p = sub.add_parser("train", help="train a detector from a positive and negative videos")
+    p.add_argument("--positive", required=True, type=Path, metavar="VIDEO",
+                   help="video of the object being moved around")
+    p.add_argument("--negative", required=True, type=Path, action="append", metavar="VIDEO",
+                   help="video of the same scene without the object (repeatable)")
+    p.add_argument("-o", "--output", required=True, type=Path, metavar="DET.pt",
+                   help="where to write the detector (DET.pt + DET.json)")
+    p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("detect", help="run a detector on every frame of a video (CSV)")
+    p.add_argument("detector", type=Path, metavar="DET.pt")
+    p.add_argument("video", type=Path, metavar="VIDEO")
+    p.add_argument("-o", "--output", type=Path, metavar="CSV",
+                   help="CSV file (frame,x,y,confidence,present); default: stdout")
+    p.set_defaults(func=_cmd_detect)
+
+    p = sub.add_parser("extract", help="from demonstrations to goal spec, reward and recording")
+    p.add_argument("task", type=Path, metavar="TASK.yaml")
+    p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default out/<name>/)")
+    p.add_argument("--cache-dir", type=Path, metavar="DIR",
+                   help="detector cache (default $LFD_NEMO_CACHE or ~/.cache/lfd-nemo)")
+    p.add_argument("--retrain", action="store_true", help="train every detector again")
+    p.add_argument("--spawn", action="store_true", help="open the Rerun viewer on the result")
+    p.set_defaults(func=_cmd_extract)
+
+    p = sub.add_parser("reward", help="the learned reward of every frame of a video (CSV)")
+    p.add_argument("spec", type=Path, metavar="reward.json")
+    p.add_argument("video", type=Path, metavar="VIDEO")
+    p.add_argument("-o", "--output", type=Path, metavar="CSV", help="default: stdout")
+    p.set_defaults(func=_cmd_reward)
+
+    p = sub.add_parser("render-demos", help="re-render the bundled demo videos (MuJoCo)")
+    p.add_argument("dir", type=Path, nargs="?", default=Path("demos"), metavar="DIR",
+                   help="output folder (default: demos)")
+    p.set_defaults(func=_cmd_render_demos)
+    return parser
+
+
+def _setup_logging(verbose: bool, quiet: bool) -> None:
+    level = logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO
+    logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    _setup_logging(args.verbose, args.quiet)
+    func: Callable[[argparse.Namespace], int] = args.func
+    try:
+        return func(args)
+    except InputError as err:
+        print(f"lfd-nemo: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("lfd-nemo: interrupted; finished detectors are kept", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
