@@ -1,0 +1,237 @@
+"""A trained NEMO detector you can call: frames in, locations in original pixels out.
+
+On disk a detector is two files: ``DET.pt``, the network's ``state_dict`` (loaded with
+``weights_only=True``), and ``DET.json``, its metadata (network shape, input size, readout,
+presence threshold, training config, losses, seconds, library version, fingerprint).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from lfd_nemo import __version__
+from lfd_nemo.errors import InputError
+from lfd_nemo.model import (
+    SpatialEncoder,
+    autocast,
+    local_soft_argmax,
+    resolve_precision,
+    soft_argmax,
+    spatial_softmax,
+    to_input,
+    z_to_pixels,
+)
+from lfd_nemo.video import resize_frames
+
+logger = logging.getLogger(__name__)
+
+SCHEMA = "lfd-nemo/detector/1"
+READOUTS = ("local", "global", "argmax")
+
+
+@dataclass(frozen=True)
+class Detections:
+    """Per-frame detections of one object.
+
+    Attributes:
+        xy: ``(N, 2)`` float64 original-frame pixels, x = column, y = row.
+        confidence: ``(N,)`` float32, maximum pre-softmax activation.
+        present: ``(N,)`` bool, ``confidence >= threshold`` of the detector.
+    """
+
+    xy: np.ndarray
+    confidence: np.ndarray
+    present: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = self.xy.shape[0]
+        if self.xy.shape != (n, 2) or self.confidence.shape != (n,) or self.present.shape != (n,):
+            raise ValueError(
+                f"Detections shapes disagree: xy {self.xy.shape}, confidence "
+                f"{self.confidence.shape}, present {self.present.shape}"
+            )
+
+    def __len__(self) -> int:
+        return int(self.xy.shape[0])
+
+
+def _atomic_write_bytes(path: Path, write: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def metadata_path(path: str | Path) -> Path:
+    """``DET.json`` next to ``DET.pt``."""
+    return Path(path).with_suffix(".json")
+
+
+class Detector:
+    """A spatial encoder with its input size, location readout and presence threshold.
+
+    Args:
+        model: The trained network.
+        input_size: ``(height, width)`` the network runs at; frames are resized to it.
+        threshold: Calibrated presence threshold on `Detections.confidence`.
+        readout: ``"local"`` (soft-argmax in a window around the maximum), ``"global"``
+            (the paper's soft-argmax over the whole map) or ``"argmax"``.
+        readout_radius: Window half-size in network cells for ``"local"``.
+        name: Object name, if known.
+        metadata: JSON-able extra information (config, losses, seconds, fingerprint, ...).
+        precision: ``"auto"``, ``"bf16"`` or ``"fp32"`` for inference.
+    """
+
+    def __init__(
+        self,
+        model: SpatialEncoder,
+        input_size: tuple[int, int],
+        threshold: float = 0.0,
+        *,
+        readout: str = "local",
+        readout_radius: int = 2,
+        name: str | None = None,
+        metadata: dict[str, Any] | None = None,
+        precision: str = "auto",
+    ) -> None:
+        if readout not in READOUTS:
+            raise ValueError(f"readout must be one of {READOUTS}, got {readout!r}")
+        self.model = model.eval().to(memory_format=torch.channels_last)
+        self.input_size = (int(input_size[0]), int(input_size[1]))
+        self.threshold = float(threshold)
+        self.readout = readout
+        self.readout_radius = int(readout_radius)
+        self.name = name
+        self.metadata: dict[str, Any] = dict(metadata or {})
+        self.precision = resolve_precision(precision)
+        self.batch_size = 256
+
+    # ------------------------------------------------------------------ inference
+
+    def _logits(self, frames: np.ndarray) -> torch.Tensor:
+        """``(N, H, W, 3) uint8`` frames -> ``(N, h, w)`` float32 logits at the input size."""
+        if frames.ndim != 4 or frames.shape[3] != 3:
+            raise InputError(f"frames must be (N, H, W, 3) uint8 RGB, got shape {frames.shape}")
+        if frames.dtype != np.uint8:
+            raise InputError(f"frames must be uint8 RGB, got dtype {frames.dtype}")
+        out = []
+        with torch.inference_mode(), autocast(self.precision):
+            for i in range(0, frames.shape[0], self.batch_size):
+                chunk = resize_frames(frames[i : i + self.batch_size], self.input_size)
+                out.append(self.model(to_input(np.ascontiguousarray(chunk))))
+        if not out:
+            return torch.zeros((0, *self.input_size))
+        return torch.cat(out)
+
+    def readout_z(self, logits: torch.Tensor) -> torch.Tensor:
+        """``(N, h, w)`` logits -> ``(N, 2)`` normalised locations with this detector's readout."""
+        if self.readout == "global":
+            return soft_argmax(spatial_softmax(logits))
+        radius = 0 if self.readout == "argmax" else self.readout_radius
+        return local_soft_argmax(logits, radius)
+
+    def detect(self, frames: np.ndarray) -> Detections:
+        """Detect the object in every frame.
+
+        Args:
+            frames: ``(N, H, W, 3) uint8`` RGB frames of any size.
+
+        Returns:
+            `Detections` in pixels of the given frames.
+        """
+        frames = np.asarray(frames)
+        logits = self._logits(frames)  # (N, h, w)
+        z = self.readout_z(logits)
+        size = (int(frames.shape[2]), int(frames.shape[1]))  # (width, height)
+        confidence = logits.reshape(logits.shape[0], -1).amax(dim=1).numpy().astype(np.float32)
+        return Detections(
+            xy=z_to_pixels(z, size),
+            confidence=confidence,
+            present=confidence >= self.threshold,
+        )
+
+    def heatmaps(self, frames: np.ndarray) -> np.ndarray:
+        """Spatial-softmax probabilities, ``(N, h, w)`` float32 at the network's input size."""
+        return spatial_softmax(self._logits(np.asarray(frames))).numpy().astype(np.float32)
+
+    # ------------------------------------------------------------------ files
+
+    def _full_metadata(self) -> dict[str, Any]:
+        meta = dict(self.metadata)
+        meta.update(
+            schema=SCHEMA,
+            name=self.name,
+            threshold=self.threshold,
+            model={
+                "depth": self.model.depth,
+                "channels": self.model.channels,
+                "input_size": list(self.input_size),
+                "readout": self.readout,
+                "readout_radius": self.readout_radius,
+            },
+        )
+        meta.setdefault("version", __version__)
+        return meta
+
+    def save(self, path: str | Path) -> None:
+        """Write ``DET.pt`` (state_dict) and ``DET.json`` (metadata), each atomically.
+
+        Raises:
+            InputError: The output location cannot be written.
+        """
+        path = Path(path)
+        state = {k: v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
+        meta = json.dumps(self._full_metadata(), indent=1, allow_nan=False).encode()
+        try:
+            _atomic_write_bytes(path, lambda fh: torch.save(state, fh))
+            _atomic_write_bytes(metadata_path(path), lambda fh: fh.write(meta))
+        except OSError as err:
+            raise InputError(
+                f"cannot write detector '{path}': {err.strerror or err}; choose a writable path"
+            ) from err
+
+    @classmethod
+    def load(cls, path: str | Path) -> Detector:
+        """Read a detector written by `save`.
+
+        Raises:
+            InputError: Either file is missing or not a detector.
+        """
+        path = Path(path)
+        meta_file = metadata_path(path)
+        for f in (path, meta_file):
+            if not f.is_file():
+                raise InputError(f"detector file '{f}' not found: train one with 'lfd-nemo train'")
+        try:
+            meta = json.loads(meta_file.read_text())
+            m = meta["model"]
+            state = torch.load(path, map_location="cpu", weights_only=True)
+            model = SpatialEncoder(depth=int(m["depth"]), channels=int(m["channels"]))
+            model.load_state_dict(state)
+        except (ValueError, KeyError, TypeError, RuntimeError, OSError) as err:
+            raise InputError(
+                f"'{path}' is not a readable lfd-nemo detector ({type(err).__name__}): retrain it"
+            ) from err
+        return cls(
+            model,
+            tuple(m["input_size"]),
+            float(meta["threshold"]),
+            readout=m.get("readout", "local"),
+            readout_radius=int(m.get("readout_radius", 2)),
+            name=meta.get("name"),
+            metadata=meta,
+        )

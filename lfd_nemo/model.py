@@ -1,0 +1,199 @@
+"""The spatial encoder of NEMO (paper section III-A), its readouts, and the coordinate boundary.
+
+The network maps an RGB image to one logit map of the same size (no striding, no pooling);
+a spatial softmax turns it into a distribution over the object's location, its mean (the
+soft-argmax) is the location and its maximum logit the confidence.
+
+Coordinates: inside the network a location is ``z = (u, v) in [-1, 1]^2``, ``u`` horizontal,
+``v`` vertical, pixel-centre aligned: cell ``j`` of ``w`` columns has ``u = (2 j + 1) / w - 1``.
+`z_to_pixels` / `pixels_to_z` are the one place where ``z`` meets original-frame pixels
+(``x`` = column, ``y`` = row, origin at the centre of the top-left pixel).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from collections.abc import Iterator
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+logger = logging.getLogger(__name__)
+
+
+class ResidualBlock(nn.Module):
+    """conv3x3-BN-ReLU-conv3x3-BN plus the identity, then ReLU (He et al.), stride 1."""
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(channels, channels, 3, padding=1, bias=False)
+        self.bn1 = nn.BatchNorm2d(channels)
+        self.conv2 = nn.Conv2d(channels, channels, 3, padding=1, bias=False)
+        self.bn2 = nn.BatchNorm2d(channels)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = F.relu(self.bn1(self.conv1(x)))
+        y = self.bn2(self.conv2(y))
+        return F.relu(x + y)
+
+
+class SpatialEncoder(nn.Module):
+    """Residual conv stack without striding or pooling, one output channel.
+
+    Args:
+        depth: Number of residual blocks (paper: 8).
+        channels: Channels of every block (paper: 32).
+    """
+
+    def __init__(self, depth: int = 4, channels: int = 16) -> None:
+        super().__init__()
+        self.depth = depth
+        self.channels = channels
+        self.stem = nn.Sequential(
+            nn.Conv2d(3, channels, 3, padding=1, bias=False),
+            nn.BatchNorm2d(channels),
+            nn.ReLU(inplace=True),
+        )
+        self.blocks = nn.Sequential(*[ResidualBlock(channels) for _ in range(depth)])
+        self.head = nn.Conv2d(channels, 1, 1)
+        # Images are uint8; centre and scale them here so callers never normalise.
+        self.register_buffer("mean", torch.tensor([0.5, 0.5, 0.5]).view(1, 3, 1, 1) * 255)
+        self.register_buffer("std", torch.tensor([0.25, 0.25, 0.25]).view(1, 3, 1, 1) * 255)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """Logit maps of a batch of images.
+
+        Args:
+            images: ``(B, 3, H, W)`` uint8 (or float in ``[0, 255]``) RGB.
+
+        Returns:
+            ``(B, H, W)`` float32 pre-softmax logits ``O``.
+        """
+        x = (images.float() - self.mean) / self.std  # (B, 3, H, W)
+        x = self.blocks(self.stem(x))  # (B, C, H, W)
+        return self.head(x)[:, 0].float()  # (B, H, W)
+
+
+def spatial_softmax(logits: torch.Tensor) -> torch.Tensor:
+    """Softmax over all cells of each map.
+
+    Args:
+        logits: ``(B, h, w)``.
+
+    Returns:
+        ``(B, h, w)`` probabilities summing to 1 per map.
+    """
+    b, h, w = logits.shape
+    return torch.softmax(logits.reshape(b, h * w), dim=1).reshape(b, h, w)
+
+
+def cell_centres(h: int, w: int, device: torch.device | None = None) -> tuple[torch.Tensor, ...]:
+    """Normalised cell centres: ``u`` per column ``(w,)``, ``v`` per row ``(h,)``."""
+    u = (2 * torch.arange(w, device=device, dtype=torch.float32) + 1) / w - 1
+    v = (2 * torch.arange(h, device=device, dtype=torch.float32) + 1) / h - 1
+    return u, v
+
+
+def soft_argmax(probs: torch.Tensor) -> torch.Tensor:
+    """Mean location of a spatial distribution (the paper's spatial soft-argmax, eq. in III-B).
+
+    Args:
+        probs: ``(B, h, w)`` probabilities.
+
+    Returns:
+        ``(B, 2)`` float32 ``z = (u, v)`` in ``[-1, 1]``.
+    """
+    _, h, w = probs.shape
+    u, v = cell_centres(h, w, probs.device)
+    zu = (probs.sum(dim=1) * u).sum(dim=1)  # marginal over columns
+    zv = (probs.sum(dim=2) * v).sum(dim=1)  # marginal over rows
+    return torch.stack([zu, zv], dim=1)
+
+
+def local_soft_argmax(logits: torch.Tensor, radius: int = 2) -> torch.Tensor:
+    """Soft-argmax restricted to a window around the strongest cell.
+
+    With two peaks the global mean lands between them; this readout keeps to the strongest
+    one and still gives sub-cell precision.
+
+    Args:
+        logits: ``(B, h, w)`` pre-softmax logits.
+        radius: Half-size of the ``(2 r + 1)^2`` window in cells; 0 gives the hard argmax.
+
+    Returns:
+        ``(B, 2)`` float32 ``z = (u, v)`` in ``[-1, 1]``.
+    """
+    b, h, w = logits.shape
+    logits = logits.float()
+    flat = logits.reshape(b, -1).argmax(dim=1)
+    row, col = flat // w, flat % w  # (B,)
+    rows = torch.arange(h, device=logits.device).view(1, h, 1)
+    cols = torch.arange(w, device=logits.device).view(1, 1, w)
+    window = ((rows - row.view(b, 1, 1)).abs() <= radius) & (
+        (cols - col.view(b, 1, 1)).abs() <= radius
+    )  # (B, h, w)
+    masked = logits.masked_fill(~window, float("-inf"))
+    return soft_argmax(spatial_softmax(masked))
+
+
+def z_to_pixels(z: np.ndarray | torch.Tensor, size: tuple[int, int]) -> np.ndarray:
+    """Normalised network coordinates to original-frame pixels.
+
+    Args:
+        z: ``(N, 2)`` ``(u, v)`` in ``[-1, 1]``.
+        size: ``(width, height)`` of the original frame in pixels.
+
+    Returns:
+        ``(N, 2)`` float64 ``(x, y)``: x = column, y = row, origin at the top-left pixel centre.
+    """
+    if isinstance(z, torch.Tensor):
+        z = z.detach().float().cpu().numpy()
+    z = np.asarray(z, dtype=np.float64)
+    wh = np.asarray(size, dtype=np.float64)
+    return (z + 1.0) / 2.0 * wh - 0.5
+
+
+def pixels_to_z(xy: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Inverse of `z_to_pixels`: ``(N, 2)`` pixels of a ``(width, height)`` frame to z."""
+    xy = np.asarray(xy, dtype=np.float64)
+    wh = np.asarray(size, dtype=np.float64)
+    return (xy + 0.5) / wh * 2.0 - 1.0
+
+
+def bf16_supported() -> bool:
+    """Whether this CPU runs bf16 matmuls/convs natively (AVX-512 bf16 or AMX via oneDNN)."""
+    try:
+        mkldnn = torch.backends.mkldnn.is_available()
+        return bool(mkldnn and torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+def resolve_precision(precision: str) -> str:
+    """``"auto"`` -> ``"bf16"`` where the CPU supports it, else ``"fp32"``; others unchanged."""
+    if precision == "auto":
+        return "bf16" if bf16_supported() else "fp32"
+    return precision
+
+
+@contextlib.contextmanager
+def autocast(precision: str) -> Iterator[None]:
+    """CPU autocast to bf16 when `precision` is ``"bf16"``; a no-op for ``"fp32"``."""
+    if precision == "bf16":
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            yield
+    else:
+        yield
+
+
+def to_input(frames: np.ndarray | torch.Tensor, channels_last: bool = True) -> torch.Tensor:
+    """``(N, H, W, 3) uint8`` frames to the network's ``(N, 3, H, W) uint8`` input.
+
+    With `channels_last` the memory stays NHWC (no copy), the fast layout for oneDNN convs.
+    """
+    t = torch.as_tensor(frames) if isinstance(frames, np.ndarray) else frames
+    t = t.permute(0, 3, 1, 2)  # (N, 3, H, W), NHWC strides
+    return t if channels_last else t.contiguous()

@@ -1,0 +1,313 @@
+"""Frames in: video files and image-frame folders as RGB uint8 arrays, resized and cached.
+
+A *video* is a file OpenCV can decode (``.mp4``, ``.avi``, ...) or a folder of ``.jpg`` /
+``.png`` frames sorted by name. Every reader returns RGB. A video is decoded once per process:
+`read_video` keeps the decoded (and resized) frames in a small in-memory cache keyed by the
+resolved path, its modification time and byte size, and the requested size.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import threading
+from collections import OrderedDict
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from lfd_nemo.errors import InputError
+
+logger = logging.getLogger(__name__)
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+# Decoded videos kept in memory; the oldest are dropped beyond this many bytes.
+CACHE_BYTES = 3 * 1024**3
+
+
+@dataclass(frozen=True, eq=False)
+class Video:
+    """A decoded video.
+
+    Attributes:
+        frames: ``(N, H, W, 3) uint8`` RGB frames, at the original size or at the size asked
+            for in `read_video`.
+        original_size: ``(width, height)`` in pixels of the frames in the file.
+        fps: Frames per second of the file (``0.0`` when unknown, e.g. for a frame folder).
+        path: The path the video was read from.
+    """
+
+    frames: np.ndarray
+    original_size: tuple[int, int]
+    fps: float
+    path: Path
+
+    def __len__(self) -> int:
+        return int(self.frames.shape[0])
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """``(height, width)`` of `frames`."""
+        return int(self.frames.shape[1]), int(self.frames.shape[2])
+
+
+_cache: OrderedDict[tuple, Video] = OrderedDict()
+_cache_lock = threading.Lock()
+
+
+def clear_cache() -> None:
+    """Forget every decoded video (tests; memory)."""
+    with _cache_lock:
+        _cache.clear()
+
+
+def _check_path(path: str | Path) -> Path:
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"video '{p}' not found: check the path")
+    return p
+
+
+def _frame_files(folder: Path) -> list[Path]:
+    files = sorted(f for f in folder.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
+    if not files:
+        raise InputError(
+            f"video folder '{folder}' has no .jpg/.png frames: "
+            "point to a video file or a frame folder"
+        )
+    return files
+
+
+def _cache_key(path: Path, size: tuple[int, int] | None) -> tuple:
+    resolved = path.resolve()
+    if resolved.is_dir():
+        files = _frame_files(resolved)
+        stamp = tuple((f.name, f.stat().st_mtime_ns, f.stat().st_size) for f in files)
+    else:
+        st = resolved.stat()
+        stamp = (st.st_mtime_ns, st.st_size)
+    return (str(resolved), stamp, size)
+
+
+def _iter_file_frames(path: Path) -> Iterator[np.ndarray]:
+    """Yield the frames of a video file as ``(H, W, 3) uint8`` RGB."""
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise InputError(f"video '{path}' cannot be decoded: use a format OpenCV reads (e.g. .mp4)")
+    try:
+        while True:
+            ok, bgr = cap.read()
+            if not ok:
+                break
+            yield cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    finally:
+        cap.release()
+
+
+def _read_image(path: Path) -> np.ndarray:
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise InputError(f"frame '{path}' cannot be decoded: use .jpg or .png images")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def _iter_frames(path: Path) -> Iterator[np.ndarray]:
+    if path.is_dir():
+        for f in _frame_files(path):
+            yield _read_image(f)
+    else:
+        yield from _iter_file_frames(path)
+
+
+def _fps(path: Path) -> float:
+    if path.is_dir():
+        return 0.0
+    cap = cv2.VideoCapture(str(path))
+    try:
+        fps = float(cap.get(cv2.CAP_PROP_FPS))
+    finally:
+        cap.release()
+    return fps if np.isfinite(fps) and fps > 0 else 0.0
+
+
+def resize_frames(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Resize frames with area interpolation.
+
+    Args:
+        frames: ``(N, H, W, 3) uint8``.
+        size: ``(height, width)`` wanted.
+
+    Returns:
+        ``(N, height, width, 3) uint8``; `frames` itself when the size already matches.
+    """
+    h, w = size
+    if frames.shape[1:3] == (h, w):
+        return frames
+    out = np.empty((frames.shape[0], h, w, 3), dtype=np.uint8)
+    for i, f in enumerate(frames):
+        out[i] = cv2.resize(f, (w, h), interpolation=cv2.INTER_AREA)
+    return out
+
+
+def read_video(path: str | Path, size: tuple[int, int] | None = None) -> Video:
+    """Decode a whole video (once per process; later calls hit the cache).
+
+    Args:
+        path: A video file or a folder of image frames.
+        size: ``(height, width)`` to resize every frame to (``cv2.INTER_AREA``), or None for
+            the original size.
+
+    Returns:
+        The decoded `Video`.
+
+    Raises:
+        InputError: The path is missing, cannot be decoded, has no frames, or its frames
+            differ in size.
+    """
+    p = _check_path(path)
+    size = None if size is None else (int(size[0]), int(size[1]))
+    key = _cache_key(p, size)
+    with _cache_lock:
+        if key in _cache:
+            _cache.move_to_end(key)
+            return _cache[key]
+    frames: list[np.ndarray] = []
+    original: tuple[int, int] | None = None
+    for f in _iter_frames(p):
+        if original is None:
+            original = (int(f.shape[1]), int(f.shape[0]))
+        elif (f.shape[1], f.shape[0]) != original:
+            raise InputError(
+                f"video '{p}' has frames of different sizes: resize all frames to one size"
+            )
+        if size is not None and f.shape[:2] != size:
+            f = cv2.resize(f, (size[1], size[0]), interpolation=cv2.INTER_AREA)
+        frames.append(f)
+    if not frames or original is None:
+        raise InputError(f"video '{p}' has no frames that can be decoded: check the file")
+    video = Video(np.stack(frames), original, _fps(p), p)
+    logger.debug("decoded %s: %d frames %s", p, len(video), video.frames.shape[1:3])
+    with _cache_lock:
+        _cache[key] = video
+        total = sum(v.frames.nbytes for v in _cache.values())
+        while len(_cache) > 1 and total > CACHE_BYTES:
+            _, old = _cache.popitem(last=False)
+            total -= old.frames.nbytes
+    return video
+
+
+def require_frames(video: Video, needed: int, role: str = "video") -> None:
+    """Raise `InputError` when `video` has fewer than `needed` frames.
+
+    Args:
+        video: The decoded video.
+        needed: Minimum number of frames.
+        role: What the video is for, named in the message (e.g. ``"positive video"``).
+    """
+    if len(video) < needed:
+        raise InputError(
+            f"{role} '{video.path}' has {len(video)} frames but at least {needed} are needed "
+            f"(the variation loss compares frames that far apart): use a longer video or "
+            f"lower d_max"
+        )
+
+
+def read_frames(path: str | Path, indices: Sequence[int]) -> np.ndarray:
+    """Read a few frames of a video at its original size.
+
+    Args:
+        path: A video file or a folder of image frames.
+        indices: Frame indices; negative ones count from the end (``-1`` is the last frame).
+
+    Returns:
+        ``(K, H, W, 3) uint8`` RGB frames in the order of `indices`.
+
+    Raises:
+        InputError: Missing or undecodable video, or an index out of range.
+    """
+    p = _check_path(path)
+    n = frame_count(p)
+    wanted = []
+    for i in indices:
+        j = int(i) + n if int(i) < 0 else int(i)
+        if not 0 <= j < n:
+            raise InputError(f"frame {i} is out of range for video '{p}' with {n} frames")
+        wanted.append(j)
+    if p.is_dir():
+        files = _frame_files(p)
+        return np.stack([_read_image(files[j]) for j in wanted])
+    found: dict[int, np.ndarray] = {}
+    targets = set(wanted)
+    last = max(wanted) if wanted else -1
+    for j, f in enumerate(_iter_file_frames(p)):
+        if j in targets:
+            found[j] = f
+        if j >= last:
+            break
+    return np.stack([found[j] for j in wanted])
+
+
+def video_size(path: str | Path) -> tuple[int, int]:
+    """``(width, height)`` of a video's frames, from its first frame only.
+
+    Raises:
+        InputError: Missing, undecodable or empty video.
+    """
+    p = _check_path(path)
+    for f in _iter_frames(p):
+        return int(f.shape[1]), int(f.shape[0])
+    raise InputError(f"video '{p}' has no frames that can be decoded: check the file")
+
+
+_count_cache: dict[tuple, int] = {}
+
+
+def frame_count(path: str | Path) -> int:
+    """Number of decodable frames of a video (counted by decoding, so it is exact).
+
+    Raises:
+        InputError: Missing, undecodable or empty video.
+    """
+    p = _check_path(path)
+    key = _cache_key(p, None)
+    if key in _count_cache:
+        return _count_cache[key]
+    if p.is_dir():
+        n = len(_frame_files(p))
+    else:
+        cap = cv2.VideoCapture(str(p))
+        if not cap.isOpened():
+            raise InputError(
+                f"video '{p}' cannot be decoded: use a format OpenCV reads (e.g. .mp4)"
+            )
+        n = 0
+        try:
+            while cap.grab():
+                n += 1
+        finally:
+            cap.release()
+    if n == 0:
+        raise InputError(f"video '{p}' has no frames that can be decoded: check the file")
+    _count_cache[key] = n
+    return n
+
+
+def file_digest(path: str | Path) -> str:
+    """SHA-256 hex digest of a video's content.
+
+    For a file, the digest of its bytes; for a frame folder, of every frame file's name and
+    bytes in sorted order. The basis of detector fingerprints.
+    """
+    p = _check_path(path)
+    h = hashlib.sha256()
+    files = _frame_files(p) if p.is_dir() else [p]
+    for f in files:
+        if p.is_dir():
+            h.update(f.name.encode() + b"\0")
+        with open(f, "rb") as fh:
+            for chunk in iter(lambda fh=fh: fh.read(1 << 20), b""):
+                h.update(chunk)
+    return h.hexdigest()
