@@ -1,0 +1,295 @@
+"""Task YAML (schema 1) -> `TaskConfig`: paths resolved, globs expanded, everything validated.
+
+The schema is fixed in DESIGN.md::
+
+    name: cow_top                  # required; [a-z0-9_-]+
+    description: ...               # optional
+    objects: {cow: ../demos/objects/cow.mp4, ...}   # required; name -> positive video
+    negatives: [../demos/objects/hand_only.mp4]     # optional; videos without any object
+    demonstrations: [../demos/cow_top/*.mp4]        # required; videos or glob patterns
+    relevance_px: 10               # optional
+    detector: {}                   # optional; TrainConfig overrides
+
+Relative paths are relative to the YAML file's folder. This is the only module that reads
+YAML; every problem is an `InputError` with one line that names the key or path and the fix.
+"""
+
+from __future__ import annotations
+
+import glob
+import logging
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from lfd_nemo.errors import InputError
+
+logger = logging.getLogger(__name__)
+
+SCHEMA_VERSION = 1
+NAME_PATTERN = re.compile(r"^[a-z0-9_-]+$")
+_GLOB_CHARS = re.compile(r"[*?\[]")
+_KEYS = (
+    "schema",
+    "name",
+    "description",
+    "objects",
+    "negatives",
+    "demonstrations",
+    "relevance_px",
+    "detector",
+)
+_REQUIRED = ("name", "objects", "demonstrations")
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """A validated task: which objects, which demonstrations, how to decide relevance.
+
+    Attributes:
+        name: Task name, ``[a-z0-9_-]+``; names the default output folder ``out/<name>/``.
+        objects: Object name -> its positive video (absolute path), in YAML order.
+        demonstrations: One video per demonstration (absolute paths, globs expanded, sorted
+            within each pattern, duplicates removed).
+        negatives: Extra videos that show none of the objects (absolute paths).
+        description: Free text for humans.
+        relevance_px: Mean motion (pixels of the original frame) that makes an object
+            task-relevant (paper section IV-B uses 10).
+        detector: Overrides of the training config (`lfd_nemo.train.TrainConfig` keys).
+        source: The YAML file this task was read from, None when built from a dict.
+    """
+
+    name: str  # task name, [a-z0-9_-]+
+    objects: dict[str, Path]  # object name -> positive video
+    demonstrations: list[Path]  # one video per demonstration
+    negatives: list[Path] = field(default_factory=list)  # videos with none of the objects
+    description: str = ""  # free text
+    relevance_px: float = 10.0  # px of mean first->last motion that makes an object relevant
+    detector: dict[str, Any] = field(default_factory=dict)  # TrainConfig overrides
+    source: Path | None = None  # the YAML file, if any
+
+    @classmethod
+    def load(cls, path: str | Path, *, check_videos: bool = True) -> TaskConfig:
+        """Read and validate a task YAML file.
+
+        Args:
+            path: The task file.
+            check_videos: Open every video and decode its first frame, so that a bad video
+                fails now rather than after minutes of training.
+
+        Raises:
+            InputError: Missing or unparsable file, unknown key, wrong type, bad name,
+                missing video, empty glob, undecodable video.
+        """
+        p = Path(path)
+        if not p.is_file():
+            raise InputError(f"task file '{p}' not found: check the path")
+        try:
+            data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        except (yaml.YAMLError, UnicodeDecodeError) as err:
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise InputError(
+                f"task file '{p}' is not valid YAML ({first}): fix its syntax"
+            ) from None
+        return cls.from_dict(data, base_dir=p.resolve().parent, source=p, check_videos=check_videos)
+
+    @classmethod
+    def from_dict(
+        cls,
+        data: Any,
+        *,
+        base_dir: str | Path = ".",
+        source: str | Path | None = None,
+        check_videos: bool = True,
+    ) -> TaskConfig:
+        """Validate a parsed task mapping (the YAML document).
+
+        Args:
+            data: The parsed YAML document.
+            base_dir: Folder that relative paths are relative to.
+            source: Where `data` came from, named in error messages.
+            check_videos: See `load`.
+
+        Raises:
+            InputError: See `load`.
+        """
+        where = f"task file '{source}'" if source is not None else "task"
+        base = Path(base_dir).resolve()
+        if not isinstance(data, dict):
+            raise InputError(f"{where} must be a YAML mapping with keys {', '.join(_REQUIRED)}")
+        unknown = [k for k in data if k not in _KEYS]
+        if unknown:
+            raise InputError(
+                f"{where}: unknown key '{unknown[0]}' at the top level: allowed keys are "
+                f"{', '.join(_KEYS)}"
+            )
+        missing = [k for k in _REQUIRED if k not in data or data[k] is None]
+        if missing:
+            raise InputError(f"{where}: missing required key '{missing[0]}'")
+        if "schema" in data and data["schema"] != SCHEMA_VERSION:
+            raise InputError(
+                f"{where}: 'schema' is {data['schema']!r} but this version reads schema "
+                f"{SCHEMA_VERSION}: set 'schema: 1' or remove the key"
+            )
+
+        name = _check_name(data["name"], "name", where)
+        description = data.get("description") or ""
+        if not isinstance(description, str):
+            raise InputError(f"{where}: 'description' must be a string, got {_kind(description)}")
+
+        objects_raw = data["objects"]
+        if not isinstance(objects_raw, dict) or not objects_raw:
+            raise InputError(
+                f"{where}: 'objects' must be a non-empty mapping of object name -> positive "
+                f"video, got {_kind(objects_raw)}"
+            )
+        objects: dict[str, Path] = {}
+        for obj, video in objects_raw.items():
+            obj_name = _check_name(obj, "objects", where, is_key=True)
+            objects[obj_name] = _one_path(video, f"objects.{obj_name}", base, where)
+
+        negatives = _path_list(data.get("negatives"), "negatives", base, where, required=False)
+        demos = _path_list(data["demonstrations"], "demonstrations", base, where, required=True)
+
+        relevance = data.get("relevance_px", 10.0)
+        if isinstance(relevance, bool) or not isinstance(relevance, (int, float)):
+            raise InputError(
+                f"{where}: 'relevance_px' must be a number of pixels, got {_kind(relevance)}"
+            )
+        if not relevance >= 0:
+            raise InputError(f"{where}: 'relevance_px' must be >= 0, got {relevance}")
+
+        detector = data.get("detector") or {}
+        if not isinstance(detector, dict):
+            raise InputError(
+                f"{where}: 'detector' must be a mapping of training-config overrides, got "
+                f"{_kind(detector)}"
+            )
+        task = cls(
+            name=name,
+            objects=objects,
+            demonstrations=demos,
+            negatives=negatives,
+            description=description,
+            relevance_px=float(relevance),
+            detector=dict(detector),
+            source=Path(source) if source is not None else None,
+        )
+        task.train_config()  # unknown / wrongly typed detector keys fail here, before training
+        if check_videos:
+            task.check_videos()
+        return task
+
+    def negatives_for(self, obj: str) -> list[Path]:
+        """The negative videos of one object: the other objects' positives, then `negatives`.
+
+        Raises:
+            KeyError: `obj` is not an object of this task.
+        """
+        if obj not in self.objects:
+            raise KeyError(obj)
+        others = [p for name, p in self.objects.items() if name != obj]
+        return others + [p for p in self.negatives if p not in others]
+
+    def train_config(self) -> Any:
+        """The `lfd_nemo.train.TrainConfig` with this task's ``detector:`` overrides applied.
+
+        Raises:
+            InputError: An unknown or invalid override (named by TrainConfig.from_dict).
+        """
+        from lfd_nemo.train import TrainConfig  # heavy (torch): only when a task is used
+
+        try:
+            return TrainConfig.from_dict(self.detector)
+        except InputError as err:
+            where = f"task file '{self.source}'" if self.source is not None else "task"
+            raise InputError(f"{where}, section 'detector': {err}") from None
+
+    def videos(self) -> list[tuple[str, Path]]:
+        """Every video of the task with the key it came from, e.g. ``("objects.cow", path)``."""
+        out = [(f"objects.{k}", p) for k, p in self.objects.items()]
+        out += [("negatives", p) for p in self.negatives]
+        out += [("demonstrations", p) for p in self.demonstrations]
+        return out
+
+    def check_videos(self) -> None:
+        """Open every video and decode one frame.
+
+        Raises:
+            InputError: A video cannot be decoded; the message names its key and path.
+        """
+        from lfd_nemo.video import video_size
+
+        for key, path in self.videos():
+            try:
+                video_size(path)  # decodes the first frame only
+            except InputError as err:
+                raise InputError(f"'{key}': {err}") from None
+
+
+def _kind(value: Any) -> str:
+    return (
+        f"{type(value).__name__} {value!r}"
+        if not isinstance(value, (dict, list))
+        else type(value).__name__
+    )
+
+
+def _check_name(value: Any, key: str, where: str, *, is_key: bool = False) -> str:
+    what = f"object name {value!r} in '{key}'" if is_key else f"'{key}' {value!r}"
+    if not isinstance(value, str) or not NAME_PATTERN.match(value):
+        raise InputError(
+            f"{where}: {what} is not a valid name: use lowercase letters, digits, '_' and '-'"
+        )
+    return value
+
+
+def _one_path(value: Any, key: str, base: Path, where: str) -> Path:
+    if not isinstance(value, str) or not value.strip():
+        raise InputError(f"{where}: '{key}' must be a video path (a string), got {_kind(value)}")
+    p = Path(value).expanduser()
+    p = p if p.is_absolute() else base / p
+    if not p.exists():
+        raise InputError(
+            f"{where}: '{key}' video '{value}' not found (resolved to '{p}'): check the path, "
+            f"which is relative to the task file's folder"
+        )
+    return p
+
+
+def _path_list(value: Any, key: str, base: Path, where: str, *, required: bool) -> list[Path]:
+    if value is None:
+        value = []
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, list):
+        raise InputError(
+            f"{where}: '{key}' must be a list of video paths or globs, got {_kind(value)}"
+        )
+    out: list[Path] = []
+    for i, item in enumerate(value):
+        item_key = f"{key}[{i}]"
+        if not isinstance(item, str) or not item.strip():
+            raise InputError(
+                f"{where}: '{item_key}' must be a video path or glob, got {_kind(item)}"
+            )
+        if _GLOB_CHARS.search(item):
+            pattern = item if Path(item).expanduser().is_absolute() else str(base / item)
+            matches = sorted(Path(m) for m in glob.glob(str(Path(pattern).expanduser())))
+            # A frame folder's own frames are not videos; a glob selects files or folders.
+            matches = [m for m in matches if m.is_file() or m.is_dir()]
+            if not matches:
+                raise InputError(
+                    f"{where}: '{item_key}' glob '{item}' matches no files (searched "
+                    f"'{pattern}'): check the pattern, which is relative to the task file's folder"
+                )
+            paths = matches
+        else:
+            paths = [_one_path(item, item_key, base, where)]
+        out.extend(p for p in paths if p not in out)
+    if required and not out:
+        raise InputError(f"{where}: '{key}' is empty: list at least one video")
+    return out

@@ -1,0 +1,244 @@
+"""Demo statistics (paper section IV-B): where each object starts and ends, and whether it moved.
+
+Every object's detector is applied to the first and the last frame of every demonstration.
+Over demonstrations, the last-frame locations give the goal (mean, standard deviation,
+covariance, 3-sigma); the mean first-to-last displacement says whether the object is
+task-relevant (``motion_px >= relevance_px``, 10 px in the paper).
+
+When the detector says an object is not present in an end frame (occluded by the hand,
+say), the nearest frame within `FALLBACK_WINDOW` frames into the video where it is present
+is used instead, and that is recorded. An object found nowhere near an end gets no location
+there (``xy: null`` and a note): nothing is invented.
+
+All locations are pixels of the original frame (x = column, y = row). Statistics are the
+population (maximum-likelihood, ``ddof=0``) estimates over the demos where the object was found.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from lfd_nemo.spec import (
+    DemoEntry,
+    EndDetection,
+    FrameSize,
+    GoalSpec,
+    GoalStats,
+    ObjectGoal,
+    StartStats,
+)
+
+if TYPE_CHECKING:
+    from lfd_nemo.detector import Detections
+
+logger = logging.getLogger(__name__)
+
+FALLBACK_WINDOW = 15  # frames searched from an end of a demo when the object is not present there
+
+
+def end_indices(num_frames: int, end: str, window: int = FALLBACK_WINDOW) -> list[int]:
+    """Frame indices to search at one end of a video, nearest to that end first.
+
+    Args:
+        num_frames: Frames in the video (>= 1).
+        end: ``"first"`` or ``"last"``.
+        window: How many frames (including the end frame itself) may be searched.
+
+    Returns:
+        ``[0, 1, ..., window-1]`` for ``"first"``, ``[n-1, n-2, ..., n-window]`` for
+        ``"last"``, clipped to the video.
+    """
+    if end not in ("first", "last"):
+        raise ValueError(f"end must be 'first' or 'last', got {end!r}")
+    k = max(1, min(window, num_frames))
+    return list(range(k)) if end == "first" else [num_frames - 1 - i for i in range(k)]
+
+
+def pick_end(detections: Detections, indices: Sequence[int], end: str) -> EndDetection:
+    """The detection at the frame nearest to a video's end where the object is present.
+
+    Args:
+        detections: Detections of the frames `indices`, in that order (nearest first).
+        indices: Frame indices the detections belong to; ``indices[0]`` is the end frame.
+        end: ``"first"`` or ``"last"``, named in the notes.
+
+    Returns:
+        The end frame's detection if present there; else the nearest present frame's, with
+        a note; else an `EndDetection` without a location and a note saying so.
+    """
+    present = np.asarray(detections.present, dtype=bool)
+    if present.shape[0] != len(indices):
+        raise ValueError(f"{present.shape[0]} detections for {len(indices)} frame indices")
+    for i, frame in enumerate(indices):
+        if present[i]:
+            xy = detections.xy[i]
+            note = None
+            if i > 0:
+                note = (
+                    f"not detected in the {end} frame {indices[0]}; used frame {frame}, the "
+                    f"nearest where it is"
+                )
+            return EndDetection(
+                xy=(float(xy[0]), float(xy[1])),
+                confidence=float(detections.confidence[i]),
+                frame=int(frame),
+                note=note,
+            )
+    span = f"frames {min(indices)}-{max(indices)}" if len(indices) > 1 else f"frame {indices[0]}"
+    return EndDetection(
+        xy=None, confidence=None, frame=None, note=f"not detected near the {end} frame ({span})"
+    )
+
+
+def locate_end(
+    detect: Callable[[np.ndarray], Detections], frames: np.ndarray, indices: Sequence[int], end: str
+) -> EndDetection:
+    """Detect an object at one end of a demo, searching the fallback window only if needed.
+
+    Args:
+        detect: A detector's ``detect``: ``(K, H, W, 3) uint8`` RGB -> `Detections`.
+        frames: ``(K, H, W, 3) uint8`` frames `indices` of the video (nearest to the end first).
+        indices: Their frame indices.
+        end: ``"first"`` or ``"last"``.
+    """
+    first = detect(frames[:1])
+    if bool(np.asarray(first.present)[0]) or len(indices) == 1:
+        return pick_end(first, indices[:1], end)
+    return pick_end(detect(frames), indices, end)
+
+
+def location_stats(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean, standard deviation and covariance of 2-D locations (population estimates).
+
+    Args:
+        points: ``(K, 2) float`` px, K >= 1.
+
+    Returns:
+        ``mean (2,)``, ``std (2,)`` and ``cov (2, 2)`` in px, px and px^2; ``std`` is
+        ``sqrt(diag(cov))``.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if pts.shape[0] == 0:
+        raise ValueError("location_stats needs at least one point")
+    mean = pts.mean(axis=0)
+    d = pts - mean
+    cov = d.T @ d / pts.shape[0]  # (2, 2)
+    return mean, np.sqrt(np.diag(cov)), cov
+
+
+def _vec(a: np.ndarray) -> tuple[float, float]:
+    return (float(a[0]), float(a[1]))
+
+
+def object_goal(
+    demos: Sequence[tuple[str, EndDetection, EndDetection]], relevance_px: float
+) -> ObjectGoal:
+    """Statistics of one object over demonstrations.
+
+    Args:
+        demos: Per demonstration ``(video, first, last)``.
+        relevance_px: Motion (px) from which the object counts as relevant.
+
+    Returns:
+        The `ObjectGoal`: start over demos whose first frame found it, goal over demos whose
+        last frame found it, motion over demos with both; notes on fallbacks and misses.
+    """
+    entries = [DemoEntry(video=v, first=f, last=la) for v, f, la in demos]
+    starts = np.array([e.first.xy for e in entries if e.first.xy is not None]).reshape(-1, 2)
+    ends = np.array([e.last.xy for e in entries if e.last.xy is not None]).reshape(-1, 2)
+    both = [e for e in entries if e.first.xy is not None and e.last.xy is not None]
+
+    notes: list[str] = []
+    for e in entries:
+        for end in (e.first, e.last):
+            if end.note is not None:
+                notes.append(f"{Path(e.video).name}: {end.note}")
+
+    start = goal = None
+    if len(starts):
+        mean, std, _ = location_stats(starts)
+        start = StartStats(mean=_vec(mean), std=_vec(std))
+    if len(ends):
+        mean, std, cov = location_stats(ends)
+        goal = GoalStats(
+            mean=_vec(mean),
+            std=_vec(std),
+            cov=(_vec(cov[0]), _vec(cov[1])),
+            three_sigma=_vec(3.0 * std),
+        )
+    motion = None
+    if both:
+        d = np.array([np.subtract(e.last.xy, e.first.xy) for e in both])  # (K, 2)
+        motion = float(np.linalg.norm(d, axis=1).mean())
+    if not len(starts) and not len(ends):
+        notes.append("never detected in any demonstration: no location")
+    elif motion is None:
+        notes.append("no demonstration with both ends detected: motion unknown, not relevant")
+    return ObjectGoal(
+        relevant=motion is not None and motion >= relevance_px,
+        motion_px=motion,
+        start=start,
+        goal=goal,
+        demos=entries,
+        notes=notes,
+    )
+
+
+def never_detected(goal: ObjectGoal) -> bool:
+    """True when the object was not found at any end of any demonstration."""
+    return goal.start is None and goal.goal is None
+
+
+@dataclass(frozen=True)
+class DemoEnds:
+    """The frames searched at both ends of one demonstration.
+
+    Attributes:
+        video: The demo's path as it is written in the spec.
+        first_frames: ``(K, H, W, 3) uint8`` frames `first_indices`.
+        first_indices: Frame indices from the first frame inward.
+        last_frames: ``(K, H, W, 3) uint8`` frames `last_indices`.
+        last_indices: Frame indices from the last frame inward.
+    """
+
+    video: str
+    first_frames: np.ndarray
+    first_indices: list[int]
+    last_frames: np.ndarray
+    last_indices: list[int]
+
+
+def goal_spec(
+    task: str,
+    frame_size: FrameSize,
+    relevance_px: float,
+    demos: Sequence[DemoEnds],
+    detectors: dict[str, Callable[[np.ndarray], Detections]],
+) -> GoalSpec:
+    """Detect every object at both ends of every demo and compute the goal spec (IV-B).
+
+    Args:
+        task: Task name.
+        frame_size: Size of the demo frames.
+        relevance_px: Motion threshold for relevance (px).
+        demos: The end frames of each demonstration.
+        detectors: Object name -> detect function (``(K, H, W, 3) uint8 -> Detections``).
+    """
+    objects: dict[str, ObjectGoal] = {}
+    for name, detect in detectors.items():
+        rows = []
+        for d in demos:
+            first = locate_end(detect, d.first_frames, d.first_indices, "first")
+            last = locate_end(detect, d.last_frames, d.last_indices, "last")
+            rows.append((d.video, first, last))
+        objects[name] = object_goal(rows, relevance_px)
+        logger.debug("goal of %s: %s", name, objects[name])
+    return GoalSpec(
+        task=task, frame_size=frame_size, relevance_px=float(relevance_px), objects=objects
+    )

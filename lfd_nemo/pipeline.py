@@ -1,0 +1,438 @@
+"""`extract`: from a task to detectors, goal spec, reward spec, recording and summary.
+
+Steps: train (or reuse from the cache) one detector per object; read both ends of every
+demonstration; detect every object there and compute the goal statistics (`goals`); write
+``goal.json``, ``reward.json``, ``recording.rrd`` and ``summary.md`` into the output folder.
+
+Detector cache: ``<cache>/detectors/<fingerprint>.pt`` + ``.json``, where the fingerprint is
+the sha256 of the positive video's content digest, the sorted negatives' digests, the
+training config and a format version. Any task with the same object video, negatives and
+config reuses the detector. The cache folder is ``cache_dir``, else ``$LFD_NEMO_CACHE``, else
+``~/.cache/lfd-nemo``. A detector is cached as soon as it is trained, so a later failure (or
+Ctrl-C) never loses it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from lfd_nemo.config import TaskConfig
+from lfd_nemo.errors import InputError
+from lfd_nemo.goals import FALLBACK_WINDOW, DemoEnds, end_indices, goal_spec, never_detected
+from lfd_nemo.reward import build_reward_spec
+from lfd_nemo.spec import FrameSize, GoalSpec, RewardSpec, write_text_atomic
+
+logger = logging.getLogger(__name__)
+
+FINGERPRINT_FORMAT = 1  # bump when what a cached detector depends on changes
+
+
+class ExtractProgress:
+    """Callbacks of `extract`; the CLI subclasses it to draw progress bars. No-ops here."""
+
+    def object_start(self, name: str, index: int, total: int, cached: bool) -> None:
+        """A detector is about to be trained (`cached` False) or reused (`cached` True)."""
+
+    def train_step(self, name: str, step: int, total: int, losses: dict[str, float]) -> None:
+        """One optimiser step of `name`'s detector (``step`` of ``total``)."""
+
+    def object_done(self, name: str, status: str, seconds: float) -> None:
+        """`status` is ``"trained"``, ``"cached"`` or ``"failed"``."""
+
+    def stage(self, message: str) -> None:
+        """A later stage begins (reading demos, detecting, writing outputs)."""
+
+
+@dataclass
+class ExtractResult:
+    """What `extract` produced.
+
+    Attributes:
+        goal: The goal spec (also in ``paths["goal"]``).
+        reward: The reward spec (also in ``paths["reward"]``).
+        out_dir: The output folder.
+        paths: ``goal``, ``reward``, ``recording``, ``summary`` and ``detector:<object>`` files.
+        trained: Objects whose detector was trained in this run.
+        cached: Objects whose detector came from the cache.
+        summary: The summary table (markdown).
+        seconds: Wall time of the whole run.
+    """
+
+    goal: GoalSpec
+    reward: RewardSpec
+    out_dir: Path
+    paths: dict[str, Path]
+    trained: list[str] = field(default_factory=list)
+    cached: list[str] = field(default_factory=list)
+    summary: str = ""
+    seconds: float = 0.0
+
+    @property
+    def never_detected(self) -> list[str]:
+        """Objects found at no end of any demonstration."""
+        return [n for n, o in self.goal.objects.items() if never_detected(o)]
+
+
+class ExtractError(InputError):
+    """The outputs were written, but some object was never detected in the demonstrations."""
+
+    def __init__(self, message: str, result: ExtractResult) -> None:
+        super().__init__(message)
+        self.result = result
+
+
+def default_cache_dir() -> Path:
+    """``$LFD_NEMO_CACHE`` if set, else ``~/.cache/lfd-nemo``."""
+    env = os.environ.get("LFD_NEMO_CACHE")
+    return Path(env).expanduser() if env else Path.home() / ".cache" / "lfd-nemo"
+
+
+def fingerprint(positive_digest: str, negative_digests: list[str], config: dict[str, Any]) -> str:
+    """Content address of a detector: what it was trained from and how.
+
+    Args:
+        positive_digest: `lfd_nemo.video.file_digest` of the positive video.
+        negative_digests: Digests of the negative videos (order does not matter).
+        config: `TrainConfig.to_dict()`.
+
+    Returns:
+        A sha256 hex digest.
+    """
+    payload = {
+        "format": FINGERPRINT_FORMAT,
+        "positive": positive_digest,
+        "negatives": sorted(negative_digests),
+        "config": config,
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def _copy_atomic(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(f".{dst.name}.{os.getpid()}.tmp")
+    try:
+        shutil.copyfile(src, tmp)
+        os.replace(tmp, dst)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _display_path(p: Path) -> str:
+    """A path as written in specs: relative to the working directory when inside it."""
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(p.resolve())
+
+
+@dataclass
+class _Detectors:
+    detectors: dict[str, Any]
+    trained: list[str]
+    cached: list[str]
+    losses: dict[str, dict[str, list[float]]]
+
+
+def _train_all(
+    task: TaskConfig,
+    out_dir: Path,
+    cache: Path,
+    retrain: bool,
+    progress: ExtractProgress,
+) -> _Detectors:
+    from lfd_nemo.detector import Detector
+    from lfd_nemo.train import train_detector
+    from lfd_nemo.video import file_digest
+
+    cfg = task.train_config()
+    digests: dict[Path, str] = {}
+
+    def digest(p: Path) -> str:
+        if p not in digests:
+            digests[p] = file_digest(p)
+        return digests[p]
+
+    result = _Detectors({}, [], [], {})
+    failures: list[str] = []
+    names = list(task.objects)
+    for i, name in enumerate(names):
+        t0 = time.perf_counter()
+        try:
+            positive, negatives = task.objects[name], task.negatives_for(name)
+            if not negatives:
+                raise InputError(
+                    f"object '{name}' has no negative videos: add another object or a "
+                    f"'negatives' video showing the scene without it"
+                )
+            fp = fingerprint(digest(positive), [digest(n) for n in negatives], cfg.to_dict())
+            cached_pt = cache / "detectors" / f"{fp}.pt"
+            det = None
+            if cached_pt.is_file() and cached_pt.with_suffix(".json").is_file() and not retrain:
+                try:
+                    det = Detector.load(cached_pt)
+                except InputError as err:
+                    logger.warning(
+                        "cached detector %s is unreadable (%s): training again", cached_pt, err
+                    )
+            progress.object_start(name, i, len(names), cached=det is not None)
+            if det is None:
+
+                def on_step(
+                    step: int, total: int, losses: dict[str, float], name: str = name
+                ) -> None:
+                    progress.train_step(name, step, total, losses)
+
+                det = train_detector(positive, negatives, cfg, on_step=on_step)
+                if det.metadata.get("interrupted") and cfg.time_budget is None:
+                    # train_detector returns the best model so far on Ctrl-C; do not cache it
+                    # as if it were finished.
+                    raise KeyboardInterrupt
+                det.name = name
+                det.metadata.update(
+                    fingerprint=fp,
+                    positive=str(positive),
+                    negatives=[str(n) for n in negatives],
+                )
+                det.save(cached_pt)
+                result.trained.append(name)
+                status = "trained"
+            else:
+                result.cached.append(name)
+                status = "cached"
+            dst = out_dir / "detectors" / f"{name}.pt"
+            _copy_atomic(cached_pt, dst)
+            _copy_atomic(cached_pt.with_suffix(".json"), dst.with_suffix(".json"))
+            result.detectors[name] = det
+            result.losses[name] = {
+                k: list(v)
+                for k, v in (det.metadata.get("losses") or {}).items()
+                if isinstance(v, list)
+            }
+            progress.object_done(name, status, time.perf_counter() - t0)
+        except InputError as err:
+            logger.error("detector of '%s' failed: %s", name, err)
+            failures.append(f"{name}: {err}")
+            progress.object_done(name, "failed", time.perf_counter() - t0)
+    if failures:
+        kept = ", ".join(result.detectors) or "none"
+        raise InputError(
+            f"{len(failures)} of {len(names)} detectors failed ({'; '.join(failures)}); "
+            f"finished detectors are kept in {cache / 'detectors'} ({kept}): fix the inputs "
+            f"and run again"
+        )
+    return result
+
+
+def read_demo_ends(
+    paths: list[Path], window: int = FALLBACK_WINDOW
+) -> tuple[list[DemoEnds], FrameSize]:
+    """Read the frames at both ends of every demonstration.
+
+    Args:
+        paths: Demonstration videos.
+        window: Frames to keep at each end for the not-present fallback.
+
+    Returns:
+        One `DemoEnds` per demo, and the common frame size.
+
+    Raises:
+        InputError: A demo cannot be read, or demos differ in frame size.
+    """
+    from lfd_nemo.video import read_video
+
+    demos: list[DemoEnds] = []
+    size: tuple[int, int] | None = None
+    first_path: Path | None = None
+    for p in paths:
+        try:
+            video = read_video(p)
+        except InputError as err:
+            raise InputError(f"demonstration: {err}") from None
+        if size is None:
+            size, first_path = video.original_size, p
+        elif video.original_size != size:
+            raise InputError(
+                f"demonstration '{p}' is {video.original_size[0]}x{video.original_size[1]} but "
+                f"'{first_path}' is {size[0]}x{size[1]}: record every demonstration at one size"
+            )
+        n = len(video)
+        first, last = end_indices(n, "first", window), end_indices(n, "last", window)
+        demos.append(
+            DemoEnds(
+                video=_display_path(p),
+                first_frames=video.frames[first],
+                first_indices=first,
+                last_frames=video.frames[last],
+                last_indices=last,
+            )
+        )
+    assert size is not None
+    return demos, FrameSize(width=size[0], height=size[1])
+
+
+def _fmt_xy(v: tuple[float, float] | None, digits: int = 1) -> str:
+    return "-" if v is None else f"({v[0]:.{digits}f}, {v[1]:.{digits}f})"
+
+
+def summary_table(goal: GoalSpec) -> str:
+    """A markdown table, per object: relevant, motion, goal mean +- 3-sigma, notes."""
+    rows = [
+        ("object", "relevant", "motion px", "goal mean (x, y) px", "+- 3 sigma (x, y) px", "notes"),
+    ]
+    for name, o in goal.objects.items():
+        notes = "; ".join(o.notes) if o.notes else ""
+        rows.append(
+            (
+                name,
+                "yes" if o.relevant else "no",
+                "-" if o.motion_px is None else f"{o.motion_px:.1f}",
+                _fmt_xy(o.goal.mean if o.goal else None),
+                _fmt_xy(o.goal.three_sigma if o.goal else None),
+                notes,
+            )
+        )
+    widths = [max(len(r[c]) for r in rows) for c in range(len(rows[0]) - 1)]
+    lines = []
+    for k, r in enumerate(rows):
+        cells = [r[c].ljust(widths[c]) for c in range(len(widths))] + [r[-1]]
+        lines.append(("| " + " | ".join(cells) + " |").replace("|  |", "| |"))
+        if k == 0:
+            lines.append("|" + "|".join("-" * (w + 2) for w in widths) + "|" + "-" * 7 + "|")
+    return "\n".join(lines)
+
+
+def _summary_markdown(
+    task: TaskConfig, goal: GoalSpec, trained: list[str], cached: list[str]
+) -> str:
+    relevant = goal.relevant_objects
+    head = [
+        f"# Task `{task.name}`",
+        "",
+        task.description or "",
+        "",
+        f"{len(task.demonstrations)} demonstrations, frames "
+        f"{goal.frame_size.width}x{goal.frame_size.height} px, relevance threshold "
+        f"{goal.relevance_px:g} px.",
+        f"Relevant objects: {', '.join(relevant) if relevant else 'none'}.",
+        f"Detectors trained in this run: {', '.join(trained) or 'none'}; "
+        f"from the cache: {', '.join(cached) or 'none'}.",
+        "",
+    ]
+    return "\n".join(head) + summary_table(goal) + "\n"
+
+
+def extract(
+    task: TaskConfig,
+    out_dir: str | Path | None = None,
+    cache_dir: str | Path | None = None,
+    retrain: bool = False,
+    progress: ExtractProgress | None = None,
+    *,
+    recording: bool = True,
+) -> ExtractResult:
+    """Learn a task from its demonstrations: detectors, goal spec, reward spec, recording.
+
+    Args:
+        task: The validated task.
+        out_dir: Output folder; default ``out/<task name>`` under the working directory.
+        cache_dir: Detector cache; default `default_cache_dir`.
+        retrain: Train every detector even when the cache has it.
+        progress: Callbacks for progress display.
+        recording: Write ``recording.rrd``.
+
+    Returns:
+        The `ExtractResult`.
+
+    Raises:
+        InputError: A detector could not be trained (the others are kept in the cache), or
+            a demonstration cannot be read.
+        ExtractError: An object was never detected in the demonstrations; the outputs were
+            written (with ``null`` locations) and are in ``err.result``.
+    """
+    t0 = time.perf_counter()
+    progress = progress or ExtractProgress()
+    out = Path(out_dir) if out_dir is not None else Path("out") / task.name
+    cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (cache / "detectors").mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputError(
+            f"cannot create output or cache folder ({err}): choose writable folders"
+        ) from None
+
+    dets = _train_all(task, out, cache, retrain, progress)
+
+    progress.stage("reading demonstrations")
+    demos, frame_size = read_demo_ends(task.demonstrations)
+    progress.stage("detecting objects in the demonstrations")
+    goal = goal_spec(
+        task.name,
+        frame_size,
+        task.relevance_px,
+        demos,
+        {n: d.detect for n, d in dets.detectors.items()},
+    )
+    reward = build_reward_spec(goal, {n: f"detectors/{n}.pt" for n in task.objects})
+
+    progress.stage("writing outputs")
+    paths = {
+        "goal": out / "goal.json",
+        "reward": out / "reward.json",
+        "summary": out / "summary.md",
+        "recording": out / "recording.rrd",
+    }
+    paths.update({f"detector:{n}": out / "detectors" / f"{n}.pt" for n in task.objects})
+    summary = _summary_markdown(task, goal, dets.trained, dets.cached)
+    goal.save(paths["goal"])
+    reward.save(paths["reward"])
+    write_text_atomic(paths["summary"], summary)
+    if recording:
+        from lfd_nemo.viz import write_recording
+
+        write_recording(
+            paths["recording"], goal, demos, reward=reward, losses=dets.losses, summary=summary
+        )
+    else:
+        paths.pop("recording")
+    result = ExtractResult(
+        goal=goal,
+        reward=reward,
+        out_dir=out,
+        paths=paths,
+        trained=dets.trained,
+        cached=dets.cached,
+        summary=summary,
+        seconds=time.perf_counter() - t0,
+    )
+    logger.info("extract %s: done in %.1f s -> %s", task.name, result.seconds, out)
+    missing = result.never_detected
+    if missing:
+        raise ExtractError(
+            f"object(s) {', '.join(repr(m) for m in missing)} never detected in the "
+            f"demonstrations (see {paths['summary']}): check that each positive video shows "
+            f"the object moving and that it is in the demos, then run with --retrain",
+            result,
+        )
+    return result
+
+
+__all__ = [
+    "ExtractError",
+    "ExtractProgress",
+    "ExtractResult",
+    "default_cache_dir",
+    "extract",
+    "fingerprint",
+    "read_demo_ends",
+    "summary_table",
+]

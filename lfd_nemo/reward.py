@@ -1,0 +1,280 @@
+"""The learned reward: how close each relevant object is to its demonstrated goal.
+
+Formula (also written into every reward.json). For the relevant objects ``i`` with goal mean
+``mu_i`` and covariance ``S_i`` (the demos' goal covariance with every standard deviation
+floored at ``min_std_px``), and the location ``p_i`` that object i's detector finds in the
+image (mapped to the demo frame size)::
+
+    d_i^2  = (p_i - mu_i)^T S_i^-1 (p_i - mu_i)       # squared Mahalanobis distance
+    r_i    = exp(-d_i^2 / (2 * 3^2))                  # 0 if object i is not detected
+    reward = sum_i w_i r_i / sum_i w_i                # in [0, 1]
+    success = all_i (detected_i and d_i <= 3)
+
+``r_i`` is the (unnormalised) Gaussian likelihood of the location under the *3-sigma*
+covariance ``9 S_i``: 1 at the goal mean, exp(-1/2) = 0.61 on the 3-sigma ellipse, smooth
+everywhere and bounded in [0, 1]. The floor keeps the reward informative when every
+demonstration put the object on the same pixel: without it ``S_i`` would be (near) singular
+and ``r_i`` a needle. A task with no relevant object has reward 0 and never succeeds.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from lfd_nemo.errors import InputError
+from lfd_nemo.spec import FrameSize, GoalSpec, RewardSpec, RewardTerm
+
+if TYPE_CHECKING:
+    from lfd_nemo.detector import Detector
+
+logger = logging.getLogger(__name__)
+
+REWARD_SIGMA = 3.0  # the reward's Gaussian is that of the 3-sigma goal ellipse
+MIN_STD_FRACTION = 0.02  # default floor on goal std: this fraction of the frame diagonal
+MIN_STD_PX = 2.0  # ... but at least this many pixels
+BATCH = 32  # frames per detector call
+
+
+def default_min_std(frame_size: FrameSize) -> float:
+    """Default floor on goal standard deviations (px): 2 % of the frame diagonal, >= 2 px.
+
+    For 320x240 frames that is 8 px, so the smallest success ellipse has a 24 px radius.
+    """
+    return max(MIN_STD_PX, MIN_STD_FRACTION * math.hypot(frame_size.width, frame_size.height))
+
+
+def floor_cov(cov: np.ndarray, min_std: float) -> np.ndarray:
+    """Floor the standard deviations of a covariance along its principal axes.
+
+    Args:
+        cov: ``(2, 2)`` symmetric positive semi-definite, px^2.
+        min_std: Smallest allowed standard deviation along any axis, px (> 0).
+
+    Returns:
+        ``(2, 2)`` symmetric positive definite: eigenvalues clamped to ``>= min_std^2``,
+        eigenvectors kept, so a covariance that is already wide enough is unchanged.
+    """
+    c = np.asarray(cov, dtype=np.float64)
+    c = 0.5 * (c + c.T)
+    evals, evecs = np.linalg.eigh(c)
+    evals = np.maximum(evals, float(min_std) ** 2)
+    out = evecs @ np.diag(evals) @ evecs.T
+    return 0.5 * (out + out.T)
+
+
+def mahalanobis(xy: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Mahalanobis distance of locations to a Gaussian.
+
+    Args:
+        xy: ``(N, 2)`` px.
+        mean: ``(2,)`` px.
+        cov: ``(2, 2)`` px^2, positive definite.
+
+    Returns:
+        ``(N,)`` float64, in standard deviations.
+    """
+    d = np.asarray(xy, dtype=np.float64).reshape(-1, 2) - np.asarray(mean, dtype=np.float64)
+    sol = np.linalg.solve(np.asarray(cov, dtype=np.float64), d.T).T  # (N, 2)
+    return np.sqrt(np.maximum((d * sol).sum(axis=1), 0.0))
+
+
+def term_value(distance: np.ndarray, present: np.ndarray) -> np.ndarray:
+    """``r = exp(-d^2 / (2 * 3^2))`` where present, else 0. Shapes ``(N,)`` -> ``(N,)``."""
+    d = np.asarray(distance, dtype=np.float64)
+    r = np.exp(-0.5 * (d / REWARD_SIGMA) ** 2)
+    return np.where(np.asarray(present, dtype=bool), r, 0.0)
+
+
+def build_reward_spec(
+    goal: GoalSpec, detectors: Mapping[str, str], min_std_px: float | None = None
+) -> RewardSpec:
+    """The reward spec of a goal spec: one term per relevant object with a known goal.
+
+    Args:
+        goal: The goal spec.
+        detectors: Object name -> detector checkpoint path relative to the spec's folder;
+            only the relevant objects' entries are kept.
+        min_std_px: Floor on goal standard deviations (px); default `default_min_std`.
+    """
+    floor = default_min_std(goal.frame_size) if min_std_px is None else float(min_std_px)
+    terms = []
+    for name in goal.relevant_objects:
+        g = goal.objects[name].goal
+        if g is None:  # relevant implies both ends were found somewhere, so g exists
+            continue
+        cov = floor_cov(np.array(g.cov), floor)
+        terms.append(
+            RewardTerm(
+                object=name,
+                mean=g.mean,
+                cov=((float(cov[0, 0]), float(cov[0, 1])), (float(cov[0, 1]), float(cov[1, 1]))),
+                weight=1.0,
+            )
+        )
+    if not terms:
+        logger.warning("task %s has no relevant object: its reward is 0 everywhere", goal.task)
+    return RewardSpec(
+        task=goal.task,
+        frame_size=goal.frame_size,
+        detectors={t.object: detectors[t.object] for t in terms},
+        terms=terms,
+        min_std_px=floor,
+        sigma=REWARD_SIGMA,
+    )
+
+
+@dataclass(frozen=True)
+class RewardResult:
+    """The reward of N frames and what it is made of.
+
+    Attributes:
+        reward: ``(N,) float64`` in [0, 1].
+        terms: Object -> ``(N,) float64`` term ``r_i`` in [0, 1].
+        success: ``(N,) bool``.
+        xy: Object -> ``(N, 2) float64`` detected location in demo-frame pixels.
+        present: Object -> ``(N,) bool``.
+        distance: Object -> ``(N,) float64`` Mahalanobis distance to the goal (std units).
+    """
+
+    reward: np.ndarray
+    terms: dict[str, np.ndarray]
+    success: np.ndarray
+    xy: dict[str, np.ndarray]
+    present: dict[str, np.ndarray]
+    distance: dict[str, np.ndarray]
+
+
+class RewardFunction:
+    """A dense reward and a success test from a reward spec and its detectors.
+
+    ``rf(image) -> float``, ``rf.terms(image)``, ``rf.success(image)`` for one
+    ``(H, W, 3) uint8`` RGB image; ``rf.rewards``, ``rf.terms_batch``, ``rf.success_batch``
+    and ``rf.evaluate`` for ``(N, H, W, 3)``. Images of another size than the spec's
+    ``frame_size`` are fine: locations are mapped to the demo frame's pixels.
+    """
+
+    def __init__(self, spec: RewardSpec, detectors: Mapping[str, Detector]) -> None:
+        missing = [t.object for t in spec.terms if t.object not in detectors]
+        if missing:
+            raise InputError(f"no detector given for reward term '{missing[0]}'")
+        self.spec = spec
+        self.detectors = dict(detectors)
+        self._means = {t.object: np.array(t.mean, dtype=np.float64) for t in spec.terms}
+        self._covs = {t.object: np.array(t.cov, dtype=np.float64) for t in spec.terms}
+        self._weights = {t.object: float(t.weight) for t in spec.terms}
+
+    @classmethod
+    def from_spec(cls, path: str | Path) -> RewardFunction:
+        """Load reward.json and the detectors it names (paths relative to its folder).
+
+        Raises:
+            InputError: Missing or invalid spec, missing detector file.
+        """
+        from lfd_nemo.detector import Detector
+
+        p = Path(path)
+        spec = RewardSpec.load(p)
+        detectors = {}
+        for t in spec.terms:
+            det_path = p.parent / spec.detectors[t.object]
+            if not det_path.is_file():
+                raise InputError(
+                    f"reward spec '{p}': detector '{det_path}' of object '{t.object}' not found: "
+                    f"run 'lfd-nemo extract' again or fix 'detectors.{t.object}'"
+                )
+            detectors[t.object] = Detector.load(det_path)
+        return cls(spec, detectors)
+
+    @property
+    def objects(self) -> list[str]:
+        """The relevant objects, one reward term each."""
+        return [t.object for t in self.spec.terms]
+
+    def from_locations(
+        self, xy: Mapping[str, np.ndarray], present: Mapping[str, np.ndarray]
+    ) -> RewardResult:
+        """The reward of detected locations (already in demo-frame pixels).
+
+        Args:
+            xy: Object -> ``(N, 2)`` px.
+            present: Object -> ``(N,)`` bool.
+        """
+        n = len(next(iter(present.values()))) if present else 0
+        terms, dist = {}, {}
+        total = np.zeros(n)
+        success = np.ones(n, dtype=bool) if self.spec.terms else np.zeros(n, dtype=bool)
+        for name in self.objects:
+            pres = np.asarray(present[name], dtype=bool)
+            dist[name] = mahalanobis(xy[name], self._means[name], self._covs[name])
+            terms[name] = term_value(dist[name], pres)
+            total += self._weights[name] * terms[name]
+            success &= pres & (dist[name] <= self.spec.sigma)
+        wsum = sum(self._weights.values())
+        reward = total / wsum if wsum > 0 else total
+        return RewardResult(
+            reward=reward,
+            terms=terms,
+            success=success,
+            xy={k: np.asarray(xy[k], dtype=np.float64) for k in self.objects},
+            present={k: np.asarray(present[k], dtype=bool) for k in self.objects},
+            distance=dist,
+        )
+
+    def evaluate(self, images: np.ndarray) -> RewardResult:
+        """Detect the relevant objects and compute reward, terms and success.
+
+        Args:
+            images: ``(N, H, W, 3) uint8`` RGB (or one ``(H, W, 3)`` image, treated as N=1).
+        """
+        imgs = np.asarray(images)
+        if imgs.ndim == 3:
+            imgs = imgs[None]
+        if imgs.ndim != 4 or imgs.shape[-1] != 3:
+            raise InputError(f"reward needs RGB images (N, H, W, 3), got shape {imgs.shape}")
+        if not self.objects:
+            n = len(imgs)
+            return RewardResult(np.zeros(n), {}, np.zeros(n, dtype=bool), {}, {}, {})
+        h, w = imgs.shape[1:3]
+        sx = self.spec.frame_size.width / w
+        sy = self.spec.frame_size.height / h
+        xy, present = {}, {}
+        for name in self.objects:
+            det = self.detectors[name]
+            parts = [det.detect(imgs[i : i + BATCH]) for i in range(0, len(imgs), BATCH)]
+            p = np.concatenate([d.xy for d in parts]).astype(np.float64)  # (N, 2) image px
+            # Pixel centres scale about the frame's corner: x' + 0.5 = (x + 0.5) * W' / W.
+            xy[name] = np.stack([(p[:, 0] + 0.5) * sx - 0.5, (p[:, 1] + 0.5) * sy - 0.5], axis=1)
+            present[name] = np.concatenate([d.present for d in parts]).astype(bool)
+        return self.from_locations(xy, present)
+
+    def __call__(self, image: np.ndarray) -> float:
+        """Reward of one ``(H, W, 3) uint8`` RGB image, in [0, 1]."""
+        return float(self.evaluate(image).reward[0])
+
+    def terms(self, image: np.ndarray) -> dict[str, float]:
+        """Per relevant object, its term ``r_i`` in [0, 1] for one image."""
+        res = self.evaluate(image)
+        return {k: float(v[0]) for k, v in res.terms.items()}
+
+    def success(self, image: np.ndarray) -> bool:
+        """Every relevant object detected and inside its 3-sigma goal ellipse (one image)."""
+        return bool(self.evaluate(image).success[0])
+
+    def rewards(self, images: np.ndarray) -> np.ndarray:
+        """``(N,) float64`` rewards of ``(N, H, W, 3) uint8`` images."""
+        return self.evaluate(images).reward
+
+    def terms_batch(self, images: np.ndarray) -> dict[str, np.ndarray]:
+        """Object -> ``(N,) float64`` terms of ``(N, H, W, 3) uint8`` images."""
+        return self.evaluate(images).terms
+
+    def success_batch(self, images: np.ndarray) -> np.ndarray:
+        """``(N,) bool`` success of ``(N, H, W, 3) uint8`` images."""
+        return self.evaluate(images).success

@@ -1,0 +1,545 @@
+"""Goal and reward specs on disk: `GoalSpec` (goal.json) and `RewardSpec` (reward.json).
+
+Both are plain frozen dataclasses with a schema version, `to_dict` / `from_dict` that
+round-trip exactly (``GoalSpec.from_dict(s.to_dict()) == s``), validation that names the
+offending field, and atomic writes (a temporary file in the same folder, then `os.replace`),
+so an interrupted run never leaves a half-written spec. Field names and layout are the
+contract of DESIGN.md; every location is in pixels of the original demo frame (x = column,
+y = row, origin at the centre of the top-left pixel).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from lfd_nemo.errors import InputError
+
+GOAL_SCHEMA = "lfd-nemo/goal/1"
+REWARD_SCHEMA = "lfd-nemo/reward/1"
+
+Vec2 = tuple[float, float]
+Mat2 = tuple[Vec2, Vec2]
+
+
+# --------------------------------------------------------------------------------------------
+# atomic writes
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """Write `text` to `path` atomically: temp file in the same folder, fsync, `os.replace`."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_json_atomic(path: str | Path, data: Any) -> None:
+    """Write `data` as indented JSON to `path` atomically (see `write_text_atomic`)."""
+    write_text_atomic(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
+
+
+# --------------------------------------------------------------------------------------------
+# validation helpers: one error type, messages that name the field
+
+
+class _Reader:
+    """Reads typed fields out of a JSON mapping, raising `InputError` that names the field."""
+
+    def __init__(self, what: str) -> None:
+        self.what = what
+
+    def fail(self, key: str, expected: str, got: Any) -> InputError:
+        return InputError(f"{self.what}: field '{key}' must be {expected}, got {got!r}")
+
+    def mapping(self, d: Any, key: str) -> Mapping[str, Any]:
+        if not isinstance(d, Mapping):
+            raise self.fail(key, "an object", d)
+        return d
+
+    def get(self, d: Mapping[str, Any], key: str, path: str) -> Any:
+        if key not in d:
+            raise InputError(f"{self.what}: missing field '{path}{key}'")
+        return d[key]
+
+    def number(self, v: Any, key: str) -> float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise self.fail(key, "a finite number", v)
+        return float(v)
+
+    def opt_number(self, v: Any, key: str) -> float | None:
+        return None if v is None else self.number(v, key)
+
+    def vec2(self, v: Any, key: str) -> Vec2:
+        if not isinstance(v, (list, tuple)) or len(v) != 2:
+            raise self.fail(key, "a list [x, y] of 2 numbers", v)
+        return (self.number(v[0], key), self.number(v[1], key))
+
+    def opt_vec2(self, v: Any, key: str) -> Vec2 | None:
+        return None if v is None else self.vec2(v, key)
+
+    def mat2(self, v: Any, key: str) -> Mat2:
+        if not isinstance(v, (list, tuple)) or len(v) != 2:
+            raise self.fail(key, "a 2x2 list [[cxx, cxy], [cxy, cyy]]", v)
+        return (self.vec2(v[0], key), self.vec2(v[1], key))
+
+    def string(self, v: Any, key: str) -> str:
+        if not isinstance(v, str):
+            raise self.fail(key, "a string", v)
+        return v
+
+
+def _check_schema(r: _Reader, d: Mapping[str, Any], schema: str) -> None:
+    got = d.get("schema")
+    if got != schema:
+        raise InputError(
+            f"{r.what}: schema is {got!r}, expected '{schema}': write it with this version of "
+            f"lfd-nemo ('lfd-nemo extract')"
+        )
+
+
+def _list2(v: Vec2 | None) -> list[float] | None:
+    return None if v is None else [v[0], v[1]]
+
+
+# --------------------------------------------------------------------------------------------
+# goal.json
+
+
+@dataclass(frozen=True)
+class FrameSize:
+    """Size of the original demo frames in pixels."""
+
+    width: int  # px
+    height: int  # px
+
+    def to_dict(self) -> dict[str, int]:
+        return {"width": self.width, "height": self.height}
+
+    @classmethod
+    def from_dict(cls, d: Any, r: _Reader) -> FrameSize:
+        d = r.mapping(d, "frame_size")
+        w, h = r.get(d, "width", "frame_size."), r.get(d, "height", "frame_size.")
+        for key, v in (("frame_size.width", w), ("frame_size.height", h)):
+            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+                raise r.fail(key, "a positive integer", v)
+        return cls(w, h)
+
+
+@dataclass(frozen=True)
+class EndDetection:
+    """Where one object was found at one end (first or last frame) of one demonstration.
+
+    Attributes:
+        xy: Location in original pixels, or None when the object was not found near that end.
+        confidence: Detector confidence there (max pre-softmax activation), or None.
+        frame: Index of the frame actually used (the first/last frame, or the nearest frame
+            within the fallback window where the detector said the object is present); None
+            when not found.
+        note: Why another frame was used, or why there is no location; None when the end
+            frame itself was used.
+    """
+
+    xy: Vec2 | None
+    confidence: float | None
+    frame: int | None
+    note: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {
+            "xy": _list2(self.xy),
+            "confidence": self.confidence,
+            "frame": self.frame,
+        }
+        if self.note is not None:
+            d["note"] = self.note
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Any, r: _Reader, key: str) -> EndDetection:
+        d = r.mapping(d, key)
+        frame = d.get("frame")
+        if frame is not None and (isinstance(frame, bool) or not isinstance(frame, int)):
+            raise r.fail(f"{key}.frame", "an integer or null", frame)
+        note = d.get("note")
+        if note is not None:
+            r.string(note, f"{key}.note")
+        return cls(
+            xy=r.opt_vec2(r.get(d, "xy", f"{key}."), f"{key}.xy"),
+            confidence=r.opt_number(d.get("confidence"), f"{key}.confidence"),
+            frame=frame,
+            note=note,
+        )
+
+
+@dataclass(frozen=True)
+class DemoEntry:
+    """One demonstration seen by one object's detector."""
+
+    video: str  # the demo video's path as written in the spec
+    first: EndDetection  # at (or near) the first frame
+    last: EndDetection  # at (or near) the last frame
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"video": self.video, "first": self.first.to_dict(), "last": self.last.to_dict()}
+
+    @classmethod
+    def from_dict(cls, d: Any, r: _Reader, key: str) -> DemoEntry:
+        d = r.mapping(d, key)
+        return cls(
+            video=r.string(r.get(d, "video", f"{key}."), f"{key}.video"),
+            first=EndDetection.from_dict(r.get(d, "first", f"{key}."), r, f"{key}.first"),
+            last=EndDetection.from_dict(r.get(d, "last", f"{key}."), r, f"{key}.last"),
+        )
+
+
+@dataclass(frozen=True)
+class StartStats:
+    """Statistics of the first-frame locations over demonstrations (px)."""
+
+    mean: Vec2  # px
+    std: Vec2  # px, population standard deviation per axis
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"mean": _list2(self.mean), "std": _list2(self.std)}
+
+    @classmethod
+    def from_dict(cls, d: Any, r: _Reader, key: str) -> StartStats:
+        d = r.mapping(d, key)
+        return cls(
+            mean=r.vec2(r.get(d, "mean", f"{key}."), f"{key}.mean"),
+            std=r.vec2(r.get(d, "std", f"{key}."), f"{key}.std"),
+        )
+
+
+@dataclass(frozen=True)
+class GoalStats:
+    """Statistics of the last-frame locations over demonstrations (px): the goal (IV-B)."""
+
+    mean: Vec2  # px
+    std: Vec2  # px, population standard deviation per axis
+    cov: Mat2  # px^2, population covariance [[cxx, cxy], [cxy, cyy]]
+    three_sigma: Vec2  # px, 3 * std
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "mean": _list2(self.mean),
+            "std": _list2(self.std),
+            "cov": [_list2(self.cov[0]), _list2(self.cov[1])],
+            "three_sigma": _list2(self.three_sigma),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, r: _Reader, key: str) -> GoalStats:
+        d = r.mapping(d, key)
+        return cls(
+            mean=r.vec2(r.get(d, "mean", f"{key}."), f"{key}.mean"),
+            std=r.vec2(r.get(d, "std", f"{key}."), f"{key}.std"),
+            cov=r.mat2(r.get(d, "cov", f"{key}."), f"{key}.cov"),
+            three_sigma=r.vec2(r.get(d, "three_sigma", f"{key}."), f"{key}.three_sigma"),
+        )
+
+
+@dataclass(frozen=True)
+class ObjectGoal:
+    """One object of the task: relevance, motion, start and goal statistics, per-demo data.
+
+    Attributes:
+        relevant: ``motion_px >= relevance_px`` (False when the motion is unknown).
+        motion_px: Mean over demonstrations of ``|last - first|`` in px (over the demos where
+            both ends were found), or None when no demo has both.
+        start: First-frame statistics, None when the object was never found at a start.
+        goal: Last-frame statistics, None when the object was never found at an end.
+        demos: One entry per demonstration, in task order.
+        notes: Human-readable remarks (fallback frames used, never detected).
+    """
+
+    relevant: bool
+    motion_px: float | None
+    start: StartStats | None
+    goal: GoalStats | None
+    demos: list[DemoEntry]
+    notes: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {
+            "relevant": self.relevant,
+            "motion_px": self.motion_px,
+            "start": None if self.start is None else self.start.to_dict(),
+            "goal": None if self.goal is None else self.goal.to_dict(),
+            "demos": [e.to_dict() for e in self.demos],
+        }
+        if self.notes:
+            d["notes"] = list(self.notes)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Any, r: _Reader, key: str) -> ObjectGoal:
+        d = r.mapping(d, key)
+        relevant = r.get(d, "relevant", f"{key}.")
+        if not isinstance(relevant, bool):
+            raise r.fail(f"{key}.relevant", "true or false", relevant)
+        start, goal = r.get(d, "start", f"{key}."), r.get(d, "goal", f"{key}.")
+        demos = r.get(d, "demos", f"{key}.")
+        if not isinstance(demos, list):
+            raise r.fail(f"{key}.demos", "a list", demos)
+        notes = d.get("notes", [])
+        if not isinstance(notes, list):
+            raise r.fail(f"{key}.notes", "a list of strings", notes)
+        return cls(
+            relevant=relevant,
+            motion_px=r.opt_number(r.get(d, "motion_px", f"{key}."), f"{key}.motion_px"),
+            start=None if start is None else StartStats.from_dict(start, r, f"{key}.start"),
+            goal=None if goal is None else GoalStats.from_dict(goal, r, f"{key}.goal"),
+            demos=[DemoEntry.from_dict(e, r, f"{key}.demos[{i}]") for i, e in enumerate(demos)],
+            notes=[r.string(n, f"{key}.notes[{i}]") for i, n in enumerate(notes)],
+        )
+
+
+@dataclass(frozen=True)
+class GoalSpec:
+    """The goal of a task for planners (goal.json, schema ``lfd-nemo/goal/1``).
+
+    Attributes:
+        task: Task name.
+        frame_size: Size of the demo frames that every location refers to.
+        relevance_px: Motion threshold used for `ObjectGoal.relevant` (px).
+        objects: Every object of the task, relevant or not, in task order.
+    """
+
+    task: str
+    frame_size: FrameSize
+    relevance_px: float
+    objects: dict[str, ObjectGoal]
+
+    @property
+    def relevant_objects(self) -> list[str]:
+        """Names of the task-relevant objects, in task order."""
+        return [k for k, o in self.objects.items() if o.relevant]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "schema": GOAL_SCHEMA,
+            "task": self.task,
+            "frame_size": self.frame_size.to_dict(),
+            "relevance_px": self.relevance_px,
+            "objects": {k: o.to_dict() for k, o in self.objects.items()},
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, what: str = "goal spec") -> GoalSpec:
+        r = _Reader(what)
+        d = r.mapping(d, "<top level>")
+        _check_schema(r, d, GOAL_SCHEMA)
+        objects = r.mapping(r.get(d, "objects", ""), "objects")
+        return cls(
+            task=r.string(r.get(d, "task", ""), "task"),
+            frame_size=FrameSize.from_dict(r.get(d, "frame_size", ""), r),
+            relevance_px=r.number(r.get(d, "relevance_px", ""), "relevance_px"),
+            objects={
+                r.string(k, "objects"): ObjectGoal.from_dict(v, r, f"objects.{k}")
+                for k, v in objects.items()
+            },
+        )
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
+
+    @classmethod
+    def from_json(cls, text: str, what: str = "goal spec") -> GoalSpec:
+        return cls.from_dict(_parse_json(text, what), what)
+
+    def save(self, path: str | Path) -> None:
+        """Write goal.json atomically."""
+        write_text_atomic(path, self.to_json())
+
+    @classmethod
+    def load(cls, path: str | Path) -> GoalSpec:
+        """Read and validate goal.json.
+
+        Raises:
+            InputError: Missing file, invalid JSON, wrong schema or a malformed field.
+        """
+        return cls.from_json(_read(path, "goal spec"), f"goal spec '{path}'")
+
+
+# --------------------------------------------------------------------------------------------
+# reward.json
+
+REWARD_FORMULA = (
+    "reward = sum_i w_i r_i / sum_i w_i over the relevant objects i; r_i = exp(-d_i^2 / 18) "
+    "with d_i^2 = (p_i - mean_i)^T cov_i^-1 (p_i - mean_i) the squared Mahalanobis distance of "
+    "the detected location p_i (px) under the term's covariance (the goal covariance with its "
+    "standard deviations floored at min_std_px); r_i = 0 when object i is not detected. "
+    "r_i is 1 at the goal mean and exp(-1/2) = 0.61 on the 3-sigma ellipse."
+)
+SUCCESS_RULE = "every relevant object is detected and inside its sigma-ellipse (d_i <= sigma)"
+
+
+@dataclass(frozen=True)
+class RewardTerm:
+    """One relevant object's term of the reward.
+
+    Attributes:
+        object: Object name (a key of `RewardSpec.detectors`).
+        mean: Goal mean (px).
+        cov: Covariance (px^2) that the reward and success use: the goal covariance of the
+            demonstrations with every standard deviation floored at `RewardSpec.min_std_px`.
+        weight: Weight of the term in the normalised sum (> 0).
+    """
+
+    object: str
+    mean: Vec2
+    cov: Mat2
+    weight: float = 1.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "object": self.object,
+            "mean": _list2(self.mean),
+            "cov": [_list2(self.cov[0]), _list2(self.cov[1])],
+            "weight": self.weight,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, r: _Reader, key: str) -> RewardTerm:
+        d = r.mapping(d, key)
+        weight = r.number(d.get("weight", 1.0), f"{key}.weight")
+        if weight <= 0:
+            raise r.fail(f"{key}.weight", "> 0", weight)
+        cov = r.mat2(r.get(d, "cov", f"{key}."), f"{key}.cov")
+        det = cov[0][0] * cov[1][1] - cov[0][1] * cov[1][0]
+        if cov[0][0] <= 0 or det <= 0 or cov[0][1] != cov[1][0]:
+            raise r.fail(f"{key}.cov", "symmetric positive definite", [list(c) for c in cov])
+        return cls(
+            object=r.string(r.get(d, "object", f"{key}."), f"{key}.object"),
+            mean=r.vec2(r.get(d, "mean", f"{key}."), f"{key}.mean"),
+            cov=cov,
+            weight=weight,
+        )
+
+
+@dataclass(frozen=True)
+class RewardSpec:
+    """The learned reward of a task (reward.json, schema ``lfd-nemo/reward/1``).
+
+    Attributes:
+        task: Task name.
+        frame_size: Size of the demo frames that the goal means refer to; images of another
+            size are mapped to it.
+        detectors: Object name -> detector checkpoint (``.pt``), relative to the spec's folder.
+        terms: One term per relevant object.
+        min_std_px: Floor on every goal standard deviation (px), so a tight goal still gives
+            a gradient.
+        sigma: Success radius in standard deviations (3: the 3-sigma ellipse).
+        formula: The reward formula in words (documentation for readers of the file).
+        success_rule: The success rule in words.
+    """
+
+    task: str
+    frame_size: FrameSize
+    detectors: dict[str, str]
+    terms: list[RewardTerm]
+    min_std_px: float
+    sigma: float = 3.0
+    formula: str = REWARD_FORMULA
+    success_rule: str = SUCCESS_RULE
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "schema": REWARD_SCHEMA,
+            "task": self.task,
+            "frame_size": self.frame_size.to_dict(),
+            "detectors": dict(self.detectors),
+            "terms": [t.to_dict() for t in self.terms],
+            "min_std_px": self.min_std_px,
+            "reward": self.formula,
+            "success": {"rule": self.success_rule, "sigma": self.sigma},
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, what: str = "reward spec") -> RewardSpec:
+        r = _Reader(what)
+        d = r.mapping(d, "<top level>")
+        _check_schema(r, d, REWARD_SCHEMA)
+        detectors = r.mapping(r.get(d, "detectors", ""), "detectors")
+        terms_raw = r.get(d, "terms", "")
+        if not isinstance(terms_raw, list):
+            raise r.fail("terms", "a list", terms_raw)
+        terms = [RewardTerm.from_dict(t, r, f"terms[{i}]") for i, t in enumerate(terms_raw)]
+        for i, t in enumerate(terms):
+            if t.object not in detectors:
+                raise InputError(
+                    f"{what}: terms[{i}] is for object '{t.object}' but 'detectors' has no entry "
+                    f"for it: add its detector path"
+                )
+        success = r.mapping(d.get("success", {}), "success")
+        sigma = r.number(success.get("sigma", 3.0), "success.sigma")
+        min_std = r.number(r.get(d, "min_std_px", ""), "min_std_px")
+        if sigma <= 0:
+            raise r.fail("success.sigma", "> 0", sigma)
+        if min_std < 0:
+            raise r.fail("min_std_px", ">= 0", min_std)
+        return cls(
+            task=r.string(r.get(d, "task", ""), "task"),
+            frame_size=FrameSize.from_dict(r.get(d, "frame_size", ""), r),
+            detectors={
+                r.string(k, "detectors"): r.string(v, f"detectors.{k}")
+                for k, v in detectors.items()
+            },
+            terms=terms,
+            min_std_px=min_std,
+            sigma=sigma,
+            formula=r.string(d.get("reward", REWARD_FORMULA), "reward"),
+            success_rule=r.string(success.get("rule", SUCCESS_RULE), "success.rule"),
+        )
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
+
+    @classmethod
+    def from_json(cls, text: str, what: str = "reward spec") -> RewardSpec:
+        return cls.from_dict(_parse_json(text, what), what)
+
+    def save(self, path: str | Path) -> None:
+        """Write reward.json atomically."""
+        write_text_atomic(path, self.to_json())
+
+    @classmethod
+    def load(cls, path: str | Path) -> RewardSpec:
+        """Read and validate reward.json.
+
+        Raises:
+            InputError: Missing file, invalid JSON, wrong schema or a malformed field.
+        """
+        return cls.from_json(_read(path, "reward spec"), f"reward spec '{path}'")
+
+
+def _read(path: str | Path, what: str) -> str:
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{what} '{p}' not found: run 'lfd-nemo extract TASK.yaml' first")
+    return p.read_text(encoding="utf-8")
+
+
+def _parse_json(text: str, what: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as err:
+        raise InputError(
+            f"{what} is not valid JSON ({err}): regenerate it with 'lfd-nemo extract'"
+        ) from None
