@@ -32,12 +32,108 @@ class _Parser(argparse.ArgumentParser):
 # subcommands
 
 
+def _check_writable(path: Path) -> None:
+    """Fail before a long job when `path` cannot be written (InputError, one line)."""
+    import tempfile
+
+    if path.is_dir():
+        raise InputError(f"output '{path}' is a folder: give a file name")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path.parent, prefix=f".{path.name}."):
+            pass
+    except OSError as err:
+        raise InputError(
+            f"cannot write output '{path}': {err.strerror or err}; choose a writable path"
+        ) from err
+
+
+def _train_config(args: argparse.Namespace):  # -> lfd_nemo.train.TrainConfig
+    import yaml
+
+    from lfd_nemo.train import TrainConfig
+
+    overrides: dict[str, object] = {}
+    for item in args.set or []:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise InputError(f"--set expects KEY=VALUE, got {item!r}")
+        overrides[key.strip().replace("-", "_")] = yaml.safe_load(value)
+    for key in ("steps", "seed", "time_budget", "restarts", "height", "precision"):
+        value = getattr(args, key)
+        if value is not None:
+            overrides[key] = value
+    return TrainConfig.from_dict(overrides)
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
-    raise InputError("'lfd-nemo train' is not implemented yet")
+    from lfd_nemo.train import train_detector
+
+    config = _train_config(args)
+    _check_writable(args.output)
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=1, desc="train", unit="step", dynamic_ncols=True, leave=True)
+
+    def on_step(step: int, total: int, losses: dict[str, float]) -> None:
+        if bar is None:
+            return
+        bar.total = total
+        bar.n = step
+        if step % 5 == 0 or step == total:
+            bar.set_postfix(
+                var=f"{losses['variation']:.3f}",
+                slow=f"{losses['slowness']:.4f}",
+                pres=f"{losses['presence']:.3f}",
+                refresh=False,
+            )
+            bar.refresh()
+
+    import contextlib
+
+    from tqdm.contrib.logging import logging_redirect_tqdm
+
+    redirect = logging_redirect_tqdm() if bar is not None else contextlib.nullcontext()
+    try:
+        with redirect:
+            detector = train_detector(args.positive, args.negative, config, on_step=on_step)
+    finally:
+        if bar is not None:
+            bar.close()
+    if args.name:
+        detector.name = args.name
+    detector.save(args.output)
+    logger.info(
+        "wrote %s (%.1f s, threshold %.3f)",
+        args.output,
+        detector.metadata["seconds"],
+        detector.threshold,
+    )
+    return 0
 
 
 def _cmd_detect(args: argparse.Namespace) -> int:
-    raise InputError("'lfd-nemo detect' is not implemented yet")
+    from lfd_nemo.detector import Detector
+
+    detector = Detector.load(args.detector)
+    if args.output is not None:
+        _check_writable(args.output)
+    det = detector.detect_video(args.video)
+    lines = ["frame,x,y,confidence,present"]
+    for i in range(len(det)):
+        x, y = det.xy[i]
+        lines.append(f"{i},{x:.2f},{y:.2f},{det.confidence[i]:.4f},{int(det.present[i])}")
+    text = "\n".join(lines) + "\n"
+    if args.output is None:
+        sys.stdout.write(text)
+    else:
+        tmp = args.output.with_name(f".{args.output.name}.tmp")
+        tmp.write_text(text)
+        tmp.replace(args.output)
+        logger.info("wrote %d detections to %s", len(det), args.output)
+    return 0
 
 
 def _cmd_extract(args: argparse.Namespace) -> int:
@@ -74,6 +170,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="video of the same scene without the object (repeatable)")
     p.add_argument("-o", "--output", required=True, type=Path, metavar="DET.pt",
                    help="where to write the detector (DET.pt + DET.json)")
+    p.add_argument("--name", help="object name stored in the detector")
+    p.add_argument("--steps", type=int, help="steps of the surviving run (config 'steps')")
+    p.add_argument("--seed", type=int, help="random seed (config 'seed')")
+    p.add_argument("--time-budget", type=float, metavar="SECONDS",
+                   help="wall-clock cap on training (config 'time_budget')")
+    p.add_argument("--restarts", type=int, help="random restarts (config 'restarts')")
+    p.add_argument("--height", type=int, help="network input height, px (config 'height')")
+    p.add_argument("--precision", choices=("auto", "bf16", "fp32"),
+                   help="bf16 autocast where supported, or fp32 (config 'precision')")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="any other training config key, e.g. --set w_presence=5 (repeatable)")
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("detect", help="run a detector on every frame of a video (CSV)")

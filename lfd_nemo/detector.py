@@ -30,7 +30,7 @@ from lfd_nemo.model import (
     to_input,
     z_to_pixels,
 )
-from lfd_nemo.video import resize_frames
+from lfd_nemo.video import Video, read_video, resize_frames
 
 logger = logging.getLogger(__name__)
 
@@ -144,25 +144,43 @@ class Detector:
         radius = 0 if self.readout == "argmax" else self.readout_radius
         return local_soft_argmax(logits, radius)
 
-    def detect(self, frames: np.ndarray) -> Detections:
+    def detect(
+        self, frames: np.ndarray, original_size: tuple[int, int] | None = None
+    ) -> Detections:
         """Detect the object in every frame.
 
         Args:
             frames: ``(N, H, W, 3) uint8`` RGB frames of any size.
+            original_size: ``(width, height)`` of the frames the given ones were resized from
+                (e.g. `Video.original_size` of a video read at the network size); results are
+                then in those original pixels. None: pixels of the given frames.
 
         Returns:
-            `Detections` in pixels of the given frames.
+            `Detections` in original pixels.
         """
         frames = np.asarray(frames)
         logits = self._logits(frames)  # (N, h, w)
         z = self.readout_z(logits)
-        size = (int(frames.shape[2]), int(frames.shape[1]))  # (width, height)
+        size = original_size or (int(frames.shape[2]), int(frames.shape[1]))  # (width, height)
         confidence = logits.reshape(logits.shape[0], -1).amax(dim=1).numpy().astype(np.float32)
         return Detections(
             xy=z_to_pixels(z, size),
             confidence=confidence,
             present=confidence >= self.threshold,
         )
+
+    def detect_video(self, video: str | Path | Video) -> Detections:
+        """Detect in every frame of a video; decoded once at the network size, cached.
+
+        Args:
+            video: A video path (file or frame folder) or a decoded `Video`.
+
+        Returns:
+            `Detections` in pixels of the video's original frames.
+        """
+        if not isinstance(video, Video):
+            video = read_video(video, self.input_size)
+        return self.detect(video.frames, video.original_size)
 
     def heatmaps(self, frames: np.ndarray) -> np.ndarray:
         """Spatial-softmax probabilities, ``(N, h, w)`` float32 at the network's input size."""
