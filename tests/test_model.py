@@ -1,0 +1,137 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from lfd_nemo.model import (
+    SpatialEncoder,
+    autocast,
+    bf16_supported,
+    local_soft_argmax,
+    pixels_to_z,
+    soft_argmax,
+    spatial_softmax,
+    to_input,
+    z_to_pixels,
+)
+
+
+@pytest.mark.parametrize(
+    ("depth", "channels", "h", "w"), [(1, 4, 5, 7), (2, 8, 12, 16), (4, 16, 30, 40)]
+)
+def test_encoder_shapes(depth, channels, h, w):
+    m = SpatialEncoder(depth, channels).eval()
+    x = torch.randint(0, 256, (3, 3, h, w), dtype=torch.uint8)
+    out = m(x)
+    assert out.shape == (3, h, w) and out.dtype == torch.float32
+    assert len(m.blocks) == depth
+
+
+def test_spatial_softmax_sums_to_one():
+    p = spatial_softmax(torch.randn(4, 6, 9))
+    torch.testing.assert_close(p.sum(dim=(1, 2)), torch.ones(4))
+
+
+def test_soft_argmax_one_hot_5x5():
+    # all mass in row 1, column 3 of a 5x5 map: u = (2*3+1)/5 - 1 = 0.4, v = (2*1+1)/5 - 1 = -0.4
+    p = torch.zeros(1, 5, 5)
+    p[0, 1, 3] = 1.0
+    torch.testing.assert_close(soft_argmax(p), torch.tensor([[0.4, -0.4]]))
+
+
+def test_soft_argmax_two_peaks_lands_between():
+    p = torch.zeros(1, 5, 5)
+    p[0, 2, 0] = 0.5
+    p[0, 2, 4] = 0.5
+    torch.testing.assert_close(soft_argmax(p), torch.tensor([[0.0, 0.0]]))
+
+
+def test_soft_argmax_uniform_is_centre():
+    torch.testing.assert_close(soft_argmax(torch.full((1, 4, 6), 1 / 24)), torch.zeros(1, 2))
+
+
+def test_local_soft_argmax_keeps_strongest_peak():
+    logits = torch.full((1, 5, 9), -20.0)
+    logits[0, 2, 0] = 5.0  # strongest
+    logits[0, 2, 8] = 4.9
+    z = local_soft_argmax(logits, radius=1)
+    assert z[0, 0] < -0.7  # near column 0: u = 1/9 - 1 = -0.889
+    gz = soft_argmax(spatial_softmax(logits))
+    assert abs(float(gz[0, 0])) < 0.1  # the global mean sits between the peaks
+
+
+def test_local_soft_argmax_hand_computed():
+    # 1x5 map, peak at column 2; the radius-1 window holds columns 1..3 with weights 1, 2, 1
+    # (the far columns, -50, are outside it anyway): mean column 2, u = 0
+    logits = torch.tensor([[[-50.0, 0.0, math.log(2.0), 0.0, -50.0]]])
+    z = local_soft_argmax(logits, radius=1)
+    torch.testing.assert_close(z, torch.tensor([[0.0, 0.0]]))
+    logits = torch.tensor([[[-50.0, 0.0, math.log(2.0), math.log(3.0), math.log(2.5)]]])
+    z = local_soft_argmax(logits, radius=1)
+    # argmax is column 3 (log 3): window columns 2..4 with weights 2, 3, 2.5
+    col = (2 * 2 + 3 * 3 + 4 * 2.5) / 7.5
+    torch.testing.assert_close(z[0, 0], torch.tensor((2 * col + 1) / 5 - 1))
+
+
+def test_argmax_readout_is_hard():
+    logits = torch.zeros(1, 4, 4)
+    logits[0, 3, 1] = 1.0
+    torch.testing.assert_close(local_soft_argmax(logits, 0), torch.tensor([[-0.25, 0.75]])  # col 1, row 3 of 4)
+
+
+@pytest.mark.parametrize(("w", "h"), [(320, 240), (768, 432), (5, 3), (1, 1)])
+def test_pixel_round_trip_non_square(w, h):
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-0.5, [w - 0.5, h - 0.5], size=(20, 2))
+    np.testing.assert_allclose(z_to_pixels(pixels_to_z(xy, (w, h)), (w, h)), xy, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("xy", "z"),
+    [
+        ((0, 0), (-1 + 1 / 320, -1 + 1 / 240)),
+        ((319, 239), (1 - 1 / 320, 1 - 1 / 240)),
+        ((159.5, 119.5), (0, 0)),
+        ((-0.5, 239.5), (-1, 1)),
+    ],
+)
+def test_pixel_centres(xy, z):
+    np.testing.assert_allclose(pixels_to_z(np.array([xy]), (320, 240)), [z], atol=1e-12)
+
+
+def test_cell_centre_maps_to_same_pixel_at_equal_size():
+    # cell (row 2, col 5) of a 6x8 map is pixel (x=5, y=2) of a 8x6 frame
+    p = torch.zeros(1, 6, 8)
+    p[0, 2, 5] = 1
+    np.testing.assert_allclose(z_to_pixels(soft_argmax(p), (8, 6)), [[5.0, 2.0]], atol=1e-6)
+    # and of a 4x larger frame, the centre of the 4x4 block: x = 5*4 + 1.5, y = 2*4 + 1.5
+    np.testing.assert_allclose(z_to_pixels(soft_argmax(p), (32, 24)), [[21.5, 9.5]], atol=1e-5)
+
+
+def test_channels_last_input_matches_contiguous():
+    m = SpatialEncoder(2, 8).eval()
+    frames = np.random.default_rng(0).integers(0, 256, (2, 12, 16, 3), dtype=np.uint8)
+    with torch.no_grad():
+        a = m(to_input(frames, channels_last=True))
+        b = m(to_input(frames, channels_last=False))
+    torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.skipif(not bf16_supported(), reason="CPU without native bf16")
+def test_bf16_agrees_with_fp32():
+    torch.manual_seed(0)
+    m = SpatialEncoder(4, 16).eval().to(memory_format=torch.channels_last)
+    frames = np.random.default_rng(1).integers(0, 256, (8, 30, 40, 3), dtype=np.uint8)
+    x = to_input(frames)
+    with torch.no_grad():
+        fp32 = m(x)
+        with autocast("bf16"):
+            bf16 = m(x)
+    scale = fp32.abs().max()
+    assert (bf16 - fp32).abs().max() < 0.05 * scale
+    z32 = soft_argmax(spatial_softmax(fp32))
+    z16 = soft_argmax(spatial_softmax(bf16))
+    assert (z32 - z16).abs().max() < 0.02

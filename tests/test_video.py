@@ -1,0 +1,113 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lfd_nemo.errors import InputError
+from lfd_nemo.video import (
+    Video,
+    clear_cache,
+    file_digest,
+    frame_count,
+    read_frames,
+    read_video,
+    require_frames,
+    resize_frames,
+    video_size,
+)
+
+
+@pytest.fixture(params=["file", "folder"])
+def positive(request, synthetic_clip):
+    return synthetic_clip.positive if request.param == "file" else synthetic_clip.positive_dir
+
+
+def test_read_video_shape_and_metadata(positive, synthetic_clip):
+    v = read_video(positive)
+    assert isinstance(v, Video)
+    assert v.frames.dtype == np.uint8
+    assert v.frames.shape == (240, 96, 128, 3)
+    assert v.original_size == synthetic_clip.size == (128, 96)
+    assert len(v) == 240 and v.size == (96, 128)
+
+
+def test_frames_are_rgb(positive, synthetic_clip):
+    # the square's checker cells are red (230, 40, 40) or yellow (250, 220, 30): R >> B
+    v = read_video(positive)
+    x, y = np.round(synthetic_clip.xy[0]).astype(int)
+    patch = v.frames[0, y - 3 : y + 4, x - 3 : x + 4].reshape(-1, 3).astype(int)
+    assert (patch[:, 0] - patch[:, 2]).mean() > 100
+
+
+@pytest.mark.parametrize("size", [(48, 64), (30, 50), (96, 128)])
+def test_read_video_resized(positive, size):
+    v = read_video(positive, size)
+    assert v.frames.shape == (240, *size, 3)
+    assert v.original_size == (128, 96)
+
+
+def test_decoded_once_per_process(synthetic_clip):
+    clear_cache()
+    a = read_video(synthetic_clip.positive, (48, 64))
+    b = read_video(str(synthetic_clip.positive), (48, 64))
+    assert a is b
+    assert read_video(synthetic_clip.positive) is not a
+
+
+def test_read_frames_match_read_video(positive):
+    v = read_video(positive)
+    got = read_frames(positive, [0, 5, -1])
+    np.testing.assert_array_equal(got, v.frames[[0, 5, 239]])
+
+
+def test_frame_count_and_size(positive):
+    assert frame_count(positive) == 240
+    assert video_size(positive) == (128, 96)
+
+
+def test_file_digest(synthetic_clip, tmp_path):
+    a = file_digest(synthetic_clip.positive)
+    assert a == file_digest(synthetic_clip.positive) and len(a) == 64
+    assert a != file_digest(synthetic_clip.negative)
+    copy = tmp_path / "copy.mp4"
+    copy.write_bytes(synthetic_clip.positive.read_bytes())
+    assert file_digest(copy) == a
+    assert file_digest(synthetic_clip.positive_dir) != file_digest(synthetic_clip.negative_dir)
+
+
+def test_resize_frames_identity_and_shape():
+    f = np.zeros((3, 10, 20, 3), np.uint8)
+    assert resize_frames(f, (10, 20)) is f
+    assert resize_frames(f, (5, 10)).shape == (3, 5, 10, 3)
+
+
+def test_missing_video(tmp_path):
+    with pytest.raises(InputError, match="not found"):
+        read_video(tmp_path / "nope.mp4")
+
+
+def test_undecodable_video(tmp_path):
+    bad = tmp_path / "bad.mp4"
+    bad.write_bytes(b"this is not a video" * 100)
+    with pytest.raises(InputError, match="decoded"):
+        read_video(bad)
+    with pytest.raises(InputError, match="decoded"):
+        frame_count(bad)
+
+
+def test_empty_folder(tmp_path):
+    with pytest.raises(InputError, match=r"no \.jpg/\.png frames"):
+        read_video(tmp_path)
+
+
+def test_read_frames_out_of_range(synthetic_clip):
+    with pytest.raises(InputError, match="out of range"):
+        read_frames(synthetic_clip.positive, [240])
+
+
+def test_require_frames_message(synthetic_clip):
+    v = read_video(synthetic_clip.positive, (24, 32))
+    require_frames(v, 240)
+    with pytest.raises(InputError, match="has 240 frames but at least 241 are needed") as e:
+        require_frames(v, 241, "positive video")
+    assert "\n" not in str(e.value)
