@@ -79,7 +79,8 @@ def test_local_soft_argmax_hand_computed():
 def test_argmax_readout_is_hard():
     logits = torch.zeros(1, 4, 4)
     logits[0, 3, 1] = 1.0
-    torch.testing.assert_close(local_soft_argmax(logits, 0), torch.tensor([[-0.25, 0.75]])  # col 1, row 3 of 4)
+    # column 1, row 3 of 4: u = 3/4 - 1, v = 7/4 - 1
+    torch.testing.assert_close(local_soft_argmax(logits, 0), torch.tensor([[-0.25, 0.75]]))
 
 
 @pytest.mark.parametrize(("w", "h"), [(320, 240), (768, 432), (5, 3), (1, 1)])
