@@ -145,7 +145,30 @@ def _cmd_reward(args: argparse.Namespace) -> int:
 
 
 def _cmd_render_demos(args: argparse.Namespace) -> int:
-    raise InputError("'lfd-nemo render-demos' is not implemented yet")
+    from tqdm import tqdm
+
+    from lfd_nemo.sim.dataset import VideoJob, render_demos, select_jobs
+
+    jobs = select_jobs(args.only)  # InputError on an unknown name, before any rendering
+    bar = tqdm(total=0, unit="frame", disable=args.quiet, dynamic_ncols=True)
+
+    def on_video(job: VideoJob) -> None:
+        bar.set_description(job.name)
+
+    try:
+        paths = render_demos(
+            args.dir,
+            base_seed=args.seed,
+            only=args.only,
+            ground_truth_only=args.ground_truth_only,
+            on_video=on_video,
+            on_frame=lambda n: bar.update(1),
+        )
+    finally:
+        bar.close()
+    what = "ground truth" if args.ground_truth_only else "videos + ground truth"
+    logger.info("rendered %d of %d %s into %s", len(paths), len(jobs), what, args.dir)
+    return 0
 
 
 # --------------------------------------------------------------------------------------------
@@ -208,6 +231,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("render-demos", help="re-render the bundled demo videos (MuJoCo)")
     p.add_argument("dir", type=Path, nargs="?", default=Path("demos"), metavar="DIR",
                    help="output folder (default: demos)")
+    p.add_argument("--only", action="append", metavar="NAME",
+                   help="render only this video or folder, e.g. cow_top/demo_01, bin (repeatable)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="base seed; video k gets seed*1000+k (default 0, the bundled data)")
+    p.add_argument("--ground-truth-only", action="store_true",
+                   help="write only the ground-truth JSON (no RGB rendering or encoding; fast)")
     p.set_defaults(func=_cmd_render_demos)
     return parser
 

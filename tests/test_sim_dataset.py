@@ -1,0 +1,223 @@
+"""The bundled demo data: ground truth is well-formed, the videos decode and show what the
+task needs, and `lfd-nemo render-demos` reproduces the committed ground truth exactly."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from lfd_nemo.errors import InputError
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMOS = ROOT / "demos"
+W, H = 320, 240
+
+GT_FILES = sorted(DEMOS.rglob("*.json"))
+needs_demos = pytest.mark.skipif(not GT_FILES, reason="no rendered demos/ in this checkout")
+
+
+def _load(rel: str) -> dict:
+    path = DEMOS / rel
+    if not path.exists():
+        pytest.skip(f"{rel} not rendered")
+    return json.loads(path.read_text())
+
+
+def _xy(gt: dict, name: str) -> np.ndarray:
+    return np.asarray(gt["objects"][name]["xy"], float)
+
+
+def _in_frame(xy: np.ndarray) -> np.ndarray:
+    return (xy[..., 0] >= 0) & (xy[..., 0] < W) & (xy[..., 1] >= 0) & (xy[..., 1] < H)
+
+
+@needs_demos
+@pytest.mark.parametrize("path", GT_FILES, ids=lambda p: str(p.relative_to(DEMOS)))
+def test_ground_truth_is_well_formed(path: Path) -> None:
+    gt = json.loads(path.read_text())
+    assert gt["schema"] == "lfd-nemo/ground-truth/1"
+    assert gt["video"] == path.with_suffix(".mp4").name
+    assert gt["frame_size"] == {"width": W, "height": H}
+    assert gt["fps"] == 15.0
+    n = gt["num_frames"]
+    assert n > 0
+    for name, obj in gt["objects"].items():
+        assert len(obj["xy"]) == len(obj["visible"]) == len(obj["visible_fraction"]) == n, name
+        assert len(obj["box"]) == n, name
+        frac = np.asarray(obj["visible_fraction"])
+        assert ((frac >= 0) & (frac <= 1)).all(), name
+        for vis, box, xy in zip(obj["visible"], obj["box"], obj["xy"], strict=True):
+            if vis:  # visible: it has pixels, and its centre is in the frame
+                assert box is not None
+                assert 0 <= xy[0] < W and 0 <= xy[1] < H
+            if box is not None:
+                x0, y0, x1, y1 = box
+                assert 0 <= x0 <= x1 < W and 0 <= y0 <= y1 < H
+
+
+@needs_demos
+@pytest.mark.parametrize("path", GT_FILES, ids=lambda p: str(p.relative_to(DEMOS)))
+def test_video_decodes_with_opencv(path: Path) -> None:
+    gt = json.loads(path.read_text())
+    cap = cv2.VideoCapture(str(path.with_suffix(".mp4")))
+    try:
+        assert cap.isOpened()
+        assert int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)) == W
+        assert int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)) == H
+        assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == gt["num_frames"]
+        ok, frame = cap.read()
+        assert ok and frame.shape == (H, W, 3)
+    finally:
+        cap.release()
+
+
+@needs_demos
+def test_demos_fit_the_size_budget() -> None:
+    total = sum(p.stat().st_size for p in DEMOS.rglob("*") if p.is_file())
+    assert total < 40e6
+
+
+@needs_demos
+def test_every_frame_of_a_demo_decodes() -> None:
+    gt = _load("cow_top/demo_01.json")
+    cap = cv2.VideoCapture(str(DEMOS / "cow_top/demo_01.mp4"))
+    n = 0
+    while True:
+        ok, _ = cap.read()
+        if not ok:
+            break
+        n += 1
+    cap.release()
+    assert n == gt["num_frames"]
+
+
+@needs_demos
+@pytest.mark.parametrize("name", ["cable", "cow", "cube", "marker", "phone"])
+def test_object_videos_move_the_object_and_show_the_empty_hand(name: str) -> None:
+    gt = _load(f"objects/{name}.json")
+    assert list(gt["objects"]) == [name]
+    assert 60 * 15 <= gt["num_frames"] <= 90 * 15
+    obj = gt["objects"][name]
+    speed = np.linalg.norm(np.diff(_xy(gt, name), axis=0), axis=1)  # px / frame
+    assert (speed > 0.3).mean() > 0.3  # moving a good part of the time
+    assert np.mean(obj["visible"]) > 0.8
+    hand_in_view = _in_frame(np.asarray(gt["hand"]["xy"]))
+    empty = hand_in_view & ~np.asarray(obj["held"])
+    assert empty.mean() > 0.15  # the hand also appears without the object
+
+
+@needs_demos
+def test_hand_only_video_has_no_objects() -> None:
+    gt = _load("objects/hand_only.json")
+    assert gt["objects"] == {}
+    assert _in_frame(np.asarray(gt["hand"]["xy"])).mean() > 0.6
+
+
+def _demo_files(task: str) -> list[dict]:
+    files = sorted((DEMOS / task).glob("demo_*.json"))
+    if not files:
+        pytest.skip(f"{task} demos not rendered")
+    assert len(files) >= 6
+    return [json.loads(p.read_text()) for p in files]
+
+
+def _assert_clean_ends(gt: dict) -> None:
+    for name, obj in gt["objects"].items():
+        for i in (0, -1):  # first and last frame: nothing covered, hand withdrawn
+            assert obj["visible"][i], name
+            assert obj["visible_fraction"][i] > 0.95, name
+    assert not _in_frame(np.asarray(gt["hand"]["xy"])[[0, -1]]).any()
+    assert 6 * 15 <= gt["num_frames"] <= 16 * 15
+
+
+@needs_demos
+def test_cow_top_demos_move_only_the_cow_to_the_top_centre() -> None:
+    demos = _demo_files("cow_top")
+    finals = []
+    starts = []
+    for gt in demos:
+        _assert_clean_ends(gt)
+        for name in gt["objects"]:
+            xy = _xy(gt, name)
+            motion = np.linalg.norm(xy[-1] - xy[0])
+            if name == "cow":
+                assert motion > 40
+                finals.append(xy[-1])
+                starts.append(xy[0])
+            else:
+                assert motion < 1.0, name
+    finals = np.asarray(finals)
+    assert np.abs(finals[:, 0] - W / 2).max() < 12  # top centre
+    assert finals[:, 1].max() < 80
+    assert finals.std(axis=0).max() < 4  # a human's small spread
+    assert np.asarray(starts).std(axis=0).min() > 15  # different random layouts
+
+
+@needs_demos
+def test_all_top_left_demos_move_everything_to_the_top_left() -> None:
+    demos = _demo_files("all_top_left")
+    for gt in demos:
+        _assert_clean_ends(gt)
+        for name in gt["objects"]:
+            xy = _xy(gt, name)
+            assert np.linalg.norm(xy[-1] - xy[0]) > 20, name
+            assert xy[-1][0] < W / 2 and xy[-1][1] < H / 2, name
+
+
+@needs_demos
+def test_rearrange_moves_every_object() -> None:
+    gt = _load("test/rearrange.json")
+    assert len(gt["objects"]) == 5
+    for name, obj in gt["objects"].items():
+        assert np.asarray(obj["held"]).any(), name
+        assert 0.5 < np.mean(obj["visible"]) < 1.0, name  # sometimes occluded
+
+
+def test_unknown_video_name_is_an_input_error() -> None:
+    from lfd_nemo.sim.dataset import select_jobs
+
+    with pytest.raises(InputError, match="no bundled video named 'cow_top/demo_99'"):
+        select_jobs(["cow_top/demo_99"])
+    assert [j.name for j in select_jobs(["cow_top/demo_02"])] == ["cow_top/demo_02"]
+    assert len(select_jobs(["cow_top"])) >= 6
+
+
+@needs_demos
+@pytest.mark.parametrize("name", ["cow_top/demo_01", "all_top_left/demo_03"])
+def test_render_demos_reproduces_the_committed_ground_truth(name: str, tmp_path: Path) -> None:
+    pytest.importorskip("mujoco")
+    committed = _load(f"{name}.json")
+    from lfd_nemo.cli import main
+
+    rc = main(["-q", "render-demos", str(tmp_path), "--only", name, "--ground-truth-only"])
+    assert rc == 0
+    fresh = json.loads((tmp_path / f"{name}.json").read_text())
+    assert fresh == committed
+    assert not (tmp_path / f"{name}.mp4").exists()  # ground truth only
+
+
+@pytest.mark.slow
+def test_render_demos_writes_a_decodable_video(tmp_path: Path) -> None:
+    pytest.importorskip("mujoco")
+    from lfd_nemo.cli import main
+
+    assert main(["-q", "render-demos", str(tmp_path), "--only", "cow_top/demo_02"]) == 0
+    gt = json.loads((tmp_path / "cow_top/demo_02.json").read_text())
+    cap = cv2.VideoCapture(str(tmp_path / "cow_top/demo_02.mp4"))
+    frames = []
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        frames.append(frame)
+    cap.release()
+    assert len(frames) == gt["num_frames"]
+    # where the cow ends up, the last frame shows the cow and the first frame bare table
+    x, y = (int(round(v)) for v in gt["objects"]["cow"]["xy"][-1])
+    last = frames[-1][y - 1 : y + 2, x - 1 : x + 2].astype(int)
+    first = frames[0][y - 1 : y + 2, x - 1 : x + 2].astype(int)
+    assert np.abs(last - first).mean() > 40
