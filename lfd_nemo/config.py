@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import glob
 import logging
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -251,7 +252,7 @@ def _one_path(value: Any, key: str, base: Path, where: str) -> Path:
     if not isinstance(value, str) or not value.strip():
         raise InputError(f"{where}: '{key}' must be a video path (a string), got {_kind(value)}")
     p = Path(value).expanduser()
-    p = p if p.is_absolute() else base / p
+    p = Path(os.path.abspath(p if p.is_absolute() else base / p))  # normalises "../"
     if not p.exists():
         raise InputError(
             f"{where}: '{key}' video '{value}' not found (resolved to '{p}'): check the path, "
@@ -278,7 +279,8 @@ def _path_list(value: Any, key: str, base: Path, where: str, *, required: bool) 
             )
         if _GLOB_CHARS.search(item):
             pattern = item if Path(item).expanduser().is_absolute() else str(base / item)
-            matches = sorted(Path(m) for m in glob.glob(str(Path(pattern).expanduser())))
+            found = glob.glob(str(Path(pattern).expanduser()))
+            matches = sorted(Path(os.path.abspath(m)) for m in found)
             # A frame folder's own frames are not videos; a glob selects files or folders.
             matches = [m for m in matches if m.is_file() or m.is_dir()]
             if not matches:

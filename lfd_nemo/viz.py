@@ -146,7 +146,9 @@ def _log_all(
                 if e is not None and e.frame is not None:
                     used[n] = e
             # Log each distinct frame that was used (the end frame, plus any fallback frames).
-            frame_ids = sorted({e.frame for e in used.values()} | {indices[0]})
+            frame_ids = sorted(
+                {e.frame for e in used.values() if e.frame in indices} | {indices[0]}
+            )
             for f in frame_ids:
                 rec.set_time("demo", sequence=i)
                 rec.set_time("frame", sequence=int(f))

@@ -1,0 +1,290 @@
+from __future__ import annotations
+
+import math
+
+import cv2
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from lfd_nemo.errors import InputError
+from lfd_nemo.reward import (
+    RewardFunction,
+    build_reward_spec,
+    default_min_std,
+    floor_cov,
+    mahalanobis,
+    term_value,
+)
+from lfd_nemo.spec import (
+    DemoEntry,
+    EndDetection,
+    FrameSize,
+    GoalSpec,
+    GoalStats,
+    ObjectGoal,
+    RewardSpec,
+    RewardTerm,
+)
+from lfd_nemo.wrappers import LearnedReward
+
+H, W, S = 48, 64, 6
+RED = (220, 40, 40)
+GOAL = (12.0, 10.0)
+
+
+# ------------------------------------------------------------------------------- pure math
+
+
+@pytest.mark.parametrize(
+    ("cov", "min_std", "expected"),
+    [
+        ([[100.0, 0.0], [0.0, 1.0]], 2.0, [[100.0, 0.0], [0.0, 4.0]]),  # only the tight axis
+        ([[0.0, 0.0], [0.0, 0.0]], 3.0, [[9.0, 0.0], [0.0, 9.0]]),  # degenerate -> circle
+        ([[25.0, 0.0], [0.0, 16.0]], 2.0, [[25.0, 0.0], [0.0, 16.0]]),  # wide enough: unchanged
+        # rank-1 along the diagonal: the long axis is kept, the short one floored
+        ([[8.0, 8.0], [8.0, 8.0]], 1.0, [[8.5, 7.5], [7.5, 8.5]]),
+    ],
+)
+def test_floor_cov(cov, min_std, expected):
+    np.testing.assert_allclose(floor_cov(np.array(cov), min_std), expected, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("xy", "mean", "cov", "expected"),
+    [
+        ([[0, 0]], [0, 0], [[4, 0], [0, 9]], [0.0]),
+        ([[2, 0]], [0, 0], [[4, 0], [0, 9]], [1.0]),
+        ([[0, 9]], [0, 0], [[4, 0], [0, 9]], [3.0]),
+        ([[3, 4], [6, 8]], [0, 0], [[1, 0], [0, 1]], [5.0, 10.0]),
+    ],
+)
+def test_mahalanobis_hand_computed(xy, mean, cov, expected):
+    np.testing.assert_allclose(mahalanobis(np.array(xy), np.array(mean), np.array(cov)), expected)
+
+
+def test_term_value():
+    r = term_value(np.array([0.0, 3.0, 6.0, 0.0]), np.array([True, True, True, False]))
+    np.testing.assert_allclose(r, [1.0, math.exp(-0.5), math.exp(-2.0), 0.0])
+
+
+def test_default_min_std():
+    assert default_min_std(FrameSize(320, 240)) == pytest.approx(8.0)
+    assert default_min_std(FrameSize(10, 10)) == 2.0
+
+
+def goal_spec(relevant=("a",), mean_a=(10.0, 10.0)) -> GoalSpec:
+    def obj(rel, mean, std):
+        return ObjectGoal(
+            relevant=rel,
+            motion_px=50.0 if rel else 1.0,
+            start=None,
+            goal=GoalStats(
+                mean, std, ((std[0] ** 2, 0.0), (0.0, std[1] ** 2)), (3 * std[0], 3 * std[1])
+            ),
+            demos=[
+                DemoEntry("d.mp4", EndDetection((0.0, 0.0), 1.0, 0), EndDetection(mean, 1.0, 9))
+            ],
+        )
+
+    return GoalSpec(
+        task="t",
+        frame_size=FrameSize(W, H),
+        relevance_px=10.0,
+        objects={
+            "a": obj("a" in relevant, mean_a, (1.0, 5.0)),
+            "b": obj("b" in relevant, (40.0, 30.0), (0.0, 0.0)),
+        },
+    )
+
+
+def test_build_reward_spec_floors_and_keeps_only_relevant():
+    spec = build_reward_spec(
+        goal_spec(), {"a": "detectors/a.pt", "b": "detectors/b.pt"}, min_std_px=2.0
+    )
+    assert [t.object for t in spec.terms] == ["a"]
+    assert spec.detectors == {"a": "detectors/a.pt"}
+    np.testing.assert_allclose(spec.terms[0].cov, [[4.0, 0.0], [0.0, 25.0]], atol=1e-9)
+    assert RewardSpec.from_json(spec.to_json()) == spec
+
+
+def test_from_locations_two_terms_and_success():
+    spec = build_reward_spec(
+        goal_spec(relevant=("a", "b")), {"a": "a.pt", "b": "b.pt"}, min_std_px=2.0
+    )
+    rf = RewardFunction(spec, {"a": object(), "b": object()})  # detectors unused here
+    xy = {
+        "a": np.array([[10.0, 10.0], [10.0, 10.0], [16.0, 10.0]]),
+        "b": np.array([[40.0, 30.0]] * 3),
+    }
+    present = {"a": np.array([True, True, True]), "b": np.array([True, False, True])}
+    res = rf.from_locations(xy, present)
+    np.testing.assert_allclose(res.terms["a"], [1.0, 1.0, math.exp(-0.5)])  # 6 px = 3 sigma (std 2)
+    np.testing.assert_allclose(res.terms["b"], [1.0, 0.0, 1.0])
+    np.testing.assert_allclose(res.reward, [1.0, 0.5, (1 + math.exp(-0.5)) / 2])
+    assert res.success.tolist() == [True, False, True]  # b missing -> no success; 3 sigma inside
+    res = rf.from_locations(
+        {"a": np.array([[16.1, 10.0]]), "b": np.array([[40.0, 30.0]])},
+        {"a": np.array([True]), "b": np.array([True])},
+    )
+    assert not res.success[0]
+
+
+def test_no_relevant_object_reward_zero():
+    spec = build_reward_spec(goal_spec(relevant=()), {"a": "a.pt", "b": "b.pt"})
+    rf = RewardFunction(spec, {})
+    img = np.zeros((H, W, 3), np.uint8)
+    assert rf(img) == 0.0 and rf.success(img) is False and rf.terms(img) == {}
+
+
+def test_missing_detector_is_an_error(tmp_path):
+    spec = build_reward_spec(goal_spec(), {"a": "detectors/a.pt", "b": "b.pt"})
+    with pytest.raises(InputError, match="no detector given for reward term 'a'"):
+        RewardFunction(spec, {})
+    spec.save(tmp_path / "reward.json")
+    with pytest.raises(InputError, match="detector '.*a.pt' of object 'a' not found"):
+        RewardFunction.from_spec(tmp_path / "reward.json")
+
+
+# ------------------------------------------------------------ a real detector on a tiny world
+
+
+def background() -> np.ndarray:
+    rng = np.random.default_rng(0)
+    return (150 + rng.integers(0, 20, (H, W, 1))).astype(np.uint8).repeat(3, axis=2)
+
+
+def draw(bg: np.ndarray, xy, scale: int = 1) -> np.ndarray:
+    f = bg.copy()
+    x0, y0 = round(xy[0] - S / 2 + 0.5), round(xy[1] - S / 2 + 0.5)
+    f[max(0, y0) : y0 + S, max(0, x0) : x0 + S] = RED
+    if scale != 1:
+        f = cv2.resize(f, (W * scale, H * scale), interpolation=cv2.INTER_NEAREST)
+    return f
+
+
+def write_frames(folder, frames) -> None:
+    folder.mkdir(parents=True)
+    for i, f in enumerate(frames):
+        cv2.imwrite(str(folder / f"{i:04d}.png"), cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+
+
+@pytest.fixture(scope="module")
+def reward_dir(tmp_path_factory):
+    """A real detector of a red square (tiny budget) and a reward spec with goal GOAL."""
+    from lfd_nemo.train import TrainConfig, train_detector
+
+    root = tmp_path_factory.mktemp("square")
+    bg = background()
+    t = np.arange(160)
+    path = np.stack(
+        [32 + 26 * np.sin(t / 9.0) * np.cos(t / 31.0), 24 + 18 * np.sin(t / 7.0 + 1)], 1
+    )
+    write_frames(root / "pos", [draw(bg, p) for p in path])
+    rng = np.random.default_rng(1)
+    write_frames(
+        root / "neg",
+        [
+            np.clip(bg.astype(int) + rng.integers(-3, 4, bg.shape), 0, 255).astype(np.uint8)
+            for _ in range(40)
+        ],
+    )
+    cfg = TrainConfig(
+        height=24, depth=2, channels=8, steps=120, restarts=1, d_min=5, d_max=15, val_every=30
+    )
+    det = train_detector(root / "pos", [root / "neg"], cfg)
+    det.save(root / "detectors" / "red.pt")
+    spec = RewardSpec(
+        task="square",
+        frame_size=FrameSize(W, H),
+        detectors={"red": "detectors/red.pt"},
+        terms=[RewardTerm("red", GOAL, ((9.0, 0.0), (0.0, 9.0)))],
+        min_std_px=3.0,
+    )
+    spec.save(root / "reward.json")
+    return root
+
+
+def test_reward_function_on_real_detector(reward_dir):
+    rf = RewardFunction.from_spec(reward_dir / "reward.json")
+    bg = background()
+    at_goal, near, far = draw(bg, GOAL), draw(bg, (GOAL[0] + 12, GOAL[1] + 4)), draw(bg, (54, 40))
+    assert rf(at_goal) > 0.8
+    assert rf(far) < 0.05
+    assert rf(at_goal) > rf(near) > rf(far)
+    assert rf.success(at_goal) and not rf.success(far)
+    assert set(rf.terms(at_goal)) == {"red"}
+    batch = np.stack([at_goal, near, far])
+    r = rf.rewards(batch)
+    assert r.shape == (3,) and r.dtype == np.float64
+    assert np.all((r >= 0) & (r <= 1))
+    np.testing.assert_allclose(r[0], rf(at_goal))
+    assert rf.success_batch(batch).tolist() == [True, False, False]
+    assert rf.terms_batch(batch)["red"].shape == (3,)
+    # Images at twice the demo resolution map back to the demo frame's pixels.
+    assert rf(draw(bg, GOAL, scale=2)) > 0.8
+    with pytest.raises(InputError, match="RGB images"):
+        rf.rewards(np.zeros((2, H, W), np.uint8))
+
+
+class SquareEnv(gym.Env):
+    """A red square on a textured table; the action moves it; render() gives RGB frames."""
+
+    metadata = {"render_modes": ["rgb_array"]}
+
+    def __init__(self, render_mode: str | None = "rgb_array", image_obs: bool = False) -> None:
+        self.render_mode = render_mode
+        self.image_obs = image_obs
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_space = (
+            gym.spaces.Box(0, 255, (H, W, 3), np.uint8)
+            if image_obs
+            else gym.spaces.Box(0.0, 64.0, (2,), np.float32)
+        )
+        self._bg = background()
+        self.pos = np.array([50.0, 36.0])
+
+    def _obs(self):
+        return self.render() if self.image_obs else self.pos.astype(np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.pos = np.array([50.0, 36.0])
+        return self._obs(), {}
+
+    def step(self, action):
+        self.pos = np.clip(self.pos + 3.0 * np.asarray(action, float), 3, [W - 4, H - 4])
+        return self._obs(), -1.0, False, False, {"pos": self.pos.copy()}
+
+    def render(self):
+        return draw(self._bg, self.pos)
+
+
+@pytest.mark.parametrize("image_obs", [False, True])
+def test_wrapper_scripted_policy_reaches_goal(reward_dir, image_obs):
+    rf = RewardFunction.from_spec(reward_dir / "reward.json")
+    env = LearnedReward(SquareEnv(image_obs=image_obs), rf, terminate_on_success=True)
+    obs, info = env.reset()
+    assert info["success"] is False and set(info["reward_terms"]) == {"red"}
+    rewards, done = [info["learned_reward"]], False
+    for _ in range(40):
+        d = np.array(GOAL) - env.unwrapped.pos
+        obs, r, done, trunc, info = env.step(np.clip(d / 3.0, -1, 1))
+        rewards.append(r)
+        assert info["env_reward"] == -1.0 and info["learned_reward"] == r
+        if done:
+            break
+    assert done and info["success"]
+    assert rewards[-1] > 0.8 > rewards[0]
+
+
+def test_wrapper_add_mode_and_bad_setup(reward_dir):
+    rf = RewardFunction.from_spec(reward_dir / "reward.json")
+    env = LearnedReward(SquareEnv(), rf, mode="add", scale=2.0)
+    env.reset()
+    _, r, _, _, info = env.step(np.zeros(2))
+    assert r == pytest.approx(-1.0 + 2.0 * info["learned_reward"])
+    with pytest.raises(InputError, match="render_mode='rgb_array'"):
+        LearnedReward(SquareEnv(render_mode=None), rf, frame_source="render")
+    with pytest.raises(InputError, match="mode must be one of"):
+        LearnedReward(SquareEnv(), rf, mode="multiply")

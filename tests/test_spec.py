@@ -1,0 +1,192 @@
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from lfd_nemo.errors import InputError
+from lfd_nemo.spec import (
+    GOAL_SCHEMA,
+    REWARD_SCHEMA,
+    DemoEntry,
+    EndDetection,
+    FrameSize,
+    GoalSpec,
+    GoalStats,
+    ObjectGoal,
+    RewardSpec,
+    RewardTerm,
+    StartStats,
+    write_json_atomic,
+)
+
+
+def make_goal() -> GoalSpec:
+    cow = ObjectGoal(
+        relevant=True,
+        motion_px=83.4,
+        start=StartStats(mean=(100.25, 150.5), std=(12.0, 3.5)),
+        goal=GoalStats(
+            mean=(160.0, 40.125),
+            std=(2.0, 1.0),
+            cov=((4.0, 0.5), (0.5, 1.0)),
+            three_sigma=(6.0, 3.0),
+        ),
+        demos=[
+            DemoEntry(
+                video="demos/cow_top/demo_01.mp4",
+                first=EndDetection(xy=(99.0, 151.0), confidence=3.25, frame=0),
+                last=EndDetection(
+                    xy=(161.0, 40.0), confidence=2.5, frame=117, note="not detected in frame 119"
+                ),
+            )
+        ],
+        notes=["demo_01.mp4: not detected in frame 119"],
+    )
+    ghost = ObjectGoal(
+        relevant=False,
+        motion_px=None,
+        start=None,
+        goal=None,
+        demos=[
+            DemoEntry(
+                video="demos/cow_top/demo_01.mp4",
+                first=EndDetection(None, None, None, "not detected near the first frame"),
+                last=EndDetection(None, None, None, "not detected near the last frame"),
+            )
+        ],
+        notes=["never detected in any demonstration: no location"],
+    )
+    return GoalSpec(
+        task="cow_top",
+        frame_size=FrameSize(320, 240),
+        relevance_px=10.0,
+        objects={"cow": cow, "ghost": ghost},
+    )
+
+
+def make_reward() -> RewardSpec:
+    return RewardSpec(
+        task="cow_top",
+        frame_size=FrameSize(320, 240),
+        detectors={"cow": "detectors/cow.pt"},
+        terms=[RewardTerm("cow", (160.0, 40.125), ((64.0, 0.5), (0.5, 64.0)), 1.0)],
+        min_std_px=8.0,
+    )
+
+
+def test_goal_round_trip_exact(tmp_path):
+    g = make_goal()
+    assert GoalSpec.from_json(g.to_json()) == g
+    g.save(tmp_path / "goal.json")
+    assert GoalSpec.load(tmp_path / "goal.json") == g
+    assert (tmp_path / "goal.json").read_text() == g.to_json()
+
+
+def test_goal_json_layout_matches_design():
+    d = json.loads(make_goal().to_json())
+    assert d["schema"] == GOAL_SCHEMA == "lfd-nemo/goal/1"
+    assert d["frame_size"] == {"width": 320, "height": 240}
+    cow = d["objects"]["cow"]
+    assert set(cow) >= {"relevant", "motion_px", "start", "goal", "demos"}
+    assert set(cow["start"]) == {"mean", "std"}
+    assert set(cow["goal"]) == {"mean", "std", "cov", "three_sigma"}
+    assert cow["goal"]["cov"] == [[4.0, 0.5], [0.5, 1.0]]
+    demo = cow["demos"][0]
+    assert demo["video"] == "demos/cow_top/demo_01.mp4"
+    assert demo["first"] == {"xy": [99.0, 151.0], "confidence": 3.25, "frame": 0}
+    ghost = d["objects"]["ghost"]
+    assert ghost["goal"] is None and ghost["motion_px"] is None
+    assert ghost["demos"][0]["first"]["xy"] is None
+
+
+def test_reward_round_trip_exact(tmp_path):
+    r = make_reward()
+    assert RewardSpec.from_json(r.to_json()) == r
+    r.save(tmp_path / "reward.json")
+    assert RewardSpec.load(tmp_path / "reward.json") == r
+    d = json.loads(r.to_json())
+    assert d["schema"] == REWARD_SCHEMA == "lfd-nemo/reward/1"
+    assert d["terms"][0] == {
+        "object": "cow",
+        "mean": [160.0, 40.125],
+        "cov": [[64.0, 0.5], [0.5, 64.0]],
+        "weight": 1.0,
+    }
+    assert d["success"]["sigma"] == 3.0 and "3-sigma" in d["reward"]
+
+
+def _mutate(d: dict, path: list, value) -> dict:
+    node = d
+    for k in path[:-1]:
+        node = node[k]
+    if value is KeyError:
+        del node[path[-1]]
+    else:
+        node[path[-1]] = value
+    return d
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "message"),
+    [
+        (["schema"], "lfd-nemo/goal/0", "schema is 'lfd-nemo/goal/0', expected 'lfd-nemo/goal/1'"),
+        (["task"], KeyError, "missing field 'task'"),
+        (["frame_size", "width"], -3, "'frame_size.width' must be a positive integer"),
+        (["objects", "cow", "relevant"], "yes", "'objects.cow.relevant' must be true or false"),
+        (
+            ["objects", "cow", "goal", "mean"],
+            [1.0],
+            "'objects.cow.goal.mean' must be a list [x, y]",
+        ),
+        (["objects", "cow", "goal", "cov"], KeyError, "missing field 'objects.cow.goal.cov'"),
+        (["objects", "cow", "motion_px"], "far", "'objects.cow.motion_px' must be a finite number"),
+        (
+            ["objects", "cow", "demos", 0, "last", "frame"],
+            1.5,
+            "'objects.cow.demos[0].last.frame' must be an integer or null",
+        ),
+    ],
+)
+def test_goal_validation_names_the_field(path, value, message):
+    d = _mutate(make_goal().to_dict(), path, value)
+    with pytest.raises(InputError) as err:
+        GoalSpec.from_dict(d)
+    assert message in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "message"),
+    [
+        (["schema"], "lfd-nemo/goal/1", "expected 'lfd-nemo/reward/1'"),
+        (["terms", 0, "cov"], [[1.0, 0.0], [0.0, -1.0]], "symmetric positive definite"),
+        (["terms", 0, "weight"], 0.0, "'terms[0].weight' must be > 0"),
+        (["detectors"], {}, "no entry for it"),
+        (["min_std_px"], KeyError, "missing field 'min_std_px'"),
+    ],
+)
+def test_reward_validation_names_the_field(path, value, message):
+    d = _mutate(make_reward().to_dict(), path, value)
+    with pytest.raises(InputError, match=None) as err:
+        RewardSpec.from_dict(d)
+    assert message in str(err.value)
+
+
+def test_load_errors(tmp_path):
+    with pytest.raises(InputError, match="not found: run 'lfd-nemo extract"):
+        GoalSpec.load(tmp_path / "nope.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(InputError, match="is not valid JSON"):
+        RewardSpec.load(bad)
+
+
+def test_atomic_write_leaves_no_temp_and_keeps_old_on_failure(tmp_path):
+    p = tmp_path / "x.json"
+    write_json_atomic(p, {"a": 1})
+    assert json.loads(p.read_text()) == {"a": 1}
+    with pytest.raises(ValueError):
+        write_json_atomic(p, {"a": float("nan")})  # not JSON: nothing replaced
+    assert json.loads(p.read_text()) == {"a": 1}
+    assert [f.name for f in tmp_path.iterdir()] == ["x.json"]
