@@ -160,6 +160,8 @@ class Detector:
         """
         frames = np.asarray(frames)
         logits = self._logits(frames)  # (N, h, w)
+        if logits.shape[0] == 0:
+            return Detections(np.zeros((0, 2)), np.zeros(0, np.float32), np.zeros(0, bool))
         z = self.readout_z(logits)
         size = original_size or (int(frames.shape[2]), int(frames.shape[1]))  # (width, height)
         confidence = logits.reshape(logits.shape[0], -1).amax(dim=1).numpy().astype(np.float32)

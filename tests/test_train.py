@@ -1,0 +1,208 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lfd_nemo.errors import InputError
+from lfd_nemo.train import (
+    TrainConfig,
+    _Data,
+    _pairs,
+    _val_mask,
+    calibrate_threshold,
+    train_detector,
+)
+from lfd_nemo.video import Video, read_video
+
+TINY = dict(height=24, depth=1, channels=4, steps=6, restarts=2, rung_steps=2, val_every=2)
+
+
+def _video(frames: np.ndarray, name: str = "v") -> Video:
+    return Video(frames, (frames.shape[2], frames.shape[1]), 15.0, Path(name))
+
+
+# ---------------------------------------------------------------------------------- config
+
+
+def test_config_round_trip():
+    cfg = TrainConfig(steps=123, width=80, w_presence=2.5)
+    assert TrainConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_config_unknown_key_names_it():
+    with pytest.raises(InputError, match="'stepz'") as e:
+        TrainConfig.from_dict({"stepz": 3})
+    assert "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [
+        ("steps", 0),
+        ("d_max", 10),
+        ("lr", 0),
+        ("readout", "mean"),
+        ("precision", "fp16"),
+        ("val_fraction", 0.7),
+        ("width", -1),
+        ("time_budget", -5),
+    ],
+)
+def test_config_invalid_value_names_field(key, value):
+    with pytest.raises(InputError, match=f"'{key}'"):
+        TrainConfig.from_dict({key: value})
+
+
+def test_config_yaml_ints_become_floats():
+    cfg = TrainConfig.from_dict({"w_presence": 5, "lr": 1})
+    assert isinstance(cfg.w_presence, float) and cfg.w_presence == 5.0
+
+
+@pytest.mark.parametrize(("size", "expected"), [((320, 240), (60, 80)), ((768, 432), (60, 107))])
+def test_input_size_keeps_aspect(size, expected):
+    assert TrainConfig().input_size(size) == expected
+    assert TrainConfig(width=50).input_size(size) == (60, 50)
+
+
+# ---------------------------------------------------------------------------------- data
+
+
+def test_val_mask_is_chunks():
+    m = _val_mask(1000, 0.2)
+    assert m.sum() == 200
+    assert np.count_nonzero(np.diff(m.astype(int))) == 4  # two contiguous chunks
+    assert not _val_mask(1000, 0.0).any()
+
+
+def test_pairs_respect_mask_and_distance():
+    ok = np.ones(30, dtype=bool)
+    ok[10:15] = False
+    p = _pairs(ok, range(3, 6))
+    assert ok[p[:, 0]].all() and ok[p[:, 1]].all()
+    assert set(np.unique(p[:, 1] - p[:, 0])) == {3, 4, 5}
+
+
+def test_batches_follow_section_3c():
+    import torch
+
+    n = 400
+    # frame t carries its index in its pixels so the batch can be decoded
+    pos = np.zeros((n, 4, 4, 3), np.uint8)
+    pos[:, :, :, 0] = (np.arange(n) % 256)[:, None, None]
+    pos[:, :, :, 1] = (np.arange(n) // 256)[:, None, None]
+    neg = np.full((50, 4, 4, 3), 7, np.uint8)
+    cfg = TrainConfig(height=4, width=4, batch_size=5)
+    data = _Data(_video(pos), [_video(neg)], cfg)
+    frames = data.batch(data.train, 5, torch.Generator().manual_seed(0)).numpy()
+    assert frames.shape == (25, 4, 4, 3)
+    idx = frames[:, 0, 0, 0].astype(int) + 256 * frames[:, 0, 0, 1].astype(int)
+    assert (idx[5:10] - idx[:5] == 1).all()  # consecutive pairs
+    d = idx[15:20] - idx[10:15]
+    assert ((d >= 50) & (d <= 100)).all()  # distant pairs
+    assert (frames[20:] == 7).all()  # negatives
+    val = set(np.flatnonzero(_val_mask(n, cfg.val_fraction)))
+    assert not val & set(idx[:20].tolist())  # no held-out frame in a training batch
+
+
+# ---------------------------------------------------------------------------------- calibration
+
+
+def test_calibrate_threshold_separable():
+    thr, bal = calibrate_threshold(np.array([5.0, 6.0, 7.0]), np.array([1.0, 2.0, 3.0]))
+    assert 3.0 < thr <= 5.0 and bal == 1.0
+
+
+def test_calibrate_threshold_overlap():
+    thr, bal = calibrate_threshold(np.array([2.0, 6.0, 7.0, 8.0]), np.array([1.0, 3.0, 4.0, 9.0]))
+    # best: threshold between 4 and 6 -> TPR 3/4, TNR 3/4
+    assert 4.0 < thr < 6.0 and bal == pytest.approx(0.75)
+
+
+# ---------------------------------------------------------------------------------- training
+
+
+def test_too_short_positive_says_how_many_frames():
+    pos = np.zeros((60, 8, 8, 3), np.uint8)
+    with pytest.raises(InputError, match="at least 101 are needed"):
+        train_detector(_video(pos), [_video(pos + 1)], TrainConfig(**TINY))
+
+
+def test_identical_negative_is_rejected(synthetic_clip, tmp_path):
+    copy = tmp_path / "same.mp4"
+    copy.write_bytes(synthetic_clip.positive.read_bytes())
+    with pytest.raises(InputError, match="same content as the positive"):
+        train_detector(synthetic_clip.positive, [copy], TrainConfig(**TINY))
+
+
+def test_missing_negative_names_role(synthetic_clip, tmp_path):
+    with pytest.raises(InputError, match="negative video.*not found"):
+        train_detector(synthetic_clip.positive, [tmp_path / "x.mp4"], TrainConfig(**TINY))
+
+
+def test_no_negatives():
+    with pytest.raises(InputError, match="no negative"):
+        train_detector(Path("x"), [], TrainConfig(**TINY))
+
+
+def test_reproducible_and_metadata(synthetic_clip):
+    cfg = TrainConfig(**TINY, seed=3)
+    a = train_detector(synthetic_clip.positive, [synthetic_clip.negative], cfg)
+    b = train_detector(synthetic_clip.positive, [synthetic_clip.negative], cfg)
+    assert a.metadata["losses"] == b.metadata["losses"]
+    frames = read_video(synthetic_clip.positive).frames[:10]
+    np.testing.assert_array_equal(a.detect(frames).xy, b.detect(frames).xy)
+    c = train_detector(
+        synthetic_clip.positive, [synthetic_clip.negative], TrainConfig(**{**TINY, "seed": 4})
+    )
+    assert c.metadata["losses"] != a.metadata["losses"]
+    m = a.metadata
+    # 2 restarts x 2 steps, then the survivor to 6
+    assert len(m["losses"]["total"]) == 6
+    assert m["config"] == cfg.to_dict() and m["seconds"] > 0 and "version" in m
+    assert set(m["losses"]) == {"variation", "slowness", "presence", "total"}
+    assert a.input_size == (24, 32)
+
+
+def test_keyboard_interrupt_keeps_best_so_far(synthetic_clip):
+    def stop(step, total, losses):
+        if step == 5:
+            raise KeyboardInterrupt
+
+    cfg = TrainConfig(**{**TINY, "restarts": 1, "steps": 20})
+    det = train_detector(synthetic_clip.positive, [synthetic_clip.negative], cfg, on_step=stop)
+    assert det.metadata["interrupted"] and det.metadata["best_step"] in (2, 4)
+
+
+def test_keyboard_interrupt_before_any_model_propagates(synthetic_clip):
+    def stop(step, total, losses):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_detector(
+            synthetic_clip.positive, [synthetic_clip.negative], TrainConfig(**TINY), on_step=stop
+        )
+
+
+def test_time_budget_stops_early(synthetic_clip):
+    cfg = TrainConfig(**{**TINY, "steps": 100000, "time_budget": 1.0})
+    det = train_detector(synthetic_clip.positive, [synthetic_clip.negative], cfg)
+    assert det.metadata["interrupted"] and len(det.metadata["losses"]["total"]) < 100000
+
+
+@pytest.mark.slow
+def test_learns_synthetic_square(synthetic_clip):
+    """Issue 2 'Done when': error < 3 % of the diagonal, `present` separates the clips."""
+    from conftest import make_synthetic_frames
+
+    cfg = TrainConfig(height=48, steps=150, restarts=2, rung_steps=30)
+    det = train_detector(synthetic_clip.positive, [synthetic_clip.negative_dir], cfg)
+    # held-out clip: new background noise and trajectory phase (other seed)
+    pos, neg, xy = make_synthetic_frames(seed=1)
+    d = det.detect(pos)
+    err = np.linalg.norm(d.xy - xy, axis=1)
+    diagonal = np.hypot(*synthetic_clip.size)
+    assert err.mean() < 0.03 * diagonal
+    assert d.present.mean() > 0.95
+    assert det.detect(neg).present.mean() < 0.05
