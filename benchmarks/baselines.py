@@ -66,6 +66,11 @@ _TRACKER_FACTORIES: dict[str, tuple[str, ...]] = {
 #: Smallest template / tracker box side in pixels (tiny boxes make matchTemplate degenerate).
 MIN_BOX_SIDE = 4
 
+#: The init frame is the first frame where at least this fraction of the object is visible
+#: (a box around a half-occluded object would handicap the baselines), else the first
+#: visible frame.
+INIT_MIN_FRACTION = 0.8
+
 
 @dataclass(frozen=True)
 class BaselineSpec:
@@ -92,11 +97,17 @@ class ObjectTruth:
         visible: (N,) bool, the object is visible in the frame.
         box: (N, 4) float64 ``[x0, y0, x1, y1]`` inclusive pixel bounds of the object's
             segmentation; NaN where there is none.
+        fraction: (N,) float64 visible fraction of the object (1 where the file has none).
     """
 
     xy: np.ndarray
     visible: np.ndarray
     box: np.ndarray
+    fraction: np.ndarray | None = None
+
+    def visible_fraction(self) -> np.ndarray:
+        """(N,) float64: `fraction`, or ones when the ground truth has none."""
+        return np.ones(len(self.visible)) if self.fraction is None else self.fraction
 
 
 @dataclass(frozen=True)
@@ -161,8 +172,11 @@ def load_ground_truth(path: str | Path) -> GroundTruth:
             xy=_as_float_array(obj["xy"], 2),
             visible=np.asarray(obj["visible"], dtype=bool),
             box=_as_float_array(obj.get("box") or [None] * n, 4),
+            fraction=np.array(
+                [1.0 if v is None else float(v) for v in obj.get("visible_fraction") or [1.0] * n]
+            ),
         )
-        if not (len(truth.xy) == len(truth.visible) == len(truth.box) == n):
+        if not (len(truth.xy) == len(truth.visible) == len(truth.box) == len(truth.fraction) == n):
             raise InputError(
                 f"ground truth '{path}': object {name!r} does not have "
                 f"num_frames={n} entries in xy/visible/box"
@@ -300,13 +314,29 @@ def track(
     return xy, ok
 
 
-def first_visible_frame(truth: ObjectTruth, start: int = 0, end: int | None = None) -> int | None:
-    """First frame in ``[start, end)`` where the object is visible and has a box and a position."""
+def first_visible_frame(
+    truth: ObjectTruth, start: int = 0, end: int | None = None, min_fraction: float = 0.0
+) -> int | None:
+    """First frame in ``[start, end)`` where the object is visible, has a box and a position,
+    and at least ``min_fraction`` of it is visible."""
     end = len(truth.visible) if end is None else end
+    frac = truth.visible_fraction()
     for t in range(start, end):
-        if truth.visible[t] and np.isfinite(truth.box[t]).all() and np.isfinite(truth.xy[t]).all():
+        if (
+            truth.visible[t]
+            and frac[t] >= min_fraction
+            and np.isfinite(truth.box[t]).all()
+            and np.isfinite(truth.xy[t]).all()
+        ):
             return t
     return None
+
+
+def init_frame(truth: ObjectTruth, start: int = 0, end: int | None = None) -> int | None:
+    """The baselines' init frame in ``[start, end)``: the first mostly visible frame
+    (`INIT_MIN_FRACTION`), else the first visible one; None if the object never shows."""
+    t = first_visible_frame(truth, start, end, INIT_MIN_FRACTION)
+    return first_visible_frame(truth, start, end) if t is None else t
 
 
 def run_baseline(
@@ -323,7 +353,7 @@ def run_baseline(
         truth: the object's ground truth over the whole video (gives the init box and the
             init position).
         segments: ``[start, end)`` frame ranges of ``segment_frames``; in each, the baseline
-            is initialised at the first visible frame.
+            is initialised at its `init_frame`.
 
     Returns:
         ``(xy, init_frames)``: (N, 2) float64 pixels for the whole video (NaN where the
@@ -333,7 +363,7 @@ def run_baseline(
     xy = np.full((len(truth.visible), 2), np.nan)
     inits = []
     for (start, end), seg in zip(segments, segment_frames, strict=True):
-        t0 = first_visible_frame(truth, start, end)
+        t0 = init_frame(truth, start, end)
         if t0 is None:
             continue
         inits.append(t0)

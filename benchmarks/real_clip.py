@@ -135,6 +135,16 @@ class RealClipLabels:
     def num_frames(self) -> int:
         return len(self.present)
 
+    def relative_area(self) -> np.ndarray:
+        """(N,) float64: blob area / the median area of its visitor, clipped to 1 (0 outside
+        visitors); how much of the person is in view (it is small while they walk in)."""
+        out = np.zeros(self.num_frames)
+        for a, b in self.visitors:
+            med = float(np.median(self.area[a:b]))
+            if med > 0:
+                out[a:b] = np.minimum(1.0, self.area[a:b] / med)
+        return out
+
     def test_mask(self) -> np.ndarray:
         """(N,) bool: frames of the test visitors and of the empty gaps right after them."""
         mask = np.zeros(self.num_frames, dtype=bool)
@@ -189,7 +199,7 @@ class RealClipLabels:
                 "person": {
                     "xy": rows(self.xy),
                     "visible": visible.tolist(),
-                    "visible_fraction": [round(float(a), 4) for a in self.area],
+                    "visible_fraction": [round(float(a), 4) for a in self.relative_area()],
                     "box": rows(self.box),
                 }
             },
