@@ -1,0 +1,222 @@
+"""End-to-end runs of `lfd-nemo train` and `lfd-nemo detect`, and their one-line errors."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import write_video
+
+from lfd_nemo.cli import main
+
+TINY = [
+    "--steps",
+    "4",
+    "--restarts",
+    "1",
+    "--height",
+    "24",
+    "--set",
+    "depth=1",
+    "--set",
+    "channels=4",
+    "--set",
+    "val_every=2",
+]
+
+
+@pytest.fixture(scope="module")
+def trained(synthetic_clip, tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli") / "det" / "square.pt"
+    rc = main(
+        [
+            "-q",
+            "train",
+            "--positive",
+            str(synthetic_clip.positive),
+            "--negative",
+            str(synthetic_clip.negative_dir),
+            "-o",
+            str(out),
+            "--name",
+            "square",
+            *TINY,
+        ]
+    )
+    assert rc == 0
+    return out
+
+
+def test_train_writes_detector(trained):
+    import json
+
+    assert trained.is_file()
+    meta = json.loads(trained.with_suffix(".json").read_text())
+    assert meta["name"] == "square" and meta["config"]["steps"] == 4
+    assert meta["config"]["depth"] == 1 and len(meta["losses"]["total"]) == 4
+
+
+def test_detect_csv(trained, synthetic_clip, tmp_path):
+    out = tmp_path / "det.csv"
+    assert main(["-q", "detect", str(trained), str(synthetic_clip.positive), "-o", str(out)]) == 0
+    rows = list(csv.DictReader(out.open()))
+    assert list(rows[0]) == ["frame", "x", "y", "confidence", "present"]
+    assert [int(r["frame"]) for r in rows] == list(range(240))
+    xy = np.array([[float(r["x"]), float(r["y"])] for r in rows])
+    w, h = synthetic_clip.size
+    assert (xy >= -0.5).all() and (xy[:, 0] <= w - 0.5).all() and (xy[:, 1] <= h - 0.5).all()
+    assert {r["present"] for r in rows} <= {"0", "1"}
+
+
+def test_detect_stdout(trained, synthetic_clip, capsys):
+    assert main(["-q", "detect", str(trained), str(synthetic_clip.negative_dir)]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0] == "frame,x,y,confidence,present" and len(lines) == 241
+
+
+def _error(args, capsys) -> str:
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    return err
+
+
+def test_missing_positive(tmp_path, synthetic_clip, capsys):
+    err = _error(
+        [
+            "-q",
+            "train",
+            "--positive",
+            str(tmp_path / "none.mp4"),
+            "--negative",
+            str(synthetic_clip.negative),
+            "-o",
+            str(tmp_path / "d.pt"),
+            *TINY,
+        ],
+        capsys,
+    )
+    assert "none.mp4" in err and "not found" in err
+
+
+def test_unreadable_video(tmp_path, synthetic_clip, capsys):
+    bad = tmp_path / "bad.mp4"
+    bad.write_bytes(b"\x00garbage" * 500)
+    err = _error(
+        [
+            "-q",
+            "train",
+            "--positive",
+            str(synthetic_clip.positive),
+            "--negative",
+            str(bad),
+            "-o",
+            str(tmp_path / "d.pt"),
+            *TINY,
+        ],
+        capsys,
+    )
+    assert "bad.mp4" in err and "decoded" in err
+
+
+def test_too_short_video(tmp_path, synthetic_clip, capsys):
+    short = write_video(tmp_path / "short.mp4", np.zeros((30, 24, 32, 3), np.uint8))
+    err = _error(
+        [
+            "-q",
+            "train",
+            "--positive",
+            str(short),
+            "--negative",
+            str(synthetic_clip.negative),
+            "-o",
+            str(tmp_path / "d.pt"),
+            *TINY,
+        ],
+        capsys,
+    )
+    assert "30 frames" in err and "at least 101" in err
+
+
+def test_negative_identical_to_positive(tmp_path, synthetic_clip, capsys):
+    same = tmp_path / "copy.mp4"
+    same.write_bytes(synthetic_clip.positive.read_bytes())
+    err = _error(
+        [
+            "-q",
+            "train",
+            "--positive",
+            str(synthetic_clip.positive),
+            "--negative",
+            str(same),
+            "-o",
+            str(tmp_path / "d.pt"),
+            *TINY,
+        ],
+        capsys,
+    )
+    assert "same content" in err
+
+
+def test_unwritable_output(tmp_path, synthetic_clip, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    err = _error(
+        [
+            "-q",
+            "train",
+            "--positive",
+            str(synthetic_clip.positive),
+            "--negative",
+            str(synthetic_clip.negative),
+            "-o",
+            str(blocker / "d.pt"),
+            *TINY,
+        ],
+        capsys,
+    )
+    assert "cannot write" in err
+
+
+def test_unknown_config_key(tmp_path, synthetic_clip, capsys):
+    err = _error(
+        [
+            "-q",
+            "train",
+            "--positive",
+            str(synthetic_clip.positive),
+            "--negative",
+            str(synthetic_clip.negative),
+            "-o",
+            str(tmp_path / "d.pt"),
+            "--set",
+            "stepz=3",
+        ],
+        capsys,
+    )
+    assert "'stepz'" in err
+
+
+def test_detect_missing_detector(tmp_path, synthetic_clip, capsys):
+    err = _error(["detect", str(tmp_path / "no.pt"), str(synthetic_clip.positive)], capsys)
+    assert "no.pt" in err
+
+
+def test_exit_code_2_in_a_subprocess(tmp_path):
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "lfd_nemo.cli",
+            "detect",
+            str(tmp_path / "no.pt"),
+            str(tmp_path / "v.mp4"),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
