@@ -137,11 +137,99 @@ def _cmd_detect(args: argparse.Namespace) -> int:
 
 
 def _cmd_extract(args: argparse.Namespace) -> int:
-    raise InputError("'lfd-nemo extract' is not implemented yet")
+    import contextlib
+
+    from tqdm import tqdm
+    from tqdm.contrib.logging import logging_redirect_tqdm
+
+    from lfd_nemo.config import TaskConfig
+    from lfd_nemo.pipeline import ExtractError, ExtractProgress, extract, summary_table
+
+    task = TaskConfig.load(args.task)  # every input checked before any training
+
+    class Bars(ExtractProgress):
+        """One tqdm bar per object: training steps, or 'cached'."""
+
+        def __init__(self) -> None:
+            self.bar: tqdm | None = None
+
+        def object_start(self, name: str, index: int, total: int, cached: bool) -> None:
+            if args.quiet:
+                return
+            desc = f"[{index + 1}/{total}] {name}"
+            self.bar = tqdm(total=1 if cached else None, desc=desc, unit="step", leave=True,
+                            dynamic_ncols=True)
+
+        def train_step(self, name: str, step: int, total: int, losses: dict[str, float]) -> None:
+            if self.bar is None:
+                return
+            self.bar.total, self.bar.n = total, step
+            if step % 5 == 0 or step == total:
+                self.bar.set_postfix(loss=f"{losses.get('total', float('nan')):.3f}", refresh=False)
+                self.bar.refresh()
+
+        def object_done(self, name: str, status: str, seconds: float) -> None:
+            if self.bar is None:
+                return
+            if status == "cached":
+                self.bar.n = self.bar.total or 1
+            self.bar.set_postfix_str(f"{status} ({seconds:.1f} s)")
+            self.bar.close()
+            self.bar = None
+
+        def stage(self, message: str) -> None:
+            logger.info("%s", message)
+
+    bars = Bars()
+    redirect = logging_redirect_tqdm() if not args.quiet else contextlib.nullcontext()
+    try:
+        with redirect:
+            result = extract(task, args.out, cache_dir=args.cache_dir, retrain=args.retrain,
+                             progress=bars)
+    except ExtractError as err:
+        print(summary_table(err.result.goal))
+        raise
+    finally:
+        if bars.bar is not None:
+            bars.bar.close()
+    print(summary_table(result.goal))
+    logger.info(
+        "wrote %s (detectors trained: %s; from the cache: %s) in %.1f s",
+        result.out_dir,
+        ", ".join(result.trained) or "none",
+        ", ".join(result.cached) or "none",
+        result.seconds,
+    )
+    if args.spawn and "recording" in result.paths:
+        from lfd_nemo.viz import open_viewer
+
+        open_viewer(result.paths["recording"])
+    return 0
 
 
 def _cmd_reward(args: argparse.Namespace) -> int:
-    raise InputError("'lfd-nemo reward' is not implemented yet")
+    from lfd_nemo.reward import RewardFunction
+    from lfd_nemo.video import read_video
+
+    rf = RewardFunction.from_spec(args.spec)
+    if args.output is not None:
+        _check_writable(args.output)
+    frames = read_video(args.video).frames  # (N, H, W, 3) uint8, original size
+    res = rf.evaluate(frames)
+    header = ["frame", "reward", *[f"term_{k}" for k in rf.objects], "success"]
+    lines = [",".join(header)]
+    for i in range(len(frames)):
+        terms = [f"{res.terms[k][i]:.6f}" for k in rf.objects]
+        lines.append(",".join([str(i), f"{res.reward[i]:.6f}", *terms, str(int(res.success[i]))]))
+    text = "\n".join(lines) + "\n"
+    if args.output is None:
+        sys.stdout.write(text)
+    else:
+        tmp = args.output.with_name(f".{args.output.name}.tmp")
+        tmp.write_text(text)
+        tmp.replace(args.output)
+        logger.info("wrote the reward of %d frames to %s", len(frames), args.output)
+    return 0
 
 
 def _cmd_render_demos(args: argparse.Namespace) -> int:

@@ -28,10 +28,8 @@ from lfd_nemo.spec import (
 )
 from lfd_nemo.wrappers import LearnedReward
 
-H, W, S = 48, 64, 6
-RED = (220, 40, 40)
-GOAL = (12.0, 10.0)
-
+H, W, S = 96, 128, 12  # frame height, width and square size of the tiny world, px
+GOAL = (24.0, 20.0)
 
 # ------------------------------------------------------------------------------- pure math
 
@@ -150,14 +148,24 @@ def test_missing_detector_is_an_error(tmp_path):
 
 
 def background() -> np.ndarray:
+    """``(H, W, 3) uint8`` textured table (smooth colour blobs plus noise), fixed seed."""
     rng = np.random.default_rng(0)
-    return (150 + rng.integers(0, 20, (H, W, 1))).astype(np.uint8).repeat(3, axis=2)
+    coarse = rng.uniform(40, 200, size=(H // 8, W // 8, 3)).astype(np.float32)
+    bg = cv2.resize(coarse, (W, H), interpolation=cv2.INTER_CUBIC)
+    bg += rng.normal(0, 12, size=bg.shape).astype(np.float32)
+    return np.clip(bg, 0, 255).astype(np.uint8)
+
+
+_CHECKER = (np.indices((S, S)).sum(axis=0) // 3) % 2
+PATCH = np.where(_CHECKER[..., None] == 1, [230, 40, 40], [250, 220, 30]).astype(np.uint8)
 
 
 def draw(bg: np.ndarray, xy, scale: int = 1) -> np.ndarray:
+    """The square centred at `xy` (px) on `bg`, optionally upscaled by `scale`."""
     f = bg.copy()
-    x0, y0 = round(xy[0] - S / 2 + 0.5), round(xy[1] - S / 2 + 0.5)
-    f[max(0, y0) : y0 + S, max(0, x0) : x0 + S] = RED
+    x0, y0 = round(xy[0] - (S - 1) / 2), round(xy[1] - (S - 1) / 2)
+    xs, ys = slice(max(0, x0), min(W, x0 + S)), slice(max(0, y0), min(H, y0 + S))
+    f[ys, xs] = PATCH[ys.start - y0 : ys.stop - y0, xs.start - x0 : xs.stop - x0]
     if scale != 1:
         f = cv2.resize(f, (W * scale, H * scale), interpolation=cv2.INTER_NEAREST)
     return f
@@ -176,39 +184,36 @@ def reward_dir(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("square")
     bg = background()
-    t = np.arange(160)
-    path = np.stack(
-        [32 + 26 * np.sin(t / 9.0) * np.cos(t / 31.0), 24 + 18 * np.sin(t / 7.0 + 1)], 1
-    )
-    write_frames(root / "pos", [draw(bg, p) for p in path])
     rng = np.random.default_rng(1)
-    write_frames(
-        root / "neg",
-        [
-            np.clip(bg.astype(int) + rng.integers(-3, 4, bg.shape), 0, 255).astype(np.uint8)
-            for _ in range(40)
-        ],
-    )
-    cfg = TrainConfig(
-        height=24, depth=2, channels=8, steps=120, restarts=1, d_min=5, d_max=15, val_every=30
-    )
+    t = np.arange(240)
+    cx = (W - 1) / 2 + (W / 2 - S) * np.sin(2 * np.pi * t / 97.0)
+    cy = (H - 1) / 2 + (H / 2 - S) * np.sin(2 * np.pi * t / 61.0 + 1.0)
+
+    def noisy(f):
+        return np.clip(f + rng.normal(0, 3, f.shape), 0, 255).astype(np.uint8)
+
+    write_frames(root / "pos", [noisy(draw(bg, p)) for p in zip(cx, cy, strict=True)])
+    write_frames(root / "neg", [noisy(bg) for _ in range(120)])
+    # The detector engineer's known-good small budget (tests/test_train.py, slow test).
+    cfg = TrainConfig(height=48, steps=150, restarts=2, rung_steps=30)
     det = train_detector(root / "pos", [root / "neg"], cfg)
     det.save(root / "detectors" / "red.pt")
     spec = RewardSpec(
         task="square",
         frame_size=FrameSize(W, H),
         detectors={"red": "detectors/red.pt"},
-        terms=[RewardTerm("red", GOAL, ((9.0, 0.0), (0.0, 9.0)))],
-        min_std_px=3.0,
+        terms=[RewardTerm("red", GOAL, ((16.0, 0.0), (0.0, 16.0)))],
+        min_std_px=4.0,
     )
     spec.save(root / "reward.json")
     return root
 
 
+@pytest.mark.slow
 def test_reward_function_on_real_detector(reward_dir):
     rf = RewardFunction.from_spec(reward_dir / "reward.json")
     bg = background()
-    at_goal, near, far = draw(bg, GOAL), draw(bg, (GOAL[0] + 12, GOAL[1] + 4)), draw(bg, (54, 40))
+    at_goal, near, far = draw(bg, GOAL), draw(bg, (GOAL[0] + 20, GOAL[1] + 8)), draw(bg, (100, 70))
     assert rf(at_goal) > 0.8
     assert rf(far) < 0.05
     assert rf(at_goal) > rf(near) > rf(far)
@@ -235,31 +240,32 @@ class SquareEnv(gym.Env):
     def __init__(self, render_mode: str | None = "rgb_array", image_obs: bool = False) -> None:
         self.render_mode = render_mode
         self.image_obs = image_obs
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)  # px / 3 per step
         self.observation_space = (
             gym.spaces.Box(0, 255, (H, W, 3), np.uint8)
             if image_obs
-            else gym.spaces.Box(0.0, 64.0, (2,), np.float32)
+            else gym.spaces.Box(0.0, float(W), (2,), np.float32)
         )
         self._bg = background()
-        self.pos = np.array([50.0, 36.0])
+        self.pos = np.array([100.0, 70.0])
 
     def _obs(self):
         return self.render() if self.image_obs else self.pos.astype(np.float32)
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
-        self.pos = np.array([50.0, 36.0])
+        self.pos = np.array([100.0, 70.0])
         return self._obs(), {}
 
     def step(self, action):
-        self.pos = np.clip(self.pos + 3.0 * np.asarray(action, float), 3, [W - 4, H - 4])
+        self.pos = np.clip(self.pos + 4.0 * np.asarray(action, float), S, [W - S, H - S])
         return self._obs(), -1.0, False, False, {"pos": self.pos.copy()}
 
     def render(self):
         return draw(self._bg, self.pos)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("image_obs", [False, True])
 def test_wrapper_scripted_policy_reaches_goal(reward_dir, image_obs):
     rf = RewardFunction.from_spec(reward_dir / "reward.json")
@@ -269,7 +275,7 @@ def test_wrapper_scripted_policy_reaches_goal(reward_dir, image_obs):
     rewards, done = [info["learned_reward"]], False
     for _ in range(40):
         d = np.array(GOAL) - env.unwrapped.pos
-        obs, r, done, trunc, info = env.step(np.clip(d / 3.0, -1, 1))
+        obs, r, done, trunc, info = env.step(np.clip(d / 4.0, -1, 1))
         rewards.append(r)
         assert info["env_reward"] == -1.0 and info["learned_reward"] == r
         if done:
@@ -278,6 +284,7 @@ def test_wrapper_scripted_policy_reaches_goal(reward_dir, image_obs):
     assert rewards[-1] > 0.8 > rewards[0]
 
 
+@pytest.mark.slow
 def test_wrapper_add_mode_and_bad_setup(reward_dir):
     rf = RewardFunction.from_spec(reward_dir / "reward.json")
     env = LearnedReward(SquareEnv(), rf, mode="add", scale=2.0)

@@ -1,0 +1,240 @@
+"""extract() and the extract/reward CLI on a tiny synthetic world with a tiny training budget.
+
+These tests check the pipeline's mechanics (outputs, cache, failures, exit codes), not the
+detectors' accuracy: a 6-step detector is not accurate. To make the outcome deterministic
+where it matters, some tests rewrite a cached detector's presence threshold (its JSON
+metadata) so that it reports the object present everywhere (or nowhere).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import write_frame_folder
+
+from lfd_nemo.cli import main
+from lfd_nemo.config import TaskConfig
+from lfd_nemo.errors import InputError
+from lfd_nemo.pipeline import (
+    ExtractError,
+    ExtractProgress,
+    default_cache_dir,
+    extract,
+    fingerprint,
+    summary_table,
+)
+from lfd_nemo.spec import GoalSpec, RewardSpec
+from lfd_nemo.viz import recorded_entities
+
+H, W = 48, 64
+TINY = {
+    "height": 24,
+    "depth": 1,
+    "channels": 4,
+    "steps": 4,
+    "restarts": 1,
+    "d_min": 3,
+    "d_max": 6,
+    "val_every": 2,
+    "precision": "fp32",
+}
+COLORS = {"red": (220, 40, 40), "blue": (40, 60, 220)}
+
+
+def _frames(n: int, positions: dict[str, np.ndarray], seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    bg = (120 + rng.integers(0, 40, (H, W, 1))).repeat(3, axis=2).astype(np.uint8)
+    out = np.repeat(bg[None], n, axis=0)
+    for name, xy in positions.items():
+        for i in range(n):
+            x, y = np.round(xy[i]).astype(int)
+            out[i, max(0, y - 3) : y + 3, max(0, x - 3) : x + 3] = COLORS[name]
+    return out
+
+
+def make_world(root: Path, short_blue: bool = False) -> Path:
+    """Object videos, a hand-only video and two demos (red moves to the top left); the task."""
+    t = np.arange(24)
+    path = np.stack([32 + 20 * np.sin(t / 4.0), 24 + 14 * np.cos(t / 5.0)], 1)
+    write_frame_folder(root / "objects" / "red", _frames(24, {"red": path}))
+    blue_n = 4 if short_blue else 24
+    write_frame_folder(root / "objects" / "blue", _frames(blue_n, {"blue": path[::-1][:blue_n]}))
+    write_frame_folder(root / "objects" / "hand", _frames(12, {}, seed=1))
+    for d, start in enumerate([(50.0, 38.0), (44.0, 30.0)]):
+        k = np.minimum(np.arange(10) / 6.0, 1.0)[:, None]
+        red = np.array(start) + k * (np.array([10.0, 8.0]) - np.array(start))
+        blue = np.tile([20.0 + d, 36.0], (10, 1))
+        write_frame_folder(
+            root / "demos" / f"demo_{d + 1:02d}", _frames(10, {"red": red, "blue": blue})
+        )
+    task = {
+        "name": "red_top_left",
+        "objects": {"red": "objects/red", "blue": "objects/blue"},
+        "negatives": ["objects/hand"],
+        "demonstrations": ["demos/demo_*"],
+        "detector": TINY,
+    }
+    p = root / "task.yaml"
+    p.write_text(json.dumps(task))  # JSON is YAML
+    return p
+
+
+def set_thresholds(cache: Path, value: float) -> None:
+    """Rewrite every cached detector's presence threshold (see the module docstring)."""
+    for meta in (cache / "detectors").glob("*.json"):
+        d = json.loads(meta.read_text())
+        d["threshold"] = value
+        meta.write_text(json.dumps(d))
+
+
+def run(task, out, cache, **kw):
+    try:
+        return extract(task, out, cache_dir=cache, **kw)
+    except ExtractError as err:  # tiny detectors may miss an object everywhere
+        return err.result
+
+
+class Recorder(ExtractProgress):
+    def __init__(self) -> None:
+        self.events: list[tuple] = []
+
+    def object_start(self, name, index, total, cached):
+        self.events.append(("start", name, cached))
+
+    def train_step(self, name, step, total, losses):
+        self.events.append(("step", name))
+
+    def object_done(self, name, status, seconds):
+        self.events.append(("done", name, status))
+
+
+def test_fingerprint_depends_on_contents_and_config_not_order():
+    a = fingerprint("p", ["n1", "n2"], {"steps": 5})
+    assert a == fingerprint("p", ["n2", "n1"], {"steps": 5})
+    assert a != fingerprint("p", ["n1", "n2"], {"steps": 6})
+    assert a != fingerprint("q", ["n1", "n2"], {"steps": 5})
+    assert a != fingerprint("p", ["n1"], {"steps": 5})
+    assert len(a) == 64
+
+
+def test_default_cache_dir(monkeypatch, tmp_path):
+    monkeypatch.setenv("LFD_NEMO_CACHE", str(tmp_path / "c"))
+    assert default_cache_dir() == tmp_path / "c"
+    monkeypatch.delenv("LFD_NEMO_CACHE")
+    assert default_cache_dir() == Path.home() / ".cache" / "lfd-nemo"
+
+
+def test_extract_outputs_cache_and_retrain(tmp_path):
+    task = TaskConfig.load(make_world(tmp_path / "w"))
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    rec = Recorder()
+    first = run(task, out, cache, progress=rec)
+    assert sorted(first.trained) == ["blue", "red"] and first.cached == []
+    assert ("start", "red", False) in rec.events and ("step", "red") in rec.events
+    cached = sorted((cache / "detectors").glob("*.pt"))
+    assert len(cached) == 2
+    for name in ("red", "blue"):
+        assert (out / "detectors" / f"{name}.pt").is_file()
+        meta = json.loads((out / "detectors" / f"{name}.json").read_text())
+        assert meta["name"] == name and len(meta["fingerprint"]) == 64
+        assert (cache / "detectors" / f"{meta['fingerprint']}.pt").is_file()
+
+    # Second run: nothing to train; with always-present detectors the run succeeds.
+    set_thresholds(cache, -1e9)
+    stamps = {p: p.stat().st_mtime_ns for p in cached}
+    rec = Recorder()
+    second = extract(task, out, cache_dir=cache, progress=rec)
+    assert second.trained == [] and sorted(second.cached) == ["blue", "red"]
+    assert not any(e[0] == "step" for e in rec.events)
+    assert {p: p.stat().st_mtime_ns for p in cached} == stamps
+
+    goal = GoalSpec.load(out / "goal.json")
+    assert goal == second.goal
+    assert list(goal.objects) == ["red", "blue"] and goal.frame_size.width == W
+    for o in goal.objects.values():
+        assert len(o.demos) == 2 and o.goal is not None and o.demos[0].last.frame == 9
+        assert o.relevant == (o.motion_px >= 10.0)
+    reward = RewardSpec.load(out / "reward.json")
+    assert [t.object for t in reward.terms] == goal.relevant_objects
+    assert all((out / reward.detectors[t.object]).is_file() for t in reward.terms)
+    assert "/goal/red/mean" in recorded_entities(out / "recording.rrd")
+    summary = (out / "summary.md").read_text()
+    assert "| red " in summary and "| blue " in summary
+    assert summary_table(goal) in summary
+
+    third = run(task, out, cache, retrain=True)
+    assert sorted(third.trained) == ["blue", "red"]
+
+
+def test_cli_extract_and_reward(tmp_path, capsys):
+    world = make_world(tmp_path / "w")
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    args = ["-q", "extract", str(world), "--out", str(out), "--cache-dir", str(cache)]
+    main(args)  # trains (exit code depends on what 4-step detectors see)
+    set_thresholds(cache, -1e9)
+    capsys.readouterr()
+    assert main(args) == 0
+    table = capsys.readouterr().out
+    assert "red" in table and "relevant" in table
+
+    csv = tmp_path / "r.csv"
+    demo = tmp_path / "w" / "demos" / "demo_01"
+    assert main(["reward", str(out / "reward.json"), str(demo), "-o", str(csv)]) == 0
+    lines = csv.read_text().splitlines()
+    relevant = GoalSpec.load(out / "goal.json").relevant_objects
+    assert lines[0] == ",".join(["frame", "reward", *[f"term_{k}" for k in relevant], "success"])
+    assert len(lines) == 11
+    values = [float(x) for x in lines[1].split(",")[1:-1]]
+    assert all(0.0 <= v <= 1.0 for v in values)
+
+    # Never detected: outputs written with null locations, one line, exit 2.
+    set_thresholds(cache, 1e9)
+    capsys.readouterr()
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "never detected" in err and "'red'" in err
+    goal = GoalSpec.load(out / "goal.json")
+    assert goal.objects["red"].goal is None and goal.objects["red"].demos[0].last.xy is None
+    assert "never detected" in (out / "summary.md").read_text()
+
+
+def test_one_failed_object_keeps_the_others(tmp_path):
+    task = TaskConfig.load(make_world(tmp_path / "w", short_blue=True))
+    cache = tmp_path / "cache"
+    rec = Recorder()
+    with pytest.raises(InputError) as err:
+        extract(task, tmp_path / "out", cache_dir=cache, progress=rec)
+    msg = str(err.value)
+    assert "1 of 2 detectors failed" in msg and "blue:" in msg and "(red)" in msg
+    assert "\n" not in msg
+    assert ("done", "blue", "failed") in rec.events and ("done", "red", "trained") in rec.events
+    assert len(list((cache / "detectors").glob("*.pt"))) == 1  # red is kept
+    assert not (tmp_path / "out" / "goal.json").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["extract", "nope.yaml"], "task file 'nope.yaml' not found"),
+        (["reward", "nope.json", "v.mp4"], "reward spec 'nope.json' not found"),
+    ],
+)
+def test_cli_bad_input_exit_2(args, message, capsys):
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+def test_cli_bad_demo_video_exit_2(tmp_path, capsys):
+    world = make_world(tmp_path / "w")
+    (tmp_path / "w" / "demos" / "demo_09.mp4").write_bytes(b"garbage")
+    task = json.loads(world.read_text())
+    task["demonstrations"] = ["demos/demo_01", "demos/demo_09.mp4"]
+    world.write_text(json.dumps(task))
+    assert main(["extract", str(world), "--cache-dir", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert "demo_09.mp4' cannot be decoded" in err
+    assert not (tmp_path / "c").exists()  # failed before any training
