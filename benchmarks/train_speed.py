@@ -1,0 +1,126 @@
+"""Training and inference speed of the spatial encoder: the paper's config vs the default.
+
+Prints seconds per training step (one III-C minibatch: 5 b = 50 frames, forward, backward,
+Adam) and inference frames per second for
+
+- the paper's network, 8 blocks x 32 channels at 120x160, in fp32, and
+- the default config (`TrainConfig()`: 4 blocks x 16 channels at 60x80) on the fast path
+  (bf16 autocast + channels_last where the CPU supports bf16, else fp32),
+
+and their ratio, in one run. Timings are wall clock on synthetic frames; they are figures to
+read, not assertions (other processes on the machine slow them down).
+
+    python benchmarks/train_speed.py [--steps 5] [--frames 512] [--threads N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from lfd_nemo.losses import nemo_losses
+from lfd_nemo.model import (
+    SpatialEncoder,
+    autocast,
+    resolve_precision,
+    soft_argmax,
+    spatial_softmax,
+    to_input,
+)
+from lfd_nemo.train import TrainConfig
+
+
+def _train_step_seconds(
+    depth: int, channels: int, size: tuple[int, int], precision: str, steps: int, b: int = 10
+) -> float:
+    torch.manual_seed(0)
+    model = SpatialEncoder(depth, channels).to(memory_format=torch.channels_last).train()
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    frames = torch.randint(0, 256, (5 * b, *size, 3), dtype=torch.uint8)
+
+    def step() -> None:
+        with autocast(precision):
+            logits = model(to_input(frames))  # (5b, h, w)
+        z = soft_argmax(spatial_softmax(logits))
+        terms = nemo_losses(
+            (z[:b], z[b : 2 * b]),
+            (z[2 * b : 3 * b], z[3 * b : 4 * b]),
+            logits[2 * b : 4 * b],
+            logits[4 * b :],
+        )
+        opt.zero_grad(set_to_none=True)
+        terms["total"].backward()
+        opt.step()
+
+    step()  # warm-up: oneDNN primitive creation
+    t = time.perf_counter()
+    for _ in range(steps):
+        step()
+    return (time.perf_counter() - t) / steps
+
+
+@torch.inference_mode()
+def _inference_fps(
+    depth: int, channels: int, size: tuple[int, int], precision: str, frames: int
+) -> float:
+    torch.manual_seed(0)
+    model = SpatialEncoder(depth, channels).to(memory_format=torch.channels_last).eval()
+    x = to_input(torch.randint(0, 256, (min(frames, 256), *size, 3), dtype=torch.uint8))
+    with autocast(precision):
+        model(x)  # warm-up
+        done, t = 0, time.perf_counter()
+        while done < frames:
+            model(x)
+            done += x.shape[0]
+    return done / (time.perf_counter() - t)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=5, help="timed training steps per config")
+    parser.add_argument("--frames", type=int, default=1024, help="frames timed for inference")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default all)")
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    default = TrainConfig()
+    fast = resolve_precision(default.precision)
+    configs = [
+        ("paper 8x32 @120x160", 8, 32, (120, 160), "fp32"),
+        (
+            f"default {default.depth}x{default.channels} @{default.height}x80",
+            default.depth,
+            default.channels,
+            (default.height, 80),
+            fast,
+        ),
+    ]
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, "
+        f"cpu capability {torch.backends.cpu.get_cpu_capability()}, fast path {fast}"
+    )
+    rows = []
+    for name, depth, channels, size, precision in configs:
+        s = _train_step_seconds(depth, channels, size, precision, args.steps)
+        fps = _inference_fps(depth, channels, size, precision, args.frames)
+        rows.append((name, precision, s, fps))
+        print(
+            f"{name:28s} {precision:5s} {s:8.3f} s/step  {fps:9.1f} frames/s (inference)",
+            flush=True,
+        )
+    (_, _, s0, f0), (_, _, s1, f1) = rows
+    print(
+        f"ratio default/paper: training {s0 / s1:.1f}x faster per step, inference "
+        f"{f1 / f0:.1f}x more frames/s"
+    )
+    print(
+        f"default training: {np.round(s1 * default.steps, 1)} s for {default.steps} steps "
+        f"(one run, no restarts)"
+    )
+
+
+if __name__ == "__main__":
+    main()
