@@ -88,13 +88,14 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     default = TrainConfig()
     fast = resolve_precision(default.precision)
+    size = default.input_size((320, 240))  # the demo world's frames
     configs = [
         ("paper 8x32 @120x160", 8, 32, (120, 160), "fp32"),
         (
-            f"default {default.depth}x{default.channels} @{default.height}x80",
+            f"default {default.depth}x{default.channels} @{size[0]}x{size[1]}",
             default.depth,
             default.channels,
-            (default.height, 80),
+            size,
             fast,
         ),
     ]
