@@ -13,8 +13,10 @@ same test frames as in `benchmarks.accuracy`:
 - the location readout (local soft-argmax, the paper's global soft-argmax, hard argmax),
   which needs no retraining: the default detector is read out three ways.
 
-One seed per variant (budget: the whole benchmark runs in 30 minutes): differences smaller
-than the seed-to-seed difference of the default are noise.
+One seed per variant (budget: the whole benchmark runs in 30 minutes, which is also why the
+input-size variant is 1.5x, not the paper's 2x, and the paper's 8 x 32 network is measured
+for speed only, by ``benchmarks/train_speed.py``): differences smaller than the
+seed-to-seed difference of the default are noise.
 """
 
 from __future__ import annotations
@@ -41,8 +43,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "no presence loss": {"w_presence": 0.0},
     "paper presence weight (1)": {"w_presence": 1.0},
     "restarts 1": {"restarts": 1},
-    "input height 120 (2x)": {"height": 120},
-    "input height 40": {"height": 40},
+    "input height 90 (1.5x)": {"height": 90},
     "32 channels (2x width)": {"channels": 32},
     "fp32 (no bf16 autocast)": {"precision": "fp32"},
 }
