@@ -269,19 +269,31 @@ class SquareEnv(gym.Env):
 @pytest.mark.parametrize("image_obs", [False, True])
 def test_wrapper_scripted_policy_reaches_goal(reward_dir, image_obs):
     rf = RewardFunction.from_spec(reward_dir / "reward.json")
-    env = LearnedReward(SquareEnv(image_obs=image_obs), rf, terminate_on_success=True)
+    env = LearnedReward(SquareEnv(image_obs=image_obs), rf)
     obs, info = env.reset()
     assert info["success"] is False and set(info["reward_terms"]) == {"red"}
-    rewards, done = [info["learned_reward"]], False
-    for _ in range(40):
+    rewards, successes = [info["learned_reward"]], [info["success"]]
+    for _ in range(40):  # straight to the goal at 4 px per step, then stay
         d = np.array(GOAL) - env.unwrapped.pos
         obs, r, done, trunc, info = env.step(np.clip(d / 4.0, -1, 1))
         rewards.append(r)
+        successes.append(info["success"])
         assert info["env_reward"] == -1.0 and info["learned_reward"] == r
-        if done:
-            break
-    assert done and info["success"]
-    assert rewards[-1] > 0.8 > rewards[0]
+        assert info["reward_terms"]["red"] == pytest.approx(r)  # one term: reward = term
+    assert rewards[0] < 0.1 and rewards[-1] > 0.8
+    assert successes[-1] and not successes[0]
+    # The reward climbs on the way: compare the mean of the first and last quarters.
+    assert np.mean(rewards[-10:]) > np.mean(rewards[10:20]) > np.mean(rewards[:10])
+
+    env = LearnedReward(SquareEnv(image_obs=image_obs), rf, terminate_on_success=True)
+    env.reset()
+    steps, done = 0, False
+    while not done and steps < 40:
+        d = np.array(GOAL) - env.unwrapped.pos
+        _, r, done, _, info = env.step(np.clip(d / 4.0, -1, 1))
+        steps += 1
+    assert done and info["success"] and r >= np.exp(-0.5) - 1e-9
+    assert steps == successes.index(True)  # stops at the first successful step
 
 
 @pytest.mark.slow

@@ -1,0 +1,93 @@
+"""End to end on the bundled demo world: issue 4's "done when", checked against ground truth.
+
+Both tasks use the same five object videos, negatives and training config, so their detectors
+share fingerprints: the five are trained once (into the cache of `LFD_NEMO_CACHE`, default
+``~/.cache/lfd-nemo``) and reused by the second task and by later runs.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lfd_nemo.config import TaskConfig
+from lfd_nemo.pipeline import default_cache_dir, extract
+from lfd_nemo.reward import RewardFunction
+from lfd_nemo.video import read_video
+
+ROOT = Path(__file__).resolve().parents[1]
+GOAL_TOLERANCE_PX = 8.0
+
+pytestmark = pytest.mark.slow
+
+
+def _task(name: str) -> TaskConfig:
+    p = ROOT / "tasks" / f"{name}.yaml"
+    if not (ROOT / "demos" / name).is_dir() or not (ROOT / "demos" / "objects").is_dir():
+        pytest.skip("bundled demos not rendered (lfd-nemo render-demos)")
+    return TaskConfig.load(p)
+
+
+def _ground_truth(task: TaskConfig) -> dict[str, np.ndarray]:
+    """Object -> ``(D, 2, 2)`` true (first, last) locations per demo, px."""
+    out: dict[str, list] = {}
+    for video in task.demonstrations:
+        gt = json.loads(video.with_suffix(".json").read_text())
+        for name, o in gt["objects"].items():
+            out.setdefault(name, []).append([o["xy"][0], o["xy"][-1]])
+    return {k: np.array(v, dtype=float) for k, v in out.items()}
+
+
+@pytest.fixture(scope="module")
+def cache() -> Path:
+    return default_cache_dir()
+
+
+def _check_reward(result, task: TaskConfig) -> None:
+    rf = RewardFunction.from_spec(result.paths["reward"])
+    for video in task.demonstrations:
+        frames = read_video(video).frames
+        res = rf.evaluate(frames[[0, -1]])
+        # Along each demonstration the reward rises from the first to the last frame ...
+        assert res.reward[1] > res.reward[0], video.name
+        for name in rf.objects:
+            assert res.terms[name][1] > res.terms[name][0], (video.name, name)
+        # ... and success is false at the start, true at the end.
+        assert not res.success[0], video.name
+        assert res.success[1], video.name
+
+
+def test_cow_top(tmp_path, cache):
+    task = _task("cow_top")
+    result = extract(task, tmp_path / "cow_top", cache_dir=cache)
+    goal = result.goal
+    assert goal.relevant_objects == ["cow"], {k: o.motion_px for k, o in goal.objects.items()}
+    true_goal = _ground_truth(task)["cow"][:, 1].mean(axis=0)
+    err = np.hypot(*(np.array(goal.objects["cow"].goal.mean) - true_goal))
+    assert err < GOAL_TOLERANCE_PX, (goal.objects["cow"].goal.mean, true_goal)
+    _check_reward(result, task)
+
+
+def test_all_top_left(tmp_path, cache):
+    task = _task("all_top_left")
+    result = extract(task, tmp_path / "all_top_left", cache_dir=cache)
+    goal = result.goal
+    assert sorted(goal.relevant_objects) == sorted(task.objects)
+    w, h = goal.frame_size.width, goal.frame_size.height
+    gt = _ground_truth(task)
+    for name, o in goal.objects.items():
+        x, y = o.goal.mean
+        assert x < 0.5 * w and y < 0.5 * h, (name, o.goal.mean)  # the top-left quarter
+        true_goal = gt[name][:, 1].mean(axis=0)
+        assert np.hypot(x - true_goal[0], y - true_goal[1]) < 2 * GOAL_TOLERANCE_PX, name
+    _check_reward(result, task)
+
+
+def test_second_run_trains_nothing(tmp_path, cache):
+    task = _task("cow_top")
+    extract(task, tmp_path / "a", cache_dir=cache)
+    again = extract(task, tmp_path / "b", cache_dir=cache)
+    assert again.trained == [] and sorted(again.cached) == sorted(task.objects)
