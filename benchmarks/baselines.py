@@ -491,8 +491,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--methods", nargs="*", help="baseline names (default: all available)")
     parser.add_argument("--objects", nargs="*", help="object names (default: all)")
     parser.add_argument("--list", action="store_true", help="list baselines and exit")
+    parser.add_argument("--threads", type=int, help="OpenCV threads (default: OpenCV's choice)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    if args.threads:
+        cv2.setNumThreads(args.threads)
     if args.list:
         specs, skipped = available_baselines()
         for s in specs:

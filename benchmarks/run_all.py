@@ -10,6 +10,7 @@ them):
    adds the opencv-contrib trackers; else this interpreter).
 3. ``nemo_<setting>``: one detector per object (default `TrainConfig`), cached in
    ``--cache-dir`` (default ``<out>/cache``), and its detections in the test video.
+   Steps 2 and 3 overlap: the baselines run in a subprocess while detectors train.
 4. ``accuracy_<setting>``: scores of every method (always recomputed from 2 and 3); bar
    chart ``docs/bench_<setting>.png``.
 5. ``ablations``: `benchmarks.ablations` on one tabletop object.
@@ -31,6 +32,7 @@ import os
 import platform
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -101,7 +103,7 @@ def _baseline_python(opts: Options) -> Path:
 def _run_baselines(opts: Options, video: Path, gt: Path, objects: Sequence[str] | None) -> dict:
     out = opts.out / f".baselines_{video.stem}.raw.json"
     cmd = [str(_baseline_python(opts)), "-m", "benchmarks.baselines", str(video), str(gt)]
-    cmd += ["-o", str(out)]
+    cmd += ["-o", str(out), "--threads", "1"]  # one core; detectors train on the rest
     if opts.quick:
         cmd += ["--methods", "TM_CCOEFF_NORMED", "MIL"]
     if objects:
@@ -127,16 +129,24 @@ def _setting_inputs(key: str) -> tuple[Any, str | None]:
     return s, None
 
 
-def run(opts: Options) -> dict:
-    """Run every step (see the module docstring); returns ``{setting: result or skip note}``."""
-    from benchmarks import accuracy as acc
-    from benchmarks import real_clip as rc
+@dataclass
+class _Job:
+    """One setting's inputs."""
 
-    opts.out.mkdir(parents=True, exist_ok=True)
-    cache = opts.cache_dir or opts.out / "cache"
-    cfg = _train_config(opts.quick)
-    plots_dir = opts.out if opts.quick else ROOT / "docs"
-    results: dict[str, Any] = {}
+    key: str
+    title: str
+    gt: Path
+    video: Path
+    setting: Any = None  # accuracy.Setting for the demo settings
+    objects: list[str] | None = None  # restrict to these objects (quick mode)
+    labels: Any = None  # real_clip.RealClipLabels for the real clip
+
+
+def _jobs(opts: Options, results: dict) -> list[_Job]:
+    from benchmarks import real_clip as rc
+    from benchmarks.baselines import load_ground_truth
+
+    jobs = []
     for key in opts.settings:
         setting, skip = _setting_inputs(key)
         if skip:
@@ -149,31 +159,64 @@ def run(opts: Options) -> dict:
             _step(opts, "real_labels", lambda labels=labels: rc.summary(labels))
             if not gt.is_file() or opts.force:
                 rc.write_ground_truth(labels, gt)
-            video, title = rc.REAL_CLIP, "Real clip: a person walks up to a table (observation)"
-            objects = None
+            title = "Real clip: a person walks up to a table (observation)"
+            jobs.append(_Job(key, title, gt, rc.REAL_CLIP, labels=labels))
         else:
-            labels, gt, video, title = None, setting.ground_truth, setting.test_video, setting.title
-            objects = None
-            if opts.quick:
-                from benchmarks.baselines import load_ground_truth
+            gt = setting.ground_truth
+            objects = list(load_ground_truth(gt).objects)[:1] if opts.quick else None
+            jobs.append(_Job(key, setting.title, gt, setting.test_video, setting, objects))
+    return jobs
 
-                objects = list(load_ground_truth(gt).objects)[:1]
-        base = _step(
-            opts, f"baselines_{key}", functools.partial(_run_baselines, opts, video, gt, objects)
-        )
-        if key == "real":
-            nemo_fn = functools.partial(acc.nemo_real, gt, video, cfg, cache)
-        else:
-            nemo_fn = functools.partial(acc.nemo_demo, setting, cfg, cache, objects)
-        nemo = _step(opts, f"nemo_{key}", nemo_fn)
+
+def run(opts: Options) -> dict:
+    """Run every step (see the module docstring); returns ``{setting: result or skip note}``.
+
+    The baselines (single-threaded OpenCV, in a subprocess) run in a background thread
+    while this process trains detectors, so the two share the cores instead of queueing.
+    """
+    from benchmarks import accuracy as acc
+
+    opts.out.mkdir(parents=True, exist_ok=True)
+    cache = opts.cache_dir or opts.out / "cache"
+    cfg = _train_config(opts.quick)
+    plots_dir = opts.out if opts.quick else ROOT / "docs"
+    results: dict[str, Any] = {}
+    jobs = _jobs(opts, results)
+
+    base: dict[str, Any] = {}
+    failure: list[BaseException] = []
+
+    def baselines() -> None:
+        try:
+            for j in jobs:
+                fn = functools.partial(_run_baselines, opts, j.video, j.gt, j.objects)
+                base[j.key] = _step(opts, f"baselines_{j.key}", fn)
+        except BaseException as err:  # re-raised in the main thread
+            failure.append(err)
+
+    worker = threading.Thread(target=baselines, name="baselines", daemon=True)
+    worker.start()
+    nemo: dict[str, Any] = {}
+    try:
+        for j in jobs:
+            if j.key == "real":
+                fn = functools.partial(acc.nemo_real, j.gt, j.video, cfg, cache)
+            else:
+                fn = functools.partial(acc.nemo_demo, j.setting, cfg, cache, j.objects)
+            nemo[j.key] = _step(opts, f"nemo_{j.key}", fn)
+        if opts.ablations:
+            results["ablations"] = _ablations(opts, cfg, cache, plots_dir)
+    finally:
+        worker.join()
+    if failure:
+        raise failure[0]
+    for j in jobs:
         # scoring is cheap and depends on both inputs: always redone, never stale
-        res = acc.score_setting(key, title, gt, base, nemo, labels)
-        _atomic_json(opts.out / f"accuracy_{key}.json", res)
-        plot = acc.plot_setting(res, plots_dir / f"bench_{key}.png")
+        res = acc.score_setting(j.key, j.title, j.gt, base[j.key], nemo[j.key], j.labels)
+        _atomic_json(opts.out / f"accuracy_{j.key}.json", res)
+        plot = acc.plot_setting(res, plots_dir / f"bench_{j.key}.png")
         res["_plot"] = plot.name if plot else None
-        results[key] = res
-    if opts.ablations:
-        results["ablations"] = _ablations(opts, cfg, cache, plots_dir)
+        results[j.key] = res
     _write_docs(opts, results, cfg)
     return results
 
