@@ -238,3 +238,31 @@ def test_cli_bad_demo_video_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "demo_09.mp4' cannot be decoded" in err
     assert not (tmp_path / "c").exists()  # failed before any training
+
+
+def test_summary_table_rows():
+    from test_spec import make_goal
+
+    table = summary_table(make_goal())
+    lines = table.splitlines()
+    assert lines[0].startswith("| object ") and "relevant" in lines[0] and "notes" in lines[0]
+    assert lines[1].startswith("|---")
+    cow = next(line for line in lines if line.startswith("| cow "))
+    assert "| yes " in cow and "83.4" in cow and "(160.0, 40.1)" in cow and "(6.0, 3.0)" in cow
+    assert "not detected in frame 119" in cow
+    ghost = next(line for line in lines if line.startswith("| ghost "))
+    assert "| no " in ghost and "never detected" in ghost
+
+
+def test_planner_example_prints_plan(tmp_path, capsys):
+    from test_spec import make_goal
+
+    from examples.plan_from_goal import main as plan_main
+
+    make_goal().save(tmp_path / "goal.json")
+    assert plan_main([str(tmp_path / "goal.json")]) == 0
+    out = capsys.readouterr().out
+    step = "1. pick cow at (100.2, 150.5) [mean start of the demos] -> place at (160.0, 40.1)"
+    assert step in out
+    assert "Leave in place: ghost" in out
+    assert plan_main([str(tmp_path / "nope.json")]) == 2
