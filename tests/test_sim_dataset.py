@@ -125,11 +125,12 @@ def _demo_files(task: str) -> list[dict]:
     return [json.loads(p.read_text()) for p in files]
 
 
-def _assert_clean_ends(gt: dict) -> None:
+def _assert_clean_ends(gt: dict, last_fraction: float = 0.95) -> None:
     for name, obj in gt["objects"].items():
-        for i in (0, -1):  # first and last frame: nothing covered, hand withdrawn
-            assert obj["visible"][i], name
-            assert obj["visible_fraction"][i] > 0.95, name
+        # first and last frame: hand withdrawn, (almost) nothing covered
+        assert obj["visible"][0] and obj["visible"][-1], name
+        assert obj["visible_fraction"][0] > 0.95, name
+        assert obj["visible_fraction"][-1] > last_fraction, name
     assert not _in_frame(np.asarray(gt["hand"]["xy"])[[0, -1]]).any()
     assert 6 * 15 <= gt["num_frames"] <= 16 * 15
 
@@ -161,7 +162,7 @@ def test_cow_top_demos_move_only_the_cow_to_the_top_centre() -> None:
 def test_all_top_left_demos_move_everything_to_the_top_left() -> None:
     demos = _demo_files("all_top_left")
     for gt in demos:
-        _assert_clean_ends(gt)
+        _assert_clean_ends(gt, last_fraction=0.85)  # arranged next to each other: may touch
         for name in gt["objects"]:
             xy = _xy(gt, name)
             assert np.linalg.norm(xy[-1] - xy[0]) > 20, name
@@ -221,3 +222,27 @@ def test_render_demos_writes_a_decodable_video(tmp_path: Path) -> None:
     last = frames[-1][y - 1 : y + 2, x - 1 : x + 2].astype(int)
     first = frames[0][y - 1 : y + 2, x - 1 : x + 2].astype(int)
     assert np.abs(last - first).mean() > 40
+
+
+@needs_demos
+@pytest.mark.parametrize("name", ["ball", "bottle", "bowl", "cup", "big_bowl"])
+def test_bin_object_videos_push_the_object_around(name: str) -> None:
+    gt = _load(f"bin/objects/{name}.json")
+    assert list(gt["objects"]) == [name]
+    assert gt["scene"] == "bin"
+    assert 60 * 15 <= gt["num_frames"] <= 90 * 15
+    xy = _xy(gt, name)
+    path_px = np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()
+    assert path_px > 100  # pushed, not just sitting there
+    vis = np.asarray(gt["objects"][name]["visible"])
+    assert 0.5 < vis.mean() < 1.0  # occluded by the arm at times
+    assert _in_frame(xy).all()  # never leaves the bin / the view
+
+
+@needs_demos
+def test_bin_test_video_has_all_objects() -> None:
+    gt = _load("bin/test/sweep.json")
+    assert sorted(gt["objects"]) == sorted(["ball", "bottle", "bowl", "cup", "big_bowl"])
+    for name, obj in gt["objects"].items():
+        assert _in_frame(_xy(gt, name)).all(), name
+        assert np.mean(obj["visible"]) > 0.5, name

@@ -95,6 +95,13 @@ def random_table_point(rng: np.random.Generator, margin: float = 0.0) -> np.ndar
     )
 
 
+def _margin(a: str, b: str) -> float:
+    """Extra clearance (m) between two objects: more next to a tall one, which would
+    otherwise hide part of its neighbour from the slanted camera."""
+    tall = REST_Z[a] + TOP_Z.get(a, 0.0) > 0.03 or REST_Z[b] + TOP_Z.get(b, 0.0) > 0.03
+    return 0.035 if tall else 0.01
+
+
 def free_spot(
     world: World,
     name: str,
@@ -108,15 +115,16 @@ def free_spot(
     Args:
         accept: optional predicate on the (2,) candidate (e.g. "outside the goal region").
     """
-    others = [world.object_pos(o)[:2] for o in world.spec.objects if o != name]
-    radii = [RADIUS[o] for o in world.spec.objects if o != name]
+    names = [o for o in world.spec.objects if o != name]
+    others = [world.object_pos(o)[:2] for o in names]
+    radii = [RADIUS[o] for o in names]
     for _ in range(tries):
         p = random_table_point(rng, margin=RADIUS[name] * 0.6)
         if accept is not None and not accept(p):  # type: ignore[operator]
             continue
         apart = all(
-            np.linalg.norm(p - q) >= RADIUS[name] + r + 0.01
-            for q, r in zip(others, radii, strict=True)
+            np.linalg.norm(p - q) >= RADIUS[name] + r + _margin(name, o)
+            for q, r, o in zip(others, radii, names, strict=True)
         )
         if apart and all(
             np.linalg.norm(p - np.asarray(c)) >= RADIUS[name] + 0.06 for c in keep_clear

@@ -22,11 +22,11 @@ COW_TARGET = np.array([0.0, 0.27])  # m on the table: the top centre of the imag
 COW_TARGET_SPREAD = 0.004  # m, std of a human's placement around it (about 1.5 px)
 # The "all to the top left" arrangement: one slot per object (m on the table).
 TOP_LEFT_SLOTS = {
-    "cable": np.array([-0.245, 0.30]),
-    "cow": np.array([-0.140, 0.30]),
-    "cube": np.array([-0.040, 0.30]),
-    "marker": np.array([-0.195, 0.19]),
-    "phone": np.array([-0.085, 0.19]),
+    "cable": np.array([-0.265, 0.31]),
+    "cow": np.array([-0.135, 0.31]),
+    "cube": np.array([-0.030, 0.31]),
+    "marker": np.array([-0.215, 0.175]),
+    "phone": np.array([-0.085, 0.175]),
 }
 TOP_LEFT_SPREAD = 0.005  # m
 
@@ -158,13 +158,13 @@ def cow_top_demo() -> Script:
                 world.place(name, (q[0], q[1]), rng.uniform(-np.pi, np.pi))
         world.settle(0.4)
         target = COW_TARGET + rng.normal(0.0, COW_TARGET_SPREAD, size=2)
-        yield from motion.hold(world, rng.uniform(0.3, 0.6))
-        yield from motion.pick(world, "cow", rng, speed=rng.uniform(0.35, 0.45))
+        yield from motion.hold(world, rng.uniform(0.5, 0.9))
+        yield from motion.pick(world, "cow", rng, speed=rng.uniform(0.25, 0.32), descent=0.4)
         yield from motion.carry_and_place(
-            world, target, rng, _vias(rng, 1), speed=rng.uniform(0.28, 0.36)
+            world, target, rng, _vias(rng, 1), speed=rng.uniform(0.2, 0.26), descent=0.4
         )
-        yield from motion.withdraw(world, rng, speed=0.4)
-        yield from motion.hold(world, rng.uniform(0.3, 0.6))
+        yield from motion.withdraw(world, rng, speed=0.32)
+        yield from motion.hold(world, rng.uniform(0.5, 0.9))
 
     return script
 
