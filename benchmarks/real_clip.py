@@ -385,3 +385,53 @@ def summary(labels: RealClipLabels) -> dict[str, object]:
         "test_empty": int(labels.empty[test].sum()),
         "diagonal_px": math.hypot(labels.width, labels.height),
     }
+
+
+def contact_sheet(
+    labels: RealClipLabels,
+    path: str | Path,
+    clip: str | Path = REAL_CLIP,
+    count: int = 12,
+    detections: np.ndarray | None = None,
+) -> Path:
+    """A JPEG/PNG grid of evenly spaced frames with their labels, to check the rule by eye.
+
+    Green box + red dot: the label's box and position; grey title: empty or ambiguous;
+    a blue dot: ``detections[t]`` when given ((N, 2) original pixels, e.g. NEMO's; NaN
+    where there is none): then the frames are picked among those with a detection.
+    """
+    if detections is None:
+        pool = np.arange(labels.num_frames)
+    else:  # frames that have a detection (the test split)
+        pool = np.flatnonzero(np.isfinite(detections).all(axis=1))
+    picks = set(pool[np.linspace(0, len(pool) - 1, count).round().astype(int)].tolist())
+    cap = cv2.VideoCapture(str(clip))
+    tiles = []
+    t = 0
+    while len(tiles) < len(picks):
+        ok, frame = cap.read()
+        if not ok:
+            break
+        if t in picks:
+            if labels.present[t]:
+                x0, y0, x1, y1 = labels.box[t].astype(int)
+                cv2.rectangle(frame, (x0, y0), (x1, y1), (0, 200, 0), 3)
+                cv2.circle(frame, tuple(int(v) for v in labels.xy[t]), 9, (0, 0, 255), -1)
+                tag = "person"
+            else:
+                tag = "empty" if labels.empty[t] else "ambiguous"
+            if detections is not None and np.isfinite(detections[t]).all():
+                cv2.circle(frame, tuple(int(v) for v in detections[t]), 9, (255, 0, 0), -1)
+            cv2.putText(
+                frame, f"{t}: {tag}", (12, 44), cv2.FONT_HERSHEY_SIMPLEX, 1.4, (40, 40, 40), 3
+            )
+            tiles.append(cv2.resize(frame, (384, 216), interpolation=cv2.INTER_AREA))
+        t += 1
+    cap.release()
+    while len(tiles) % 4:
+        tiles.append(np.zeros_like(tiles[0]))
+    sheet = np.vstack([np.hstack(tiles[i : i + 4]) for i in range(0, len(tiles), 4)])
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), sheet)
+    return path

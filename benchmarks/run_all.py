@@ -174,7 +174,10 @@ def run(opts: Options) -> dict:
     The baselines (single-threaded OpenCV, in a subprocess) run in a background thread
     while this process trains detectors, so the two share the cores instead of queueing.
     """
+    import numpy as np
+
     from benchmarks import accuracy as acc
+    from benchmarks import real_clip as rc
 
     opts.out.mkdir(parents=True, exist_ok=True)
     cache = opts.cache_dir or opts.out / "cache"
@@ -216,6 +219,11 @@ def run(opts: Options) -> dict:
         _atomic_json(opts.out / f"accuracy_{j.key}.json", res)
         plot = acc.plot_setting(res, plots_dir / f"bench_{j.key}.png")
         res["_plot"] = plot.name if plot else None
+        if j.labels is not None:
+            xy = nemo[j.key]["objects"]["person"]["xy"]
+            det = np.array([[np.nan, np.nan] if p is None else p for p in xy], float)
+            sheet = rc.contact_sheet(j.labels, plots_dir / "bench_real_labels.png", detections=det)
+            res["_sheet"] = sheet.name
         results[j.key] = res
     _write_docs(opts, results, cfg)
     return results
@@ -289,6 +297,14 @@ def _accuracy_markdown(results: dict, cfg: Any, opts: Options) -> str:
             lines += [f"### {key}", "", f"Skipped: {r['_skipped']}.", ""]
             continue
         lines.append(acc.markdown_setting(r, r.get("_plot")))
+        if r.get("_sheet"):
+            lines += [
+                "Test frames of the real clip: green box and red dot = the label, blue dot = "
+                "NEMO's estimate.",
+                "",
+                f"![real clip labels and NEMO]({r['_sheet']})",
+                "",
+            ]
     return "\n".join(lines)
 
 
