@@ -61,6 +61,8 @@ class TrainConfig:
     noise_std: float = 1e-5  # Gaussian noise added to z for stable gradients, z units
     lr: float = 1e-3  # Adam learning rate
     grad_clip: float = 1.0  # max global gradient norm; 0 disables clipping
+    lr_schedule: str = "cosine"  # "constant", or "cosine" decay to lr / 10 over `steps`
+    ema: float = 0.99  # decay of the weight average that is validated and kept; 0: off
     steps: int = 500  # optimiser steps of the run that survives the restarts
     restarts: int = 4  # random restarts, halved every rung (1: no restarts)
     rung_steps: int = 40  # steps of the first halving rung; doubles every rung
@@ -107,6 +109,14 @@ class TrainConfig:
             not isinstance(self.time_budget, int | float) or not self.time_budget > 0
         ):
             raise bad("time_budget", "use seconds > 0 or null")
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise bad("lr_schedule", "use 'constant' or 'cosine'")
+        if (
+            isinstance(self.ema, bool)
+            or not isinstance(self.ema, int | float)
+            or not (0 <= self.ema < 1)
+        ):
+            raise bad("ema", "use a number in [0, 1)")
         if self.negative_sampling not in ("video", "frame"):
             raise bad("negative_sampling", "use 'video' or 'frame'")
         if self.readout not in READOUTS:
@@ -129,7 +139,7 @@ class TrainConfig:
                 f"unknown detector config key(s) {', '.join(map(repr, unknown))}: "
                 f"allowed keys are {', '.join(sorted(known))}"
             )
-        for k in ("beta", "w_variation", "w_slowness", "w_presence", "noise_std", "lr"):
+        for k in ("beta", "w_variation", "w_slowness", "w_presence", "noise_std", "lr", "ema"):
             if isinstance(d.get(k), int) and not isinstance(d.get(k), bool):
                 d[k] = float(d[k])
         return cls(**d)
@@ -310,6 +320,9 @@ class _Run:
         self.index = index
         self.model = SpatialEncoder(cfg.depth, cfg.channels).to(memory_format=torch.channels_last)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
+        # Polyak/EMA weights: the raw weights wander from step to step (issue 2), their
+        # average is what gets validated and kept.
+        self.average = copy.deepcopy(self.model) if cfg.ema > 0 else self.model
         self.gen = torch.Generator().manual_seed(cfg.seed * 1000 + index + 1)
         self.cfg = cfg
         self.precision = precision
@@ -334,8 +347,21 @@ class _Run:
         terms["total"].backward()
         if self.cfg.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
+        if self.cfg.lr_schedule == "cosine":
+            progress = min(1.0, self.steps / max(1, self.cfg.steps))
+            scale = 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * progress))
+            for group in self.opt.param_groups:
+                group["lr"] = self.cfg.lr * scale
         self.opt.step()
         self.steps += 1
+        if self.average is not self.model:
+            # warm-up: average over the steps so far while they are fewer than 1 / (1 - ema)
+            decay = min(self.cfg.ema, self.steps / (self.steps + 1))
+            with torch.no_grad():
+                for a, p in zip(self.average.parameters(), self.model.parameters(), strict=True):
+                    a.lerp_(p, 1 - decay)
+                for a, b in zip(self.average.buffers(), self.model.buffers(), strict=True):
+                    a.copy_(b)
         values = {k: float(v.detach()) for k, v in terms.items()}
         for k, v in values.items():
             self.history[k].append(v)
@@ -344,7 +370,7 @@ class _Run:
     @torch.no_grad()
     def validate(self, val_batches: list[torch.Tensor]) -> float:
         """Mean total loss on fixed held-out batches (eval mode); keeps the best checkpoint."""
-        self.model.eval()
+        self.average.eval()
         gen = torch.Generator().manual_seed(12345)
         try:
             loss = float(
@@ -352,7 +378,7 @@ class _Run:
                     [
                         float(
                             _losses(
-                                self.model, f, self.cfg.batch_size, self.cfg, self.precision, gen
+                                self.average, f, self.cfg.batch_size, self.cfg, self.precision, gen
                             )["total"]
                         )
                         for f in val_batches
@@ -365,7 +391,7 @@ class _Run:
         if loss < self.best_val:
             self.best_val = loss
             self.best_step = self.steps
-            self.best_state = copy.deepcopy(self.model.state_dict())
+            self.best_state = copy.deepcopy(self.average.state_dict())
         return loss
 
 

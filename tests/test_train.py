@@ -206,3 +206,34 @@ def test_learns_synthetic_square(synthetic_clip):
     assert err.mean() < 0.03 * diagonal
     assert d.present.mean() > 0.95
     assert det.detect(neg).present.mean() < 0.05
+
+
+REAL_CLIP = (
+    Path(__file__).resolve().parents[2] / "shared/real_videos/one-by-one-person-detection.mp4"
+)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not REAL_CLIP.is_file(), reason="real clip not in ../shared/real_videos/")
+def test_finds_person_in_held_out_visitors():
+    """Real footage: learn the person, find them in visitors it never trained on.
+
+    Labels come from the benchmark's documented rule (`benchmarks/real_clip.py`: difference
+    from the empty room at the start, largest blob); whole visitors are held out for testing.
+    """
+    from benchmarks.real_clip import inside_box, label_clip
+
+    labels = label_clip(REAL_CLIP)
+    train_pos, train_neg, test = labels.split()
+    cfg = TrainConfig(height=54, steps=250, restarts=2, rung_steps=40)
+    v = read_video(REAL_CLIP, cfg.input_size((labels.width, labels.height)))
+    pos = Video(v.frames[train_pos], v.original_size, v.fps, v.path)
+    neg = Video(v.frames[train_neg], v.original_size, v.fps, v.path)
+    det = train_detector(pos, [neg], cfg)
+
+    person = test[labels.present[test]]
+    empty = test[labels.empty[test]]
+    d = det.detect(v.frames[person], v.original_size)
+    assert inside_box(d.xy, labels.box[person], margin=10.0).mean() > 0.8
+    assert d.present.mean() > 0.7
+    assert det.detect(v.frames[empty], v.original_size).present.mean() < 0.3
