@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 CAPTION_H = 34  # px of caption under each tile
-SCALE = 1.5  # tiles are drawn at 1.5x the video size
+SCALE = 1.25  # tiles are drawn at 1.25x the video size
 
 
 def _frame(video: Path, index: int) -> np.ndarray:
@@ -123,7 +123,7 @@ def write_contact_sheets(demos: Path, docs: Path) -> list[Path]:
             continue
         tiles = [_tile(demos, rel, rule, cap) for rel, rule, cap in entries]
         out = docs / f"contact_{name}.png"
-        cv2.imwrite(str(out), _grid(tiles, 4))
+        cv2.imwrite(str(out), _grid(tiles, 4), [cv2.IMWRITE_PNG_COMPRESSION, 9])
         written.append(out)
     return written
 

@@ -315,13 +315,22 @@ def build_mjcf(spec: SceneSpec) -> str:
             "big_bowl_mesh", 0.066, 0.040, 0.036, 0.005
         )
         wall = 'type="box" material="bin" group="0"'
+        # 45-degree ramps along the inside of the walls (4.5 cm wide and high), so that
+        # objects pushed against a wall slide back towards the middle, where the robot sweeps
+        ramp = 'type="box" size="{} .0318 .003" material="bin" friction=".3 .01 .001" group="0"'
+        ramps = (
+            f'<geom name="bin_ramp_n" pos="0 .1975 .0225" euler="45 0 0" {ramp.format(".23")}/>'
+            f'<geom name="bin_ramp_s" pos="0 -.1175 .0225" euler="-45 0 0" {ramp.format(".23")}/>'
+            f'<geom name="bin_ramp_e" pos=".2075 .04 .0225" euler="0 -45 90" {ramp.format(".18")}/>'
+            f'<geom name="bin_ramp_w" pos="-.2075 .04 .0225" euler="0 45 90" {ramp.format(".18")}/>'
+        )
         # Bin: 0.46 x 0.36 m inside, 6 cm walls (5 cm at the front), centred in the view.
         extra = (
             f'<geom name="bin_floor" pos="0 .04 .002" size=".24 .18 .002" {wall}/>'
             f'<geom name="bin_wall_n" pos="0 .23 .03" size=".25 .01 .03" {wall}/>'
             f'<geom name="bin_wall_s" pos="0 -.15 .025" size=".25 .01 .025" {wall}/>'
             f'<geom name="bin_wall_e" pos=".24 .04 .03" size=".01 .18 .03" {wall}/>'
-            f'<geom name="bin_wall_w" pos="-.24 .04 .03" size=".01 .18 .03" {wall}/>'
+            f'<geom name="bin_wall_w" pos="-.24 .04 .03" size=".01 .18 .03" {wall}/>' + ramps
         )
     hand = _hand_bodies() if spec.kind == "tabletop" else _robot_bodies()
     cx, cy, cz = CAMERA_POS

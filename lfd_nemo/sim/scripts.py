@@ -209,7 +209,7 @@ def bin_layout(world: World, rng: np.random.Generator) -> None:
     placed: list[tuple[np.ndarray, float]] = []
     for name in world.spec.objects:
         for _ in range(1000):
-            lim = BIN_HALF - RADIUS[name] - 0.01
+            lim = BIN_HALF - RADIUS[name] - 0.05  # on the flat floor, inside the ramps
             p = BIN_CENTRE + rng.uniform(-lim, lim)
             if all(np.linalg.norm(p - q) > RADIUS[name] + r + 0.01 for q, r in placed):
                 break
@@ -231,9 +231,9 @@ def bin_sweep_video(seconds: float) -> Script:
         theta = 2 * np.pi * t / period + ph[0]
         cx = BIN_CENTRE[0] + 0.10 * np.sin(2 * np.pi * t / 11.0 + ph[1])
         cy = BIN_CENTRE[1] + 0.07 * np.sin(2 * np.pi * t / 7.3 + ph[2])
-        radius = 0.10 + 0.04 * np.sin(2 * np.pi * t / 13.0 + ph[3])
-        # keep the gripper (half-width 4.5 cm) a few cm off the walls
-        x_lim, y_lim = BIN_HALF - 0.075
+        radius = 0.115 + 0.035 * np.sin(2 * np.pi * t / 13.0 + ph[3])
+        # keep the gripper centre 4.5 cm off the walls (over the ramps at most)
+        x_lim, y_lim = BIN_HALF - 0.045
         cx = np.clip(cx, BIN_CENTRE[0] - x_lim + radius, BIN_CENTRE[0] + x_lim - radius)
         cy = np.clip(cy, BIN_CENTRE[1] - y_lim + radius, BIN_CENTRE[1] + y_lim - radius)
         # mostly low (fingers in the objects' height), now and then lifted over them
