@@ -10,7 +10,9 @@ them):
    adds the opencv-contrib trackers; else this interpreter).
 3. ``nemo_<setting>``: one detector per object (default `TrainConfig`), cached in
    ``--cache-dir`` (default ``<out>/cache``), and its detections in the test video.
-   Steps 2 and 3 overlap: the baselines run in a subprocess while detectors train.
+   Steps 2 and 3 overlap: the baselines run in a subprocess on one core while detectors
+   train on the others (NEMO's training seconds in the accuracy tables are therefore not
+   speed figures; the ablations, run after the baselines, and train_speed.py are).
 4. ``accuracy_<setting>``: scores of every method (always recomputed from 2 and 3); bar
    chart ``docs/bench_<setting>.png``.
 5. ``ablations``: `benchmarks.ablations` on one tabletop object.
@@ -175,6 +177,7 @@ def run(opts: Options) -> dict:
     while this process trains detectors, so the two share the cores instead of queueing.
     """
     import numpy as np
+    import torch
 
     from benchmarks import accuracy as acc
     from benchmarks import real_clip as rc
@@ -200,19 +203,25 @@ def run(opts: Options) -> dict:
     worker = threading.Thread(target=baselines, name="baselines", daemon=True)
     worker.start()
     nemo: dict[str, Any] = {}
+    threads = torch.get_num_threads()
     try:
         for j in jobs:
+            # leave a core to the baselines while they run (an oversubscribed OpenMP pool
+            # is far slower than a smaller one)
+            torch.set_num_threads(max(1, threads - 1) if worker.is_alive() else threads)
             if j.key == "real":
                 fn = functools.partial(acc.nemo_real, j.gt, j.video, cfg, cache)
             else:
                 fn = functools.partial(acc.nemo_demo, j.setting, cfg, cache, j.objects)
             nemo[j.key] = _step(opts, f"nemo_{j.key}", fn)
-        if opts.ablations:
-            results["ablations"] = _ablations(opts, cfg, cache, plots_dir)
     finally:
         worker.join()
+        torch.set_num_threads(threads)
     if failure:
         raise failure[0]
+    # after the baselines: the ablations' training times are measured on an idle machine
+    if opts.ablations:
+        results["ablations"] = _ablations(opts, cfg, cache, plots_dir)
     for j in jobs:
         # scoring is cheap and depends on both inputs: always redone, never stale
         res = acc.score_setting(j.key, j.title, j.gt, base[j.key], nemo[j.key], j.labels)
