@@ -173,7 +173,7 @@ def _cmd_extract(args: argparse.Namespace) -> int:
                 return
             if status == "cached":
                 self.bar.n = self.bar.total or 1
-            self.bar.set_postfix_str(f"{status} ({seconds:.1f} s)")
+            self.bar.set_postfix_str(f"{status} ({seconds:.1f} s)", refresh=False)
             self.bar.close()
             self.bar = None
 
