@@ -1,10 +1,11 @@
-"""Draw a goal spec over a demo frame: start and goal means, motion arrows, 3-sigma ellipses.
+"""Draw a goal spec over a demo frame: per-demo motion, 3-sigma goal ellipses, relevance.
 
     python examples/goal_figure.py out/cow_top/goal.json -o docs/specs_cow_top.png
 
-The backdrop is the last frame of the first demonstration in goal.json. Relevant objects get a
-thick ellipse (the demos' 3-sigma goal ellipse) and an arrow from their mean start; the others
-a thin marker. Uses OpenCV only.
+The backdrop is the last frame of the first demonstration in goal.json. For a relevant object,
+each demonstration's first (black) and last (white) detection joined by a line, and the 3-sigma
+ellipse of the last ones (the goal); the others get a cross where they are in the backdrop,
+labelled with their mean motion. Uses OpenCV only.
 """
 
 from __future__ import annotations
@@ -30,27 +31,38 @@ def draw_goal(goal: GoalSpec, frame: np.ndarray, scale: int = 2) -> np.ndarray:
 
     for i, (name, o) in enumerate(goal.objects.items()):
         color = PALETTE[i % len(PALETTE)]
-        if o.goal is None:
-            continue
-        if o.relevant:
+        if o.relevant and o.goal is not None:
+            # As in the paper's Fig. 6: each demo's first -> last detection, then the goal.
+            for d in o.demos:
+                if d.first.xy is not None and d.last.xy is not None:
+                    cv2.line(img, px(d.first.xy), px(d.last.xy), color, 1, cv2.LINE_AA)
+                    cv2.circle(img, px(d.first.xy), 4, (0, 0, 0), -1, cv2.LINE_AA)
+                    cv2.circle(img, px(d.last.xy), 4, (255, 255, 255), -1, cv2.LINE_AA)
             pts = np.array([px(p) for p in ellipse_points(o.goal.mean, np.array(o.goal.cov))])
             cv2.polylines(img, [pts.reshape(-1, 1, 2)], True, color, 2, cv2.LINE_AA)
-            if o.start is not None:
-                cv2.arrowedLine(
-                    img, px(o.start.mean), px(o.goal.mean), color, 2, cv2.LINE_AA, tipLength=0.08
-                )
-            cv2.circle(img, px(o.goal.mean), 4, (255, 255, 255), -1, cv2.LINE_AA)
-            cv2.circle(img, px(o.goal.mean), 4, color, 2, cv2.LINE_AA)
+            anchor = o.goal.mean
+            label = f"{name}: relevant, {o.motion_px:.0f} px"
         else:
-            cv2.drawMarker(img, px(o.goal.mean), color, cv2.MARKER_TILTED_CROSS, 10, 2)
-        label = f"{name} ({o.motion_px:.0f} px)" if o.motion_px is not None else name
-        x, y = px(o.goal.mean)
-        cv2.putText(
-            img, label, (x + 8, y - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA
-        )
-        cv2.putText(
-            img, label, (x + 8, y - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.5, color, 1, cv2.LINE_AA
-        )
+            # Not relevant: where it is in the backdrop (the first demo's last frame).
+            last = o.demos[0].last.xy if o.demos else None
+            if last is None:
+                continue
+            cv2.drawMarker(img, px(last), color, cv2.MARKER_TILTED_CROSS, 12, 2)
+            anchor = last
+            motion = "?" if o.motion_px is None else f"{o.motion_px:.0f} px"
+            label = f"{name}: {motion}"
+        x, y = px(anchor)
+        for thickness, c in ((3, (0, 0, 0)), (1, color)):
+            cv2.putText(
+                img,
+                label,
+                (x + 10, y + 4),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.45,
+                c,
+                thickness,
+                cv2.LINE_AA,
+            )
     return img
 
 
