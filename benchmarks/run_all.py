@@ -248,7 +248,8 @@ def _ablations(opts: Options, cfg: Any, cache: Path, plots_dir: Path) -> dict:
     from benchmarks.baselines import load_ground_truth
 
     objects = list(load_ground_truth(setting.ground_truth).objects)
-    obj = "cow" if "cow" in objects else objects[0]
+    # quick mode trains only the first object: ablate that one, so its default is cached
+    obj = "cow" if "cow" in objects and not opts.quick else objects[0]
     variants = ab.QUICK_VARIANTS if opts.quick else None
     res = _step(opts, "ablations", lambda: ab.run_ablations(setting, obj, cfg, cache, variants))
     plot = ab.plot_ablations(res, plots_dir / "bench_ablations.png")
