@@ -62,8 +62,9 @@ class TrainConfig:
     lr: float = 1e-3  # Adam learning rate
     grad_clip: float = 1.0  # max global gradient norm; 0 disables clipping
     lr_schedule: str = "cosine"  # "constant", or "cosine" decay to lr / 10 over `steps`
-    ema: float = 0.99  # decay of the weight average that is validated and kept; 0: off
-    steps: int = 500  # optimiser steps of the run that survives the restarts
+    ema: float = 0.95  # decay of the weight average that is validated and kept; 0: off
+    augment: float = 0.0  # photometric jitter of training frames: gain 1 +- a per channel
+    steps: int = 200  # optimiser steps of the run that survives the restarts
     restarts: int = 4  # random restarts, halved every rung (1: no restarts)
     rung_steps: int = 40  # steps of the first halving rung; doubles every rung
     val_fraction: float = 0.2  # share of each video held out for validation (chunks)
@@ -117,6 +118,12 @@ class TrainConfig:
             or not (0 <= self.ema < 1)
         ):
             raise bad("ema", "use a number in [0, 1)")
+        if (
+            isinstance(self.augment, bool)
+            or not isinstance(self.augment, int | float)
+            or not (0 <= self.augment < 1)
+        ):
+            raise bad("augment", "use a number in [0, 1)")
         if self.negative_sampling not in ("video", "frame"):
             raise bad("negative_sampling", "use 'video' or 'frame'")
         if self.readout not in READOUTS:
@@ -139,7 +146,16 @@ class TrainConfig:
                 f"unknown detector config key(s) {', '.join(map(repr, unknown))}: "
                 f"allowed keys are {', '.join(sorted(known))}"
             )
-        for k in ("beta", "w_variation", "w_slowness", "w_presence", "noise_std", "lr", "ema"):
+        for k in (
+            "beta",
+            "w_variation",
+            "w_slowness",
+            "w_presence",
+            "noise_std",
+            "lr",
+            "ema",
+            "augment",
+        ):
             if isinstance(d.get(k), int) and not isinstance(d.get(k), bool):
                 d[k] = float(d[k])
         return cls(**d)
@@ -290,9 +306,18 @@ def _losses(
     cfg: TrainConfig,
     precision: str,
     gen: torch.Generator | None = None,
+    augment: float = 0.0,
 ) -> dict[str, torch.Tensor]:
+    x = to_input(frames)  # (5b, 3, h, w) uint8
+    if augment > 0:
+        # per-frame colour gain and brightness shift: the test scene's light is not the
+        # training videos' light
+        n = x.shape[0]
+        gain = 1 + augment * (2 * torch.rand(n, 3, 1, 1, generator=gen) - 1)
+        shift = 64 * augment * (2 * torch.rand(n, 1, 1, 1, generator=gen) - 1)
+        x = (x.float() * gain + shift).clamp_(0, 255)
     with autocast(precision):
-        logits = model(to_input(frames))  # (5b, h, w)
+        logits = model(x)  # (5b, h, w)
     z = soft_argmax(spatial_softmax(logits.float()))  # (5b, 2)
     if cfg.noise_std > 0:  # paper III-C: noise on z for a stable gradient of the norm
         z = z + cfg.noise_std * torch.randn(z.shape, generator=gen)
@@ -342,7 +367,15 @@ class _Run:
     def step(self, data: _Data) -> dict[str, float]:
         self.model.train()
         frames = data.batch(data.train, self.cfg.batch_size, self.gen)
-        terms = _losses(self.model, frames, self.cfg.batch_size, self.cfg, self.precision, self.gen)
+        terms = _losses(
+            self.model,
+            frames,
+            self.cfg.batch_size,
+            self.cfg,
+            self.precision,
+            self.gen,
+            augment=self.cfg.augment,
+        )
         self.opt.zero_grad(set_to_none=True)
         terms["total"].backward()
         if self.cfg.grad_clip > 0:
