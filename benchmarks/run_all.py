@@ -295,8 +295,9 @@ def _accuracy_markdown(results: dict, cfg: Any, opts: Options) -> str:
     for kind, text in acc.SUPERVISION.items():
         lines.append(f"- {kind}: {text}")
     lines += [
-        "- the init frame is the first test frame where the object is visible; on the real "
-        "clip, the first frame of each test visitor (every new person gets a new box).",
+        "- the init frame is the first test frame where at least 80 % of the object is "
+        "visible; on the real clip, that frame of each test visitor (every new person gets "
+        "a new box).",
         "",
     ]
     for key in SETTINGS:
