@@ -104,3 +104,23 @@ def test_real_clip_labels() -> None:
     # a person is tall: boxes of present frames are taller than wide most of the time
     b = labels.box[labels.present]
     assert np.median((b[:, 3] - b[:, 1]) / (b[:, 2] - b[:, 0])) > 1.0
+
+
+def test_label_clip_from_a_video_file_and_contact_sheet(tmp_path: Path) -> None:
+    import cv2
+
+    frames = _room(60, [(15, 35), (40, 55)])
+    big = np.stack([cv2.resize(f, ORIGINAL, interpolation=cv2.INTER_NEAREST) for f in frames])
+    video = tmp_path / "room.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, ORIGINAL)
+    for f in big:
+        writer.write(f)
+    writer.release()
+    labels = rc.label_clip(video, CFG)
+    assert labels.visitors == [(15, 35), (40, 55)]
+    assert (labels.width, labels.height) == ORIGINAL
+    det = np.full((60, 2), np.nan)
+    det[20:30] = labels.xy[20:30]
+    sheet = rc.contact_sheet(labels, tmp_path / "sheet.png", clip=video, count=8, detections=det)
+    image = cv2.imread(str(sheet))
+    assert image.shape == (2 * 216, 4 * 384, 3)  # 8 tiles of 384 x 216
