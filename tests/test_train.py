@@ -237,3 +237,22 @@ def test_finds_person_in_held_out_visitors():
     assert inside_box(d.xy, labels.box[person], margin=10.0).mean() > 0.8
     assert d.present.mean() > 0.7
     assert det.detect(v.frames[empty], v.original_size).present.mean() < 0.3
+
+
+def test_augmentation_changes_inputs_not_validation():
+    import torch
+
+    from lfd_nemo.model import SpatialEncoder
+    from lfd_nemo.train import _losses
+
+    torch.manual_seed(0)
+    model = SpatialEncoder(1, 4).eval()
+    frames = torch.randint(0, 256, (10, 8, 8, 3), dtype=torch.uint8)
+    before = frames.clone()
+    cfg = TrainConfig(batch_size=2, noise_std=0.0)
+    plain = _losses(model, frames, 2, cfg, "fp32", torch.Generator().manual_seed(1))
+    again = _losses(model, frames, 2, cfg, "fp32", torch.Generator().manual_seed(1))
+    jitter = _losses(model, frames, 2, cfg, "fp32", torch.Generator().manual_seed(1), augment=0.3)
+    assert float(plain["total"]) == float(again["total"])
+    assert float(plain["total"]) != float(jitter["total"])
+    assert torch.equal(frames, before)  # the cached uint8 frames are never modified
