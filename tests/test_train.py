@@ -253,6 +253,6 @@ def test_augmentation_changes_inputs_not_validation():
     plain = _losses(model, frames, 2, cfg, "fp32", torch.Generator().manual_seed(1))
     again = _losses(model, frames, 2, cfg, "fp32", torch.Generator().manual_seed(1))
     jitter = _losses(model, frames, 2, cfg, "fp32", torch.Generator().manual_seed(1), augment=0.3)
-    assert float(plain["total"]) == float(again["total"])
-    assert float(plain["total"]) != float(jitter["total"])
+    assert plain["total"].detach().item() == again["total"].detach().item()
+    assert plain["total"].detach().item() != jitter["total"].detach().item()
     assert torch.equal(frames, before)  # the cached uint8 frames are never modified
