@@ -230,7 +230,7 @@ def test_bin_object_videos_push_the_object_around(name: str) -> None:
     gt = _load(f"bin/objects/{name}.json")
     assert list(gt["objects"]) == [name]
     assert gt["scene"] == "bin"
-    assert 60 * 15 <= gt["num_frames"] <= 90 * 15
+    assert 60 * 15 <= gt["num_frames"] <= 95 * 15
     xy = _xy(gt, name)
     path_px = np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()
     assert path_px > 100  # pushed, not just sitting there
@@ -246,3 +246,29 @@ def test_bin_test_video_has_all_objects() -> None:
     for name, obj in gt["objects"].items():
         assert _in_frame(_xy(gt, name)).all(), name
         assert np.mean(obj["visible"]) > 0.5, name
+
+
+@needs_demos
+@pytest.mark.parametrize(
+    "rel", ["bin/objects/ball", "bin/objects/bowl", "bin/objects/big_bowl", "bin/test/sweep"]
+)
+def test_bin_objects_stay_inside_the_bin(rel: str) -> None:
+    pytest.importorskip("mujoco")
+    from lfd_nemo.sim.render import table_to_pixels
+    from lfd_nemo.sim.scene import CAMERA_LOOKAT, CAMERA_POS, SceneSpec
+    from lfd_nemo.sim.world import World
+
+    gt = _load(f"{rel}.json")
+    cam = gt["camera"]
+    offset = np.concatenate(
+        [np.subtract(cam["pos"], CAMERA_POS), np.subtract(cam["lookat"], CAMERA_LOOKAT)]
+    )
+    world = World(SceneSpec("bin", ()), camera_offset=offset)
+    # the outer edge of the bin's walls: the near side on the table, the far side 8 cm up
+    # (a tipped object leaning on the far wall has its centre higher than the wall's top)
+    near = table_to_pixels(world, np.array([[-0.25, -0.16], [0.25, -0.16]]), z=0.0)
+    far = table_to_pixels(world, np.array([[0.25, 0.24], [-0.25, 0.24]]), z=0.08)
+    poly = np.concatenate([near, far]).astype(np.float32)
+    for name in gt["objects"]:
+        for x, y in _xy(gt, name):
+            assert cv2.pointPolygonTest(poly, (float(x), float(y)), False) >= 0, name

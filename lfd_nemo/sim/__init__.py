@@ -7,6 +7,8 @@
 - `render.py`: RGB frames, the camera model, per-frame ground truth from segmentation.
 - `dataset.py`: the list of bundled videos and rendering them to mp4 + JSON.
 - `env.py`: a Gymnasium env over the tabletop (`lfd_nemo/Tabletop-v0`) and a scripted policy.
+- `contact.py`: contact sheets of the rendered videos (`docs/contact_*.png`).
+- `gl.py`: the headless GL backend and the "no GL backend" error.
 
 Importing this package does not import mujoco; the submodules do (through `gl.py`, which
 picks a headless backend first).

@@ -271,25 +271,38 @@ def _hand_bodies() -> str:
 
 
 def _robot_bodies() -> str:
-    """A simple grey robot gripper (mocap, real contacts) and its arm link (visual only)."""
+    """A simple grey robot gripper and its arm link (visual only).
+
+    The gripper is a free body with real contacts, pulled by a soft weld to a mocap target
+    ("hand") and gravity-compensated: it pushes objects but cannot crush them into the walls
+    with unbounded force (a mocap body with contacts would launch squeezed objects).
+    """
     grey = 'rgba=".55 .57 .60 1"'
     dark = 'rgba=".20 .21 .23 1"'
+    fr = 'friction=".5 .01 .001" group="0"'
     return (
-        '<body name="hand" mocap="true" pos="0 0 0.3">'
+        '<body name="hand" mocap="true" pos="0 0.30 0.25"/>'
+        '<body name="gripper" pos="0 0.30 0.25" gravcomp="1"><freejoint name="gripper_joint"/>'
         f'<geom name="gripper_base" type="box" size=".030 .045 .012" pos="0 0 .045" {grey} '
-        'friction=".5 .01 .001" group="0"/>'
+        f'mass=".3" {fr}/>'
         f'<geom name="finger_l" type="box" size=".012 .008 .025" pos="0 .036 .010" {dark} '
-        'friction=".5 .01 .001" group="0"/>'
+        f'mass=".05" {fr}/>'
         f'<geom name="finger_r" type="box" size=".012 .008 .025" pos="0 -.036 .010" {dark} '
-        'friction=".5 .01 .001" group="0"/>'
+        f'mass=".05" {fr}/>'
         f'<geom name="wrist" type="cylinder" size=".022 .025" pos="0 0 .080" {grey} '
-        'contype="0" conaffinity="0" group="0"/>'
+        'contype="0" conaffinity="0" mass=".1" group="0"/>'
         "</body>"
         '<body name="forearm" mocap="true" pos="0 0 0.4">'
         f'<geom name="forearm_g" type="capsule" size=".030" fromto="0 0 0 0 0 .60" {grey} '
         'contype="0" conaffinity="0" group="0"/>'
         "</body>"
     )
+
+
+ROBOT_EQUALITY = (
+    '<equality><weld name="gripper_weld" body1="hand" body2="gripper" solref="0.03 1" '
+    'solimp="0.9 0.95 0.001"/></equality>'
+)
 
 
 def build_mjcf(spec: SceneSpec) -> str:
@@ -315,20 +328,20 @@ def build_mjcf(spec: SceneSpec) -> str:
             "big_bowl_mesh", 0.066, 0.040, 0.036, 0.005
         )
         wall = 'type="box" material="bin" group="0"'
-        # 45-degree ramps along the inside of the walls (4.5 cm wide and high), so that
-        # objects pushed against a wall slide back towards the middle, where the robot sweeps
-        ramp = 'type="box" size="{} .0318 .003" material="bin" friction=".3 .01 .001" group="0"'
+        # 45-degree ramps along the inside of the walls (3 cm wide and high, well below the
+        # wall tops), so that objects pushed against a wall slide back towards the middle,
+        # where the robot sweeps
+        ramp = 'type="box" size="{} .0212 .003" material="bin" friction=".3 .01 .001" group="0"'
         ramps = (
-            f'<geom name="bin_ramp_n" pos="0 .1975 .0225" euler="45 0 0" {ramp.format(".23")}/>'
-            f'<geom name="bin_ramp_s" pos="0 -.1175 .0225" euler="-45 0 0" {ramp.format(".23")}/>'
-            f'<geom name="bin_ramp_e" pos=".2075 .04 .0225" euler="0 -45 90" {ramp.format(".18")}/>'
-            f'<geom name="bin_ramp_w" pos="-.2075 .04 .0225" euler="0 45 90" {ramp.format(".18")}/>'
+            f'<geom name="bin_ramp_n" pos="0 .205 .019" euler="45 0 0" {ramp.format(".23")}/>'
+            f'<geom name="bin_ramp_s" pos="0 -.125 .019" euler="-45 0 0" {ramp.format(".23")}/>'
+            f'<geom name="bin_ramp_e" pos=".215 .04 .019" euler="0 -45 90" {ramp.format(".18")}/>'
+            f'<geom name="bin_ramp_w" pos="-.215 .04 .019" euler="0 45 90" {ramp.format(".18")}/>'
         )
-        # Bin: 0.46 x 0.36 m inside, 6 cm walls (5 cm at the front), centred in the view.
         extra = (
             f'<geom name="bin_floor" pos="0 .04 .002" size=".24 .18 .002" {wall}/>'
             f'<geom name="bin_wall_n" pos="0 .23 .03" size=".25 .01 .03" {wall}/>'
-            f'<geom name="bin_wall_s" pos="0 -.15 .025" size=".25 .01 .025" {wall}/>'
+            f'<geom name="bin_wall_s" pos="0 -.15 .03" size=".25 .01 .03" {wall}/>'
             f'<geom name="bin_wall_e" pos=".24 .04 .03" size=".01 .18 .03" {wall}/>'
             f'<geom name="bin_wall_w" pos="-.24 .04 .03" size=".01 .18 .03" {wall}/>' + ramps
         )
@@ -369,5 +382,6 @@ def build_mjcf(spec: SceneSpec) -> str:
     {hand}
     {"".join(bodies)}
   </worldbody>
+  {ROBOT_EQUALITY if spec.kind == "bin" else ""}
 </mujoco>
 """

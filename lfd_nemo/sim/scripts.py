@@ -238,7 +238,9 @@ def bin_sweep_video(seconds: float) -> Script:
         cy = np.clip(cy, BIN_CENTRE[1] - y_lim + radius, BIN_CENTRE[1] + y_lim - radius)
         # mostly low (fingers in the objects' height), now and then lifted over them
         lift = np.clip(np.sin(2 * np.pi * t / 19.0 + ph[4]) * 2.0 - 1.2, 0.0, 1.0)
-        z = 0.035 + 0.07 * lift + 0.008 * np.sin(2 * np.pi * t / 3.1 + ph[5])
+        # (z is the gripper origin; its fingers reach 1.5 cm below it: low pushes slide the
+        # objects rather than tip them)
+        z = 0.024 + 0.07 * lift + 0.006 * np.sin(2 * np.pi * t / 3.1 + ph[5])
         path = np.stack([cx + radius * np.cos(theta), cy + radius * np.sin(theta), z], axis=1)
         # enter from above the bin during the first second
         start = world.hand_pos.copy()
