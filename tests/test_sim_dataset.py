@@ -188,7 +188,14 @@ def test_unknown_video_name_is_an_input_error() -> None:
 
 
 @needs_demos
-@pytest.mark.parametrize("name", ["cow_top/demo_01", "all_top_left/demo_03"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "cow_top/demo_01",
+        pytest.param("all_top_left/demo_03", marks=pytest.mark.slow),
+        pytest.param("bin/test/sweep", marks=pytest.mark.slow),  # contact-rich physics
+    ],
+)
 def test_render_demos_reproduces_the_committed_ground_truth(name: str, tmp_path: Path) -> None:
     pytest.importorskip("mujoco")
     committed = _load(f"{name}.json")

@@ -3,9 +3,9 @@
 The hand is a mocap body; its yaw always points away from an off-screen shoulder (the robot's
 gripper away from its base), and a mocap forearm runs from the wrist to that point, so the
 arm always enters from the frame edge. In the bin scene the mocap body is only the target of
-the robot's gripper, a free body that follows it through a soft weld (see `scene.py`). Grasping attaches the object kinematically to the
-hand (its pose follows the hand, its contacts are off while held); released objects rest on
-the table with real contacts.
+the robot's gripper, a free body that follows it through a soft weld (see `scene.py`).
+Grasping attaches the object kinematically to the hand (its pose follows the hand, its
+contacts are off while held); released objects rest on the table with real contacts.
 """
 
 from __future__ import annotations
