@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -190,3 +191,6 @@ def test_atomic_write_leaves_no_temp_and_keeps_old_on_failure(tmp_path):
         write_json_atomic(p, {"a": float("nan")})  # not JSON: nothing replaced
     assert json.loads(p.read_text()) == {"a": 1}
     assert [f.name for f in tmp_path.iterdir()] == ["x.json"]
+    umask = os.umask(0)
+    os.umask(umask)
+    assert p.stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's private 0600
