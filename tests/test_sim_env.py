@@ -16,13 +16,18 @@ from lfd_nemo.sim.render import table_to_pixels  # noqa: E402
 from lfd_nemo.sim.scene import REST_Z  # noqa: E402
 
 
-@pytest.fixture
-def env() -> TabletopEnv:
+def _make(max_steps: int, seed: int = 0) -> TabletopEnv:
+    e = TabletopEnv(max_steps=max_steps)
     try:
-        e = TabletopEnv(max_steps=40)
-        e.reset(seed=0)
+        e.reset(seed=seed)
     except InputError as err:  # pragma: no cover - machines without EGL/OSMesa
         pytest.skip(f"no GL backend: {err}")
+    return e
+
+
+@pytest.fixture
+def env() -> TabletopEnv:
+    e = _make(40)
     yield e
     e.close()
 
@@ -55,7 +60,7 @@ def test_steps_move_the_hand_and_truncate(env: TabletopEnv) -> None:
 
 
 def test_carry_policy_puts_the_cow_on_the_target_pixel() -> None:
-    env = TabletopEnv(max_steps=400)
+    env = _make(400)
     try:
         obs0, info = env.reset(seed=5)
         # a target pixel clear of the other objects, far from the cow
@@ -84,6 +89,7 @@ def test_carry_policy_puts_the_cow_on_the_target_pixel() -> None:
 
 
 def test_registered_id_makes_the_env() -> None:
+    _make(5).close()  # skips without a GL backend
     e = gym.make("lfd_nemo/Tabletop-v0", max_steps=5)
     try:
         obs, _ = e.reset(seed=0)
