@@ -97,7 +97,11 @@ def pick_end(detections: Detections, indices: Sequence[int], end: str) -> EndDet
 
 
 def locate_end(
-    detect: Callable[[np.ndarray], Detections], frames: np.ndarray, indices: Sequence[int], end: str
+    detect: Callable[[np.ndarray], Detections],
+    frames: np.ndarray,
+    indices: Sequence[int],
+    end: str,
+    at_end: Detections | None = None,
 ) -> EndDetection:
     """Detect an object at one end of a demo, searching the fallback window only if needed.
 
@@ -106,11 +110,27 @@ def locate_end(
         frames: ``(K, H, W, 3) uint8`` frames `indices` of the video (nearest to the end first).
         indices: Their frame indices.
         end: ``"first"`` or ``"last"``.
+        at_end: The detection of ``frames[0]`` if already computed (batched by the caller).
     """
-    first = detect(frames[:1])
+    first = at_end if at_end is not None else detect(frames[:1])
     if bool(np.asarray(first.present)[0]) or len(indices) == 1:
         return pick_end(first, indices[:1], end)
-    return pick_end(detect(frames), indices, end)
+    rest = detect(frames[1:])
+    return pick_end(_concat([first, rest]), indices, end)
+
+
+def _take(d: Detections, i: int) -> Detections:
+    return type(d)(
+        xy=d.xy[i : i + 1], confidence=d.confidence[i : i + 1], present=d.present[i : i + 1]
+    )
+
+
+def _concat(parts: Sequence[Detections]) -> Detections:
+    return type(parts[0])(
+        xy=np.concatenate([p.xy for p in parts]),
+        confidence=np.concatenate([p.confidence for p in parts]),
+        present=np.concatenate([p.present for p in parts]),
+    )
 
 
 def location_stats(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -231,11 +251,17 @@ def goal_spec(
         detectors: Object name -> detect function (``(K, H, W, 3) uint8 -> Detections``).
     """
     objects: dict[str, ObjectGoal] = {}
+    n = len(demos)
     for name, detect in detectors.items():
+        # One batched call for every demo's first and last frame (a call costs far more than
+        # a frame); the fallback windows are searched only where the object is not present.
+        ends = detect(
+            np.concatenate([d.first_frames[:1] for d in demos] + [d.last_frames[:1] for d in demos])
+        )
         rows = []
-        for d in demos:
-            first = locate_end(detect, d.first_frames, d.first_indices, "first")
-            last = locate_end(detect, d.last_frames, d.last_indices, "last")
+        for i, d in enumerate(demos):
+            first = locate_end(detect, d.first_frames, d.first_indices, "first", _take(ends, i))
+            last = locate_end(detect, d.last_frames, d.last_indices, "last", _take(ends, n + i))
             rows.append((d.video, first, last))
         objects[name] = object_goal(rows, relevance_px)
         logger.debug("goal of %s: %s", name, objects[name])

@@ -39,7 +39,7 @@ logger = logging.getLogger(__name__)
 REWARD_SIGMA = 3.0  # the reward's Gaussian is that of the 3-sigma goal ellipse
 MIN_STD_FRACTION = 0.02  # default floor on goal std: this fraction of the frame diagonal
 MIN_STD_PX = 2.0  # ... but at least this many pixels
-BATCH = 32  # frames per detector call
+BATCH = 256  # frames per detector call (a call costs much more than a frame)
 
 
 def default_min_std(frame_size: FrameSize) -> float:

@@ -99,7 +99,7 @@ def test_locate_end_searches_window_only_when_needed():
     calls.clear()
     frames = np.stack([np.full((4, 4, 3), v, np.uint8) for v in (0, 1, 7)])
     e = locate_end(detect, frames, [0, 1, 2], "first")
-    assert e.frame == 2 and e.xy == (7.0, 7.0) and calls == [1, 3]
+    assert e.frame == 2 and e.xy == (7.0, 7.0) and calls == [1, 2]  # end, then the rest
 
 
 @pytest.mark.parametrize(
@@ -172,8 +172,11 @@ def test_object_goal_never_detected():
 
 def test_goal_spec_over_demos():
     # Two "detectors" that read the object's location out of the frame's pixel values.
+    calls = []
+
     def reader(channel):
         def detect(frames):
+            calls.append(len(frames))
             xy = frames[:, 0, :2, channel].astype(float)  # (K, 2)
             return dets(xy, np.ones(len(frames), bool))
 
@@ -197,3 +200,4 @@ def test_goal_spec_over_demos():
     assert a.motion_px == pytest.approx((50.0 + math.hypot(20, 44)) / 2)
     assert b.motion_px == pytest.approx(0.5)
     assert a.demos[1].last.frame == 9
+    assert calls == [4, 4]  # one batched call per object: 2 demos x (first, last)
