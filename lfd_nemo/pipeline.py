@@ -327,7 +327,7 @@ def _summary_markdown(
         f"from the cache: {', '.join(cached) or 'none'}.",
         "",
     ]
-    return "\n".join(head) + summary_table(goal) + "\n"
+    return "\n".join(head) + "\n" + summary_table(goal) + "\n"  # blank line before the table
 
 
 def extract(

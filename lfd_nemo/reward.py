@@ -66,7 +66,8 @@ def floor_cov(cov: np.ndarray, min_std: float) -> np.ndarray:
     evals, evecs = np.linalg.eigh(c)
     evals = np.maximum(evals, float(min_std) ** 2)
     out = evecs @ np.diag(evals) @ evecs.T
-    return 0.5 * (out + out.T)
+    # Round away the eigen-decomposition's ~1e-15 noise (a floored circle is exactly diagonal).
+    return np.round(0.5 * (out + out.T), 9) + 0.0  # + 0.0: no "-0.0" in reward.json
 
 
 def mahalanobis(xy: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
