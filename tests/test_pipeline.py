@@ -266,3 +266,20 @@ def test_planner_example_prints_plan(tmp_path, capsys):
     assert step in out
     assert "Leave in place: ghost" in out
     assert plan_main([str(tmp_path / "nope.json")]) == 2
+
+
+def test_ctrl_c_keeps_finished_detectors(tmp_path):
+    task = TaskConfig.load(make_world(tmp_path / "w"))
+    cache = tmp_path / "cache"
+
+    class StopInSecond(ExtractProgress):
+        def train_step(self, name, step, total, losses):
+            if name == "blue" and step == 3:
+                raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        extract(task, tmp_path / "out", cache_dir=cache, progress=StopInSecond())
+    metas = [json.loads(p.read_text()) for p in (cache / "detectors").glob("*.json")]
+    assert [m["name"] for m in metas] == ["red"]  # the interrupted one is not cached
+    again = run(task, tmp_path / "out", cache)
+    assert again.cached == ["red"] and again.trained == ["blue"]
