@@ -88,8 +88,8 @@ class Detector:
         model: The trained network.
         input_size: ``(height, width)`` the network runs at; frames are resized to it.
         threshold: Calibrated presence threshold on `Detections.confidence`.
-        readout: ``"local"`` (soft-argmax in a window around the maximum), ``"global"``
-            (the paper's soft-argmax over the whole map) or ``"argmax"``.
+        readout: ``"global"`` (the paper's soft-argmax over the whole map), ``"local"``
+            (soft-argmax in a window around the maximum) or ``"argmax"``.
         readout_radius: Window half-size in network cells for ``"local"``.
         name: Object name, if known.
         metadata: JSON-able extra information (config, losses, seconds, fingerprint, ...).
@@ -102,7 +102,7 @@ class Detector:
         input_size: tuple[int, int],
         threshold: float = 0.0,
         *,
-        readout: str = "local",
+        readout: str = "global",
         readout_radius: int = 2,
         name: str | None = None,
         metadata: dict[str, Any] | None = None,
@@ -250,7 +250,7 @@ class Detector:
             model,
             tuple(m["input_size"]),
             float(meta["threshold"]),
-            readout=m.get("readout", "local"),
+            readout=m.get("readout", "global"),
             readout_radius=int(m.get("readout_radius", 2)),
             name=meta.get("name"),
             metadata=meta,

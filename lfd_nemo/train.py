@@ -71,7 +71,7 @@ class TrainConfig:
     val_every: int = 25  # steps between validation checks of the surviving run
     time_budget: float | None = None  # wall-clock cap on training, s; None: no cap
     negative_sampling: str = "video"  # "video": each negative video equally likely; "frame"
-    readout: str = "local"  # location readout: "local", "global" (paper) or "argmax"
+    readout: str = "global"  # location readout: "global" (paper), "local" or "argmax"
     readout_radius: int = 2  # window half-size of the local readout, network cells
     precision: str = "auto"  # "auto" (bf16 where the CPU supports it), "bf16" or "fp32"
     seed: int = 0  # seeds initialisation and minibatch sampling
