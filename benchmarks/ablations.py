@@ -48,8 +48,12 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "fp32 (no bf16 autocast)": {"precision": "fp32"},
 }
 
-#: Readouts compared on the default detector (no retraining).
-READOUT_VARIANTS = {"readout: global soft-argmax (paper)": "global", "readout: argmax": "argmax"}
+#: Readouts compared on the default detector (no retraining); the default's own is left out.
+READOUT_VARIANTS = {
+    "readout: local soft-argmax": "local",
+    "readout: global soft-argmax (paper)": "global",
+    "readout: argmax": "argmax",
+}
 
 QUICK_VARIANTS = ("default", "no presence loss")
 
@@ -112,6 +116,8 @@ def run_ablations(
         out["variants"][name] = _scored(setting, obj, det, cached, overrides)
     if default_det is not None:
         for name, readout in READOUT_VARIANTS.items():
+            if readout == default_det.readout:
+                continue
             kept = default_det.readout
             default_det.readout = readout
             try:
