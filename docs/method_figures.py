@@ -37,15 +37,17 @@ def heatmap_figure(det: Detector, obj: str, out: Path, n: int = 6) -> None:
     for ax, f, h, xy, i in zip(axes.flat, frames, hm, d.xy, idx, strict=True):
         H, W = f.shape[:2]
         ax.imshow(f)
-        ax.imshow(h / h.max(), cmap="magma", alpha=0.45, extent=(-0.5, W - 0.5, H - 0.5, -0.5))
+        # softmax maps are nearly one-hot: show log p over its top 20 nats instead
+        logp = np.log(np.maximum(h, 1e-30))
+        shown = np.clip((logp - logp.max() + 20) / 20, 0, 1)
+        ax.imshow(shown, cmap="magma", alpha=0.5, extent=(-0.5, W - 0.5, H - 0.5, -0.5))
         ax.plot(*gt["xy"][i], "o", mfc="none", mec="lime", ms=12, mew=1.5, label="truth")
         ax.plot(*xy, "+", color="cyan", ms=12, mew=2, label="detection")
         ax.set_title(f"frame {i}", fontsize=9)
         ax.axis("off")
     axes.flat[0].legend(loc="lower left", fontsize=7)
     fig.suptitle(
-        f"{obj} detector on the rearrange test video: heatmap (softmax), "
-        "detection (+), ground truth (o)",
+        f"{obj} detector on rearrange: log p heatmap (top 20 nats), detection (+), truth (o)",
         fontsize=10,
     )
     fig.tight_layout()
@@ -65,6 +67,7 @@ def loss_figure(det: Detector, out: Path) -> None:
     k = 10
     for name, w in weights.items():
         y = np.convolve(np.asarray(losses[name]) * w, np.ones(k) / k, mode="valid")
+        y = np.maximum(y, 1e-6)  # presence reaches 0 in float32; keep it on the log axis
         ax.plot(np.arange(len(y)) + k, y, label=f"{w:g} x {name}")
     val = np.asarray(det.metadata["val_losses"])
     ax.plot(val[:, 0], val[:, 1], "k.-", label="validation (total)")
