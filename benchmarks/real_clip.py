@@ -425,7 +425,7 @@ def contact_sheet(
             cv2.putText(
                 frame, f"{t}: {tag}", (12, 44), cv2.FONT_HERSHEY_SIMPLEX, 1.4, (40, 40, 40), 3
             )
-            tiles.append(cv2.resize(frame, (384, 216), interpolation=cv2.INTER_AREA))
+            tiles.append(cv2.resize(frame, (288, 162), interpolation=cv2.INTER_AREA))
         t += 1
     cap.release()
     while len(tiles) % 4:
@@ -433,5 +433,5 @@ def contact_sheet(
     sheet = np.vstack([np.hstack(tiles[i : i + 4]) for i in range(0, len(tiles), 4)])
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), sheet)
+    cv2.imwrite(str(path), sheet, [cv2.IMWRITE_PNG_COMPRESSION, 9])
     return path

@@ -75,12 +75,17 @@ def _step(opts: Options, name: str, fn: Callable[[], Any]) -> Any:
     path = opts.out / f"{name}.json"
     if path.is_file() and not opts.force:
         logger.info("[%s] done before: %s", name, path)
-        return json.loads(path.read_text())
+        result = json.loads(path.read_text())
+        if isinstance(result, dict) and "_load" in result:
+            LOAD.append(result["_load"])
+        return result
     logger.info("[%s] running", name)
     t0 = time.perf_counter()
     result = fn()
     if isinstance(result, dict):
+        LOAD.append(round(os.getloadavg()[1], 1))
         result.setdefault("_seconds", round(time.perf_counter() - t0, 1))
+        result.setdefault("_load", round(os.getloadavg()[1], 1))  # 5-min load at the end
     _atomic_json(path, result)
     opts.steps_done.append(name)
     logger.info("[%s] %.0f s -> %s", name, time.perf_counter() - t0, path)
@@ -280,7 +285,9 @@ def _accuracy_markdown(results: dict, cfg: Any, opts: Options) -> str:
     lines = [
         "## Accuracy: NEMO vs template matching and trackers",
         "",
-        f"Measured by `python -m benchmarks.run_all` on {_machine()}"
+        f"Measured by `python -m benchmarks.run_all` on {_machine()}; load average "
+        f"{_load_text()} (above the core count, other jobs shared the machine, and any "
+        "seconds below are slower than on an idle one)"
         + (" (**--quick smoke test: not real numbers**)" if opts.quick else "")
         + ".",
         "",
@@ -317,6 +324,16 @@ def _accuracy_markdown(results: dict, cfg: Any, opts: Options) -> str:
                 "",
             ]
     return "\n".join(lines)
+
+
+#: 5-minute load averages at the end of each step (read back for steps done before).
+LOAD: list[float] = []
+
+
+def _load_text() -> str:
+    if not LOAD:
+        return "not recorded (results from an older run)"
+    return f"{min(LOAD):.1f}-{max(LOAD):.1f} (5-minute averages when the steps ended)"
 
 
 def _config_line(cfg: Any) -> str:

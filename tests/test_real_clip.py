@@ -123,4 +123,4 @@ def test_label_clip_from_a_video_file_and_contact_sheet(tmp_path: Path) -> None:
     det[20:30] = labels.xy[20:30]
     sheet = rc.contact_sheet(labels, tmp_path / "sheet.png", clip=video, count=8, detections=det)
     image = cv2.imread(str(sheet))
-    assert image.shape == (2 * 216, 4 * 384, 3)  # 8 tiles of 384 x 216
+    assert image.shape == (2 * 162, 4 * 288, 3)  # 8 tiles of 288 x 162
