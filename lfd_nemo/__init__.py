@@ -29,7 +29,21 @@ _EXPORTS = {
     "extract": "lfd_nemo.pipeline",
 }
 
-__all__ = ["__version__", *_EXPORTS]
+__all__ = [
+    "Detections",
+    "Detector",
+    "GoalSpec",
+    "InputError",
+    "RewardFunction",
+    "RewardSpec",
+    "TaskConfig",
+    "TrainConfig",
+    "Video",
+    "__version__",
+    "extract",
+    "read_video",
+    "train_detector",
+]
 
 if TYPE_CHECKING:
     from lfd_nemo.config import TaskConfig

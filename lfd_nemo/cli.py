@@ -157,8 +157,9 @@ def _cmd_extract(args: argparse.Namespace) -> int:
             if args.quiet:
                 return
             desc = f"[{index + 1}/{total}] {name}"
-            self.bar = tqdm(total=1 if cached else None, desc=desc, unit="step", leave=True,
-                            dynamic_ncols=True)
+            self.bar = tqdm(
+                total=1 if cached else None, desc=desc, unit="step", leave=True, dynamic_ncols=True
+            )
 
         def train_step(self, name: str, step: int, total: int, losses: dict[str, float]) -> None:
             if self.bar is None:
@@ -184,8 +185,9 @@ def _cmd_extract(args: argparse.Namespace) -> int:
     redirect = logging_redirect_tqdm() if not args.quiet else contextlib.nullcontext()
     try:
         with redirect:
-            result = extract(task, args.out, cache_dir=args.cache_dir, retrain=args.retrain,
-                             progress=bars)
+            result = extract(
+                task, args.out, cache_dir=args.cache_dir, retrain=args.retrain, progress=bars
+            )
     except ExtractError as err:
         print(summary_table(err.result.goal))
         raise
@@ -270,42 +272,81 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"lfd-nemo {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
-    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars, warnings only")
+    parser.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress bars, warnings only"
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
     p = sub.add_parser("train", help="train a detector from a positive and negative videos")
-    p.add_argument("--positive", required=True, type=Path, metavar="VIDEO",
-                   help="video of the object being moved around")
-    p.add_argument("--negative", required=True, type=Path, action="append", metavar="VIDEO",
-                   help="video of the same scene without the object (repeatable)")
-    p.add_argument("-o", "--output", required=True, type=Path, metavar="DET.pt",
-                   help="where to write the detector (DET.pt + DET.json)")
+    p.add_argument(
+        "--positive",
+        required=True,
+        type=Path,
+        metavar="VIDEO",
+        help="video of the object being moved around",
+    )
+    p.add_argument(
+        "--negative",
+        required=True,
+        type=Path,
+        action="append",
+        metavar="VIDEO",
+        help="video of the same scene without the object (repeatable)",
+    )
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        type=Path,
+        metavar="DET.pt",
+        help="where to write the detector (DET.pt + DET.json)",
+    )
     p.add_argument("--name", help="object name stored in the detector")
     p.add_argument("--steps", type=int, help="steps of the surviving run (config 'steps')")
     p.add_argument("--seed", type=int, help="random seed (config 'seed')")
-    p.add_argument("--time-budget", type=float, metavar="SECONDS",
-                   help="wall-clock cap on training (config 'time_budget')")
+    p.add_argument(
+        "--time-budget",
+        type=float,
+        metavar="SECONDS",
+        help="wall-clock cap on training (config 'time_budget')",
+    )
     p.add_argument("--restarts", type=int, help="random restarts (config 'restarts')")
     p.add_argument("--height", type=int, help="network input height, px (config 'height')")
-    p.add_argument("--precision", choices=("auto", "bf16", "fp32"),
-                   help="bf16 autocast where supported, or fp32 (config 'precision')")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="any other training config key, e.g. --set w_presence=5 (repeatable)")
+    p.add_argument(
+        "--precision",
+        choices=("auto", "bf16", "fp32"),
+        help="bf16 autocast where supported, or fp32 (config 'precision')",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="any other training config key, e.g. --set w_presence=5 (repeatable)",
+    )
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("detect", help="run a detector on every frame of a video (CSV)")
     p.add_argument("detector", type=Path, metavar="DET.pt")
     p.add_argument("video", type=Path, metavar="VIDEO")
-    p.add_argument("-o", "--output", type=Path, metavar="CSV",
-                   help="CSV file (frame,x,y,confidence,present); default: stdout")
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        metavar="CSV",
+        help="CSV file (frame,x,y,confidence,present); default: stdout",
+    )
     p.set_defaults(func=_cmd_detect)
 
     p = sub.add_parser("extract", help="from demonstrations to goal spec, reward and recording")
     p.add_argument("task", type=Path, metavar="TASK.yaml")
     p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default out/<name>/)")
-    p.add_argument("--cache-dir", type=Path, metavar="DIR",
-                   help="detector cache (default $LFD_NEMO_CACHE or ~/.cache/lfd-nemo)")
+    p.add_argument(
+        "--cache-dir",
+        type=Path,
+        metavar="DIR",
+        help="detector cache (default $LFD_NEMO_CACHE or ~/.cache/lfd-nemo)",
+    )
     p.add_argument("--retrain", action="store_true", help="train every detector again")
     p.add_argument("--spawn", action="store_true", help="open the Rerun viewer on the result")
     p.set_defaults(func=_cmd_extract)
@@ -317,14 +358,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_reward)
 
     p = sub.add_parser("render-demos", help="re-render the bundled demo videos (MuJoCo)")
-    p.add_argument("dir", type=Path, nargs="?", default=Path("demos"), metavar="DIR",
-                   help="output folder (default: demos)")
-    p.add_argument("--only", action="append", metavar="NAME",
-                   help="render only this video or folder, e.g. cow_top/demo_01, bin (repeatable)")
-    p.add_argument("--seed", type=int, default=0,
-                   help="base seed; video k gets seed*1000+k (default 0, the bundled data)")
-    p.add_argument("--ground-truth-only", action="store_true",
-                   help="write only the ground-truth JSON (no RGB rendering or encoding; fast)")
+    p.add_argument(
+        "dir",
+        type=Path,
+        nargs="?",
+        default=Path("demos"),
+        metavar="DIR",
+        help="output folder (default: demos)",
+    )
+    p.add_argument(
+        "--only",
+        action="append",
+        metavar="NAME",
+        help="render only this video or folder, e.g. cow_top/demo_01, bin (repeatable)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="base seed; video k gets seed*1000+k (default 0, the bundled data)",
+    )
+    p.add_argument(
+        "--ground-truth-only",
+        action="store_true",
+        help="write only the ground-truth JSON (no RGB rendering or encoding; fast)",
+    )
     p.set_defaults(func=_cmd_render_demos)
     return parser
 

@@ -16,8 +16,9 @@ def test_version(capsys):
 
 
 def test_usage_error_is_one_line_exit_2():
-    proc = subprocess.run([sys.executable, "-m", "lfd_nemo.cli", "no-such-command"],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "lfd_nemo.cli", "no-such-command"], capture_output=True, text=True
+    )
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) <= 2  # argparse usage line + one error line
     assert "Traceback" not in proc.stderr
