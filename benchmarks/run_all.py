@@ -286,8 +286,13 @@ def _accuracy_markdown(results: dict, cfg: Any, opts: Options) -> str:
         "## Accuracy: NEMO vs template matching and trackers",
         "",
         f"Measured by `python -m benchmarks.run_all` on {_machine()}; load average "
-        f"{_load_text()} (above the core count, other jobs shared the machine, and any "
-        "seconds below are slower than on an idle one)"
+        f"{_load_text()}"
+        + (
+            " (above the core count, other jobs shared the machine: any seconds below are "
+            "slower than on an idle one)"
+            if LOAD and max(LOAD) > (os.cpu_count() or 1)
+            else ""
+        )
         + (" (**--quick smoke test: not real numbers**)" if opts.quick else "")
         + ".",
         "",
