@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,6 +18,7 @@ import torch
 
 from lfd_nemo import __version__
 from lfd_nemo.errors import InputError
+from lfd_nemo.fileio import write_bytes_atomic
 from lfd_nemo.model import (
     SpatialEncoder,
     autocast,
@@ -62,18 +61,6 @@ class Detections:
 
     def __len__(self) -> int:
         return int(self.xy.shape[0])
-
-
-def _atomic_write_bytes(path: Path, write: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def metadata_path(path: str | Path) -> Path:
@@ -217,8 +204,8 @@ class Detector:
         state = {k: v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
         meta = json.dumps(self._full_metadata(), indent=1, allow_nan=False).encode()
         try:
-            _atomic_write_bytes(path, lambda fh: torch.save(state, fh))
-            _atomic_write_bytes(metadata_path(path), lambda fh: fh.write(meta))
+            write_bytes_atomic(path, lambda fh: torch.save(state, fh))
+            write_bytes_atomic(metadata_path(path), lambda fh: fh.write(meta))
         except OSError as err:
             raise InputError(
                 f"cannot write detector '{path}': {err.strerror or err}; choose a writable path"

@@ -26,9 +26,10 @@ from typing import Any
 
 from lfd_nemo.config import TaskConfig
 from lfd_nemo.errors import InputError
+from lfd_nemo.fileio import write_text_atomic
 from lfd_nemo.goals import FALLBACK_WINDOW, DemoEnds, end_indices, goal_spec, never_detected
 from lfd_nemo.reward import build_reward_spec
-from lfd_nemo.spec import FrameSize, GoalSpec, RewardSpec, write_text_atomic
+from lfd_nemo.spec import FrameSize, GoalSpec, RewardSpec
 
 logger = logging.getLogger(__name__)
 

@@ -12,49 +12,19 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from lfd_nemo.errors import InputError
+from lfd_nemo.fileio import write_text_atomic
 
 GOAL_SCHEMA = "lfd-nemo/goal/1"
 REWARD_SCHEMA = "lfd-nemo/reward/1"
 
 Vec2 = tuple[float, float]
 Mat2 = tuple[Vec2, Vec2]
-
-
-# --------------------------------------------------------------------------------------------
-# atomic writes
-
-
-def write_text_atomic(path: str | Path, text: str) -> None:
-    """Write `text` to `path` atomically: temp file in the same folder, fsync, `os.replace`."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        # mkstemp makes the file private (0600); give it the permissions of a normal file.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def write_json_atomic(path: str | Path, data: Any) -> None:
-    """Write `data` as indented JSON to `path` atomically (see `write_text_atomic`)."""
-    write_text_atomic(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
 
 
 # --------------------------------------------------------------------------------------------

@@ -17,7 +17,6 @@ Entities (all 2-D locations in original-frame pixels, so they overlay the frames
 from __future__ import annotations
 
 import logging
-import os
 import subprocess
 import sys
 from collections.abc import Mapping, Sequence
@@ -27,6 +26,7 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
+from lfd_nemo.fileio import atomic_target
 from lfd_nemo.goals import DemoEnds
 from lfd_nemo.spec import GoalSpec, RewardSpec
 
@@ -100,18 +100,12 @@ def write_recording(
         The path written.
     """
     out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    rec = rr.RecordingStream(APP_ID, recording_id=f"{APP_ID}-{goal.task}")
-    rec.save(tmp)
-    try:
+    with atomic_target(out) as tmp:
+        rec = rr.RecordingStream(APP_ID, recording_id=f"{APP_ID}-{goal.task}")
+        rec.save(tmp)
         _log_all(rec, goal, demos, reward, losses or {}, summary)
         rec.flush()
         rec.disconnect()
-        os.replace(tmp, out)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     logger.debug("wrote %s", out)
     return out
 

@@ -6,6 +6,7 @@ import os
 import pytest
 
 from lfd_nemo.errors import InputError
+from lfd_nemo.fileio import write_json_atomic
 from lfd_nemo.spec import (
     GOAL_SCHEMA,
     REWARD_SCHEMA,
@@ -18,7 +19,6 @@ from lfd_nemo.spec import (
     RewardSpec,
     RewardTerm,
     StartStats,
-    write_json_atomic,
 )
 
 

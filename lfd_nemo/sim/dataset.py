@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from lfd_nemo.errors import InputError
+from lfd_nemo.fileio import write_text_atomic
 from lfd_nemo.sim import scripts
 from lfd_nemo.sim.render import VISIBLE_FRACTION, SceneRenderer, project
 from lfd_nemo.sim.scene import BIN_OBJECTS, FPS, HEIGHT, TABLETOP_OBJECTS, WIDTH, SceneSpec
@@ -169,12 +170,6 @@ class _Mp4Writer:
         self._gen.close()
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def render_video(
     job: VideoJob,
     out_dir: Path,
@@ -205,7 +200,7 @@ def render_video(
     box: list[list[list[int] | None]] = [[] for _ in objs]
     held: list[list[bool]] = [[] for _ in objs]
     hand_xy: list[list[float]] = []
-    writer = None if ground_truth_only else _Mp4Writer(mp4.with_name(mp4.stem + ".tmp.mp4"))
+    writer = None if ground_truth_only else _Mp4Writer(mp4.with_name(f".{mp4.stem}.tmp.mp4"))
     renderer = SceneRenderer(world)
     n = 0
     try:
@@ -229,7 +224,7 @@ def render_video(
         if writer is not None:
             writer.close()
     if writer is not None:
-        os.replace(mp4.with_name(mp4.stem + ".tmp.mp4"), mp4)
+        os.replace(mp4.with_name(f".{mp4.stem}.tmp.mp4"), mp4)
     gt = {
         "schema": GT_SCHEMA,
         "video": mp4.name,
@@ -257,7 +252,7 @@ def render_video(
         "hand": {"xy": hand_xy},
     }
     json_path = mp4.with_suffix(".json")
-    _atomic_write_text(json_path, json.dumps(gt, separators=(",", ":")) + "\n")
+    write_text_atomic(json_path, json.dumps(gt, separators=(",", ":")) + "\n")
     logger.debug("rendered %s: %d frames, seed %d", job.path, n, seed)
     return json_path
 
