@@ -193,7 +193,7 @@ def _train_all(
                     progress.train_step(name, step, total, losses)
 
                 det = train_detector(positive, negatives, cfg, on_step=on_step)
-                if det.metadata.get("interrupted") and cfg.time_budget is None:
+                if det.metadata.get("interrupted"):
                     # train_detector returns the best model so far on Ctrl-C; do not cache it
                     # as if it were finished.
                     raise KeyboardInterrupt

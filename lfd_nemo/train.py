@@ -611,7 +611,8 @@ def train_detector(
         seconds=round(seconds, 3),
         train_seconds=round(train_seconds, 3),
         precision=precision,
-        interrupted=interrupted or out_of_time,
+        interrupted=interrupted,  # Ctrl-C: the best model so far, not a finished one
+        out_of_time=out_of_time,  # stopped by `time_budget`: finished, as configured
         losses={k: [round(x, 6) for x in v] for k, v in best.history.items()},
         val_losses=[[s, round(v, 6)] for s, v in best.val_history],
         best_step=best.best_step,

@@ -8,6 +8,7 @@ metadata) so that it reports the object present everywhere (or nowhere).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -268,8 +269,11 @@ def test_planner_example_prints_plan(tmp_path, capsys):
     assert plan_main([str(tmp_path / "nope.json")]) == 2
 
 
-def test_ctrl_c_keeps_finished_detectors(tmp_path):
+@pytest.mark.parametrize("time_budget", [None, 600.0])
+def test_ctrl_c_keeps_finished_detectors(tmp_path, time_budget):
     task = TaskConfig.load(make_world(tmp_path / "w"))
+    if time_budget is not None:  # a budget stop is finished; a Ctrl-C under a budget is not
+        task = dataclasses.replace(task, detector={**task.detector, "time_budget": time_budget})
     cache = tmp_path / "cache"
 
     class StopInSecond(ExtractProgress):

@@ -173,6 +173,7 @@ def test_keyboard_interrupt_keeps_best_so_far(synthetic_clip):
     cfg = TrainConfig(**{**TINY, "restarts": 1, "steps": 20})
     det = train_detector(synthetic_clip.positive, [synthetic_clip.negative], cfg, on_step=stop)
     assert det.metadata["interrupted"] and det.metadata["best_step"] in (2, 4)
+    assert not det.metadata["out_of_time"]
 
 
 def test_keyboard_interrupt_before_any_model_propagates(synthetic_clip):
@@ -188,7 +189,8 @@ def test_keyboard_interrupt_before_any_model_propagates(synthetic_clip):
 def test_time_budget_stops_early(synthetic_clip):
     cfg = TrainConfig(**{**TINY, "steps": 100000, "time_budget": 1.0})
     det = train_detector(synthetic_clip.positive, [synthetic_clip.negative], cfg)
-    assert det.metadata["interrupted"] and len(det.metadata["losses"]["total"]) < 100000
+    assert det.metadata["out_of_time"] and len(det.metadata["losses"]["total"]) < 100000
+    assert not det.metadata["interrupted"]  # a budget stop is a finished detector
 
 
 @pytest.mark.slow
