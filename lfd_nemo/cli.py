@@ -48,6 +48,18 @@ def _check_writable(path: Path) -> None:
         ) from err
 
 
+def _write_csv(lines: list[str], output: Path | None, what: str) -> None:
+    """CSV rows to stdout, or atomically to `output`."""
+    from lfd_nemo.fileio import write_text_atomic
+
+    text = "\n".join(lines) + "\n"
+    if output is None:
+        sys.stdout.write(text)
+    else:
+        write_text_atomic(output, text)
+        logger.info("wrote %s to %s", what, output)
+
+
 def _train_config(args: argparse.Namespace):  # -> lfd_nemo.train.TrainConfig
     import yaml
 
@@ -125,14 +137,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     for i in range(len(det)):
         x, y = det.xy[i]
         lines.append(f"{i},{x:.2f},{y:.2f},{det.confidence[i]:.4f},{int(det.present[i])}")
-    text = "\n".join(lines) + "\n"
-    if args.output is None:
-        sys.stdout.write(text)
-    else:
-        tmp = args.output.with_name(f".{args.output.name}.tmp")
-        tmp.write_text(text)
-        tmp.replace(args.output)
-        logger.info("wrote %d detections to %s", len(det), args.output)
+    _write_csv(lines, args.output, f"{len(det)} detections")
     return 0
 
 
@@ -223,14 +228,7 @@ def _cmd_reward(args: argparse.Namespace) -> int:
     for i in range(len(frames)):
         terms = [f"{res.terms[k][i]:.6f}" for k in rf.objects]
         lines.append(",".join([str(i), f"{res.reward[i]:.6f}", *terms, str(int(res.success[i]))]))
-    text = "\n".join(lines) + "\n"
-    if args.output is None:
-        sys.stdout.write(text)
-    else:
-        tmp = args.output.with_name(f".{args.output.name}.tmp")
-        tmp.write_text(text)
-        tmp.replace(args.output)
-        logger.info("wrote the reward of %d frames to %s", len(frames), args.output)
+    _write_csv(lines, args.output, f"the reward of {len(frames)} frames")
     return 0
 
 
