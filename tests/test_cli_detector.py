@@ -77,6 +77,21 @@ def test_detect_stdout(trained, synthetic_clip, capsys):
     assert lines[0] == "frame,x,y,confidence,present" and len(lines) == 241
 
 
+def _train_args(positive, negative, output, *extra: str) -> list[str]:
+    """`lfd-nemo -q train` arguments for one positive and one negative video."""
+    return [
+        "-q",
+        "train",
+        "--positive",
+        str(positive),
+        "--negative",
+        str(negative),
+        "-o",
+        str(output),
+        *extra,
+    ]
+
+
 def _error(args, capsys) -> str:
     assert main(args) == 2
     err = capsys.readouterr().err.strip()
@@ -86,17 +101,7 @@ def _error(args, capsys) -> str:
 
 def test_missing_positive(tmp_path, synthetic_clip, capsys):
     err = _error(
-        [
-            "-q",
-            "train",
-            "--positive",
-            str(tmp_path / "none.mp4"),
-            "--negative",
-            str(synthetic_clip.negative),
-            "-o",
-            str(tmp_path / "d.pt"),
-            *TINY,
-        ],
+        _train_args(tmp_path / "none.mp4", synthetic_clip.negative, tmp_path / "d.pt", *TINY),
         capsys,
     )
     assert "none.mp4" in err and "not found" in err
@@ -105,59 +110,20 @@ def test_missing_positive(tmp_path, synthetic_clip, capsys):
 def test_unreadable_video(tmp_path, synthetic_clip, capsys):
     bad = tmp_path / "bad.mp4"
     bad.write_bytes(b"\x00garbage" * 500)
-    err = _error(
-        [
-            "-q",
-            "train",
-            "--positive",
-            str(synthetic_clip.positive),
-            "--negative",
-            str(bad),
-            "-o",
-            str(tmp_path / "d.pt"),
-            *TINY,
-        ],
-        capsys,
-    )
+    err = _error(_train_args(synthetic_clip.positive, bad, tmp_path / "d.pt", *TINY), capsys)
     assert "bad.mp4" in err and "decoded" in err
 
 
 def test_too_short_video(tmp_path, synthetic_clip, capsys):
     short = write_video(tmp_path / "short.mp4", np.zeros((30, 24, 32, 3), np.uint8))
-    err = _error(
-        [
-            "-q",
-            "train",
-            "--positive",
-            str(short),
-            "--negative",
-            str(synthetic_clip.negative),
-            "-o",
-            str(tmp_path / "d.pt"),
-            *TINY,
-        ],
-        capsys,
-    )
+    err = _error(_train_args(short, synthetic_clip.negative, tmp_path / "d.pt", *TINY), capsys)
     assert "30 frames" in err and "at least 101" in err
 
 
 def test_negative_identical_to_positive(tmp_path, synthetic_clip, capsys):
     same = tmp_path / "copy.mp4"
     same.write_bytes(synthetic_clip.positive.read_bytes())
-    err = _error(
-        [
-            "-q",
-            "train",
-            "--positive",
-            str(synthetic_clip.positive),
-            "--negative",
-            str(same),
-            "-o",
-            str(tmp_path / "d.pt"),
-            *TINY,
-        ],
-        capsys,
-    )
+    err = _error(_train_args(synthetic_clip.positive, same, tmp_path / "d.pt", *TINY), capsys)
     assert "same content" in err
 
 
@@ -165,17 +131,7 @@ def test_unwritable_output(tmp_path, synthetic_clip, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     err = _error(
-        [
-            "-q",
-            "train",
-            "--positive",
-            str(synthetic_clip.positive),
-            "--negative",
-            str(synthetic_clip.negative),
-            "-o",
-            str(blocker / "d.pt"),
-            *TINY,
-        ],
+        _train_args(synthetic_clip.positive, synthetic_clip.negative, blocker / "d.pt", *TINY),
         capsys,
     )
     assert "cannot write" in err
@@ -183,18 +139,13 @@ def test_unwritable_output(tmp_path, synthetic_clip, capsys):
 
 def test_unknown_config_key(tmp_path, synthetic_clip, capsys):
     err = _error(
-        [
-            "-q",
-            "train",
-            "--positive",
-            str(synthetic_clip.positive),
-            "--negative",
-            str(synthetic_clip.negative),
-            "-o",
-            str(tmp_path / "d.pt"),
+        _train_args(
+            synthetic_clip.positive,
+            synthetic_clip.negative,
+            tmp_path / "d.pt",
             "--set",
             "stepz=3",
-        ],
+        ),
         capsys,
     )
     assert "'stepz'" in err
