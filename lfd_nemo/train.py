@@ -11,21 +11,19 @@ frames.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import hashlib
 import logging
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
 
 from lfd_nemo import __version__
-from lfd_nemo.detector import READOUTS, Detector
+from lfd_nemo.batches import TrainingData
+from lfd_nemo.detector import Detector
 from lfd_nemo.errors import InputError
 from lfd_nemo.losses import nemo_losses
 from lfd_nemo.model import (
@@ -36,140 +34,20 @@ from lfd_nemo.model import (
     spatial_softmax,
     to_input,
 )
+from lfd_nemo.train_config import TrainConfig
 from lfd_nemo.video import Video, file_digest, read_video, require_frames, resize_frames, video_size
+
+__all__ = [
+    "StepCallback",
+    "TrainConfig",
+    "calibrate_threshold",
+    "seed_everything",
+    "train_detector",
+]
 
 logger = logging.getLogger(__name__)
 
 StepCallback = Callable[[int, int, dict[str, float]], None]
-
-
-@dataclass
-class TrainConfig:
-    """Training configuration; its fields are the keys of a task YAML's ``detector:`` section."""
-
-    height: int = 60  # network input height, px (frames are resized to it)
-    width: int | None = None  # network input width, px; None: from the video's aspect ratio
-    depth: int = 4  # residual blocks (paper: 8)
-    channels: int = 16  # channels per block (paper: 32)
-    batch_size: int = 10  # b: consecutive pairs, distant pairs and negatives per step
-    d_min: int = 50  # shortest frame distance of a variation pair, frames
-    d_max: int = 100  # longest frame distance of a variation pair, frames
-    beta: float = 10.0  # variation scale, 1 / z units
-    w_variation: float = 2.0  # weight of the variation loss (paper 2)
-    w_slowness: float = 10.0  # weight of the slowness loss (paper 10)
-    w_presence: float = 5.0  # weight of the presence loss (paper 1; 5 measured better)
-    noise_std: float = 1e-5  # Gaussian noise added to z for stable gradients, z units
-    lr: float = 1e-3  # Adam learning rate
-    grad_clip: float = 1.0  # max global gradient norm; 0 disables clipping
-    lr_schedule: str = "cosine"  # "constant", or "cosine" decay to lr / 10 over `steps`
-    ema: float = 0.95  # decay of the weight average that is validated and kept; 0: off
-    augment: float = 0.0  # photometric jitter of training frames: gain 1 +- a per channel
-    steps: int = 200  # optimiser steps of the run that survives the restarts
-    restarts: int = 4  # random restarts, halved every rung (1: no restarts)
-    rung_steps: int = 40  # steps of the first halving rung; doubles every rung
-    val_fraction: float = 0.2  # share of each video held out for validation (chunks)
-    val_every: int = 25  # steps between validation checks of the surviving run
-    time_budget: float | None = None  # wall-clock cap on training, s; None: no cap
-    negative_sampling: str = "video"  # "video": each negative video equally likely; "frame"
-    readout: str = "global"  # location readout: "global" (paper), "local" or "argmax"
-    readout_radius: int = 2  # window half-size of the local readout, network cells
-    precision: str = "auto"  # "auto" (bf16 where the CPU supports it), "bf16" or "fp32"
-    seed: int = 0  # seeds initialisation and minibatch sampling
-
-    def __post_init__(self) -> None:
-        self.validate()
-
-    def validate(self) -> None:
-        """Raise `InputError` naming the first field whose value is not allowed."""
-
-        def bad(field: str, allowed: str) -> InputError:
-            return InputError(
-                f"detector config '{field}' = {getattr(self, field)!r} is invalid: {allowed}"
-            )
-
-        for f in ("height", "depth", "channels", "batch_size", "steps", "restarts", "rung_steps"):
-            if not isinstance(getattr(self, f), int) or getattr(self, f) < 1:
-                raise bad(f, "use a positive integer")
-        if self.width is not None and (not isinstance(self.width, int) or self.width < 1):
-            raise bad("width", "use a positive integer or null")
-        if not isinstance(self.d_min, int) or self.d_min < 1:
-            raise bad("d_min", "use a positive integer")
-        if not isinstance(self.d_max, int) or self.d_max < self.d_min:
-            raise bad("d_max", f"use an integer >= d_min ({self.d_min})")
-        for f in ("beta", "w_variation", "w_slowness", "w_presence", "noise_std", "grad_clip"):
-            v = getattr(self, f)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not v >= 0:
-                raise bad(f, "use a number >= 0")
-        if isinstance(self.lr, bool) or not isinstance(self.lr, int | float) or not self.lr > 0:
-            raise bad("lr", "use a number > 0")
-        if not isinstance(self.val_fraction, int | float) or not 0 <= self.val_fraction < 0.5:
-            raise bad("val_fraction", "use a number in [0, 0.5)")
-        if not isinstance(self.val_every, int) or self.val_every < 1:
-            raise bad("val_every", "use a positive integer")
-        if self.time_budget is not None and (
-            not isinstance(self.time_budget, int | float) or not self.time_budget > 0
-        ):
-            raise bad("time_budget", "use seconds > 0 or null")
-        if self.lr_schedule not in ("constant", "cosine"):
-            raise bad("lr_schedule", "use 'constant' or 'cosine'")
-        if (
-            isinstance(self.ema, bool)
-            or not isinstance(self.ema, int | float)
-            or not (0 <= self.ema < 1)
-        ):
-            raise bad("ema", "use a number in [0, 1)")
-        if (
-            isinstance(self.augment, bool)
-            or not isinstance(self.augment, int | float)
-            or not (0 <= self.augment < 1)
-        ):
-            raise bad("augment", "use a number in [0, 1)")
-        if self.negative_sampling not in ("video", "frame"):
-            raise bad("negative_sampling", "use 'video' or 'frame'")
-        if self.readout not in READOUTS:
-            raise bad("readout", f"use one of {', '.join(READOUTS)}")
-        if not isinstance(self.readout_radius, int) or self.readout_radius < 0:
-            raise bad("readout_radius", "use an integer >= 0")
-        if self.precision not in ("auto", "bf16", "fp32"):
-            raise bad("precision", "use 'auto', 'bf16' or 'fp32'")
-        if not isinstance(self.seed, int):
-            raise bad("seed", "use an integer")
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any] | None) -> TrainConfig:
-        """Build from a mapping (the YAML ``detector:`` section); unknown keys are errors."""
-        d = dict(d or {})
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise InputError(
-                f"unknown detector config key(s) {', '.join(map(repr, unknown))}: "
-                f"allowed keys are {', '.join(sorted(known))}"
-            )
-        for k in (
-            "beta",
-            "w_variation",
-            "w_slowness",
-            "w_presence",
-            "noise_std",
-            "lr",
-            "ema",
-            "augment",
-        ):
-            if isinstance(d.get(k), int) and not isinstance(d.get(k), bool):
-                d[k] = float(d[k])
-        return cls(**d)
-
-    def to_dict(self) -> dict[str, Any]:
-        """A JSON-able dict that `from_dict` turns back into an equal config."""
-        return dataclasses.asdict(self)
-
-    def input_size(self, original_size: tuple[int, int]) -> tuple[int, int]:
-        """``(height, width)`` of the network input for frames of ``(width, height)``."""
-        if self.width is not None:
-            return self.height, self.width
-        w, h = original_size
-        return self.height, max(1, round(self.height * w / h))
 
 
 def seed_everything(seed: int) -> torch.Generator:
@@ -179,7 +57,7 @@ def seed_everything(seed: int) -> torch.Generator:
 
 
 # --------------------------------------------------------------------------------------------
-# data
+# inputs
 
 
 def _load(video: str | Path | Video, size: tuple[int, int] | None, role: str) -> Video:
@@ -200,103 +78,6 @@ def _content_hash(video: str | Path | Video) -> str:
         h = hashlib.sha256(np.ascontiguousarray(video.frames).tobytes())
         return "frames:" + h.hexdigest()
     return "file:" + file_digest(video)
-
-
-def _val_mask(n: int, fraction: float, chunks: int = 10) -> np.ndarray:
-    """``(n,)`` bool: evenly spaced contiguous chunks holding ~`fraction` of the frames."""
-    mask = np.zeros(n, dtype=bool)
-    k = round(fraction * chunks)
-    if k == 0 or n < chunks:
-        return mask
-    bounds = np.linspace(0, n, chunks + 1).astype(int)
-    for c in np.linspace(0, chunks - 1, k + 2)[1:-1].round().astype(int):
-        mask[bounds[c] : bounds[c + 1]] = True
-    return mask
-
-
-def _pairs(ok: np.ndarray, dists: range) -> np.ndarray:
-    """``(M, 2)`` int64 ``(t, t + d)`` with both frames allowed by the ``(n,)`` mask `ok`."""
-    n = ok.shape[0]
-    out = []
-    for d in dists:
-        if d >= n:
-            break
-        t = np.nonzero(ok[: n - d] & ok[d:])[0]
-        out.append(np.stack([t, t + d], axis=1))
-    return np.concatenate(out) if out else np.zeros((0, 2), dtype=np.int64)
-
-
-@dataclass
-class _Split:
-    """Index sets of one part (train or validation) of the data."""
-
-    consecutive: np.ndarray  # (M, 2) positive frame pairs (t, t + 1)
-    distant: np.ndarray  # (M, 2) positive frame pairs (t, t + d)
-    negatives: list[np.ndarray]  # per negative video, allowed frame indices
-
-
-class _Data:
-    """Decoded frames as one uint8 tensor per video, and the train / validation index sets."""
-
-    def __init__(self, pos: Video, negs: list[Video], cfg: TrainConfig) -> None:
-        self.pos = torch.from_numpy(np.ascontiguousarray(pos.frames))  # (N, h, w, 3) uint8
-        self.negs = [torch.from_numpy(np.ascontiguousarray(v.frames)) for v in negs]
-        self.cfg = cfg
-        n = len(pos)
-        val = _val_mask(n, cfg.val_fraction)
-        train = _Split(
-            _pairs(~val, range(1, 2)),
-            _pairs(~val, range(cfg.d_min, cfg.d_max + 1)),
-            [np.nonzero(~_val_mask(len(v), cfg.val_fraction))[0] for v in negs],
-        )
-        chunk = (
-            int(np.diff(np.nonzero(np.diff(np.r_[0, val.astype(int), 0]))[0])[0])
-            if val.any()
-            else 0
-        )
-        d_hi = min(cfg.d_max, chunk - 1)
-        d_lo = min(cfg.d_min, d_hi)
-        valid = _Split(
-            _pairs(val, range(1, 2)),
-            _pairs(val, range(max(d_lo, 1), d_hi + 1)) if d_hi >= 1 else np.zeros((0, 2), int),
-            [np.nonzero(_val_mask(len(v), cfg.val_fraction))[0] for v in negs],
-        )
-        if len(train.distant) == 0 or not val.any() or len(valid.distant) == 0:
-            if val.any():
-                logger.warning("video too short to hold out frames; validating on training frames")
-            everything = np.ones(n, dtype=bool)
-            train = _Split(
-                _pairs(everything, range(1, 2)),
-                _pairs(everything, range(cfg.d_min, cfg.d_max + 1)),
-                [np.arange(len(v)) for v in negs],
-            )
-            valid = train
-        train.negatives = [
-            i if len(i) else np.arange(len(v)) for i, v in zip(train.negatives, negs, strict=True)
-        ]
-        valid.negatives = [
-            i if len(i) else np.arange(len(v)) for i, v in zip(valid.negatives, negs, strict=True)
-        ]
-        self.train, self.valid = train, valid
-
-    def _negative_frames(self, split: _Split, count: int, gen: torch.Generator) -> torch.Tensor:
-        if self.cfg.negative_sampling == "video":
-            which = torch.randint(len(self.negs), (count,), generator=gen).tolist()
-        else:
-            sizes = torch.tensor([len(i) for i in split.negatives], dtype=torch.float64)
-            which = torch.multinomial(sizes, count, replacement=True, generator=gen).tolist()
-        frames = []
-        for v in which:
-            idx = split.negatives[v]
-            frames.append(self.negs[v][int(idx[torch.randint(len(idx), (1,), generator=gen)])])
-        return torch.stack(frames)
-
-    def batch(self, split: _Split, b: int, gen: torch.Generator) -> torch.Tensor:
-        """``(5 b, h, w, 3) uint8``: b consecutive pairs, b distant pairs, b negatives."""
-        c = split.consecutive[torch.randint(len(split.consecutive), (b,), generator=gen).numpy()]
-        d = split.distant[torch.randint(len(split.distant), (b,), generator=gen).numpy()]
-        pos_idx = torch.from_numpy(np.concatenate([c[:, 0], c[:, 1], d[:, 0], d[:, 1]]))
-        return torch.cat([self.pos[pos_idx], self._negative_frames(split, b, gen)])
 
 
 def _losses(
@@ -364,7 +145,7 @@ class _Run:
         self.best_step = 0
         self.failed = False
 
-    def step(self, data: _Data) -> dict[str, float]:
+    def step(self, data: TrainingData) -> dict[str, float]:
         self.model.train()
         frames = data.batch(data.train, self.cfg.batch_size, self.gen)
         terms = _losses(
@@ -505,7 +286,7 @@ def train_detector(
                 f"negative video '{name}' has the same content as the positive video: "
                 f"pass a video without the object"
             )
-    data = _Data(pos, negs, cfg)
+    data = TrainingData(pos, negs, cfg)
     gen = seed_everything(cfg.seed)
     val_batches = [data.batch(data.valid, cfg.batch_size, gen) for _ in range(4)]
 

@@ -5,15 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lfd_nemo.batches import TrainingData, pairs, val_mask
 from lfd_nemo.errors import InputError
-from lfd_nemo.train import (
-    TrainConfig,
-    _Data,
-    _pairs,
-    _val_mask,
-    calibrate_threshold,
-    train_detector,
-)
+from lfd_nemo.train import TrainConfig, calibrate_threshold, train_detector
 from lfd_nemo.video import Video, read_video
 
 TINY = dict(height=24, depth=1, channels=4, steps=6, restarts=2, rung_steps=2, val_every=2)
@@ -70,16 +64,16 @@ def test_input_size_keeps_aspect(size, expected):
 
 
 def test_val_mask_is_chunks():
-    m = _val_mask(1000, 0.2)
+    m = val_mask(1000, 0.2)
     assert m.sum() == 200
     assert np.count_nonzero(np.diff(m.astype(int))) == 4  # two contiguous chunks
-    assert not _val_mask(1000, 0.0).any()
+    assert not val_mask(1000, 0.0).any()
 
 
 def test_pairs_respect_mask_and_distance():
     ok = np.ones(30, dtype=bool)
     ok[10:15] = False
-    p = _pairs(ok, range(3, 6))
+    p = pairs(ok, range(3, 6))
     assert ok[p[:, 0]].all() and ok[p[:, 1]].all()
     assert set(np.unique(p[:, 1] - p[:, 0])) == {3, 4, 5}
 
@@ -94,7 +88,7 @@ def test_batches_follow_section_3c():
     pos[:, :, :, 1] = (np.arange(n) // 256)[:, None, None]
     neg = np.full((50, 4, 4, 3), 7, np.uint8)
     cfg = TrainConfig(height=4, width=4, batch_size=5)
-    data = _Data(_video(pos), [_video(neg)], cfg)
+    data = TrainingData(_video(pos), [_video(neg)], cfg)
     frames = data.batch(data.train, 5, torch.Generator().manual_seed(0)).numpy()
     assert frames.shape == (25, 4, 4, 3)
     idx = frames[:, 0, 0, 0].astype(int) + 256 * frames[:, 0, 0, 1].astype(int)
@@ -102,7 +96,7 @@ def test_batches_follow_section_3c():
     d = idx[15:20] - idx[10:15]
     assert ((d >= 50) & (d <= 100)).all()  # distant pairs
     assert (frames[20:] == 7).all()  # negatives
-    val = set(np.flatnonzero(_val_mask(n, cfg.val_fraction)))
+    val = set(np.flatnonzero(val_mask(n, cfg.val_fraction)))
     assert not val & set(idx[:20].tolist())  # no held-out frame in a training batch
 
 

@@ -1,0 +1,143 @@
+"""The training configuration: every knob of a NEMO detector's training, with its default.
+
+Its fields are the keys of a task YAML's ``detector:`` section (DESIGN.md); defaults follow
+the paper (section IV-B) except where `benchmarks/` measured better (noted per field).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from lfd_nemo.detector import READOUTS
+from lfd_nemo.errors import InputError
+
+
+@dataclass
+class TrainConfig:
+    """Training configuration; its fields are the keys of a task YAML's ``detector:`` section."""
+
+    height: int = 60  # network input height, px (frames are resized to it)
+    width: int | None = None  # network input width, px; None: from the video's aspect ratio
+    depth: int = 4  # residual blocks (paper: 8)
+    channels: int = 16  # channels per block (paper: 32)
+    batch_size: int = 10  # b: consecutive pairs, distant pairs and negatives per step
+    d_min: int = 50  # shortest frame distance of a variation pair, frames
+    d_max: int = 100  # longest frame distance of a variation pair, frames
+    beta: float = 10.0  # variation scale, 1 / z units
+    w_variation: float = 2.0  # weight of the variation loss (paper 2)
+    w_slowness: float = 10.0  # weight of the slowness loss (paper 10)
+    w_presence: float = 5.0  # weight of the presence loss (paper 1; 5 measured better)
+    noise_std: float = 1e-5  # Gaussian noise added to z for stable gradients, z units
+    lr: float = 1e-3  # Adam learning rate
+    grad_clip: float = 1.0  # max global gradient norm; 0 disables clipping
+    lr_schedule: str = "cosine"  # "constant", or "cosine" decay to lr / 10 over `steps`
+    ema: float = 0.95  # decay of the weight average that is validated and kept; 0: off
+    augment: float = 0.0  # photometric jitter of training frames: gain 1 +- a per channel
+    steps: int = 200  # optimiser steps of the run that survives the restarts
+    restarts: int = 4  # random restarts, halved every rung (1: no restarts)
+    rung_steps: int = 40  # steps of the first halving rung; doubles every rung
+    val_fraction: float = 0.2  # share of each video held out for validation (chunks)
+    val_every: int = 25  # steps between validation checks of the surviving run
+    time_budget: float | None = None  # wall-clock cap on training, s; None: no cap
+    negative_sampling: str = "video"  # "video": each negative video equally likely; "frame"
+    readout: str = "global"  # location readout: "global" (paper), "local" or "argmax"
+    readout_radius: int = 2  # window half-size of the local readout, network cells
+    precision: str = "auto"  # "auto" (bf16 where the CPU supports it), "bf16" or "fp32"
+    seed: int = 0  # seeds initialisation and minibatch sampling
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise `InputError` naming the first field whose value is not allowed."""
+
+        def bad(field: str, allowed: str) -> InputError:
+            return InputError(
+                f"detector config '{field}' = {getattr(self, field)!r} is invalid: {allowed}"
+            )
+
+        for f in ("height", "depth", "channels", "batch_size", "steps", "restarts", "rung_steps"):
+            if not isinstance(getattr(self, f), int) or getattr(self, f) < 1:
+                raise bad(f, "use a positive integer")
+        if self.width is not None and (not isinstance(self.width, int) or self.width < 1):
+            raise bad("width", "use a positive integer or null")
+        if not isinstance(self.d_min, int) or self.d_min < 1:
+            raise bad("d_min", "use a positive integer")
+        if not isinstance(self.d_max, int) or self.d_max < self.d_min:
+            raise bad("d_max", f"use an integer >= d_min ({self.d_min})")
+        for f in ("beta", "w_variation", "w_slowness", "w_presence", "noise_std", "grad_clip"):
+            v = getattr(self, f)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not v >= 0:
+                raise bad(f, "use a number >= 0")
+        if isinstance(self.lr, bool) or not isinstance(self.lr, int | float) or not self.lr > 0:
+            raise bad("lr", "use a number > 0")
+        if not isinstance(self.val_fraction, int | float) or not 0 <= self.val_fraction < 0.5:
+            raise bad("val_fraction", "use a number in [0, 0.5)")
+        if not isinstance(self.val_every, int) or self.val_every < 1:
+            raise bad("val_every", "use a positive integer")
+        if self.time_budget is not None and (
+            not isinstance(self.time_budget, int | float) or not self.time_budget > 0
+        ):
+            raise bad("time_budget", "use seconds > 0 or null")
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise bad("lr_schedule", "use 'constant' or 'cosine'")
+        if (
+            isinstance(self.ema, bool)
+            or not isinstance(self.ema, int | float)
+            or not (0 <= self.ema < 1)
+        ):
+            raise bad("ema", "use a number in [0, 1)")
+        if (
+            isinstance(self.augment, bool)
+            or not isinstance(self.augment, int | float)
+            or not (0 <= self.augment < 1)
+        ):
+            raise bad("augment", "use a number in [0, 1)")
+        if self.negative_sampling not in ("video", "frame"):
+            raise bad("negative_sampling", "use 'video' or 'frame'")
+        if self.readout not in READOUTS:
+            raise bad("readout", f"use one of {', '.join(READOUTS)}")
+        if not isinstance(self.readout_radius, int) or self.readout_radius < 0:
+            raise bad("readout_radius", "use an integer >= 0")
+        if self.precision not in ("auto", "bf16", "fp32"):
+            raise bad("precision", "use 'auto', 'bf16' or 'fp32'")
+        if not isinstance(self.seed, int):
+            raise bad("seed", "use an integer")
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any] | None) -> TrainConfig:
+        """Build from a mapping (the YAML ``detector:`` section); unknown keys are errors."""
+        d = dict(d or {})
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise InputError(
+                f"unknown detector config key(s) {', '.join(map(repr, unknown))}: "
+                f"allowed keys are {', '.join(sorted(known))}"
+            )
+        for k in (
+            "beta",
+            "w_variation",
+            "w_slowness",
+            "w_presence",
+            "noise_std",
+            "lr",
+            "ema",
+            "augment",
+        ):
+            if isinstance(d.get(k), int) and not isinstance(d.get(k), bool):
+                d[k] = float(d[k])
+        return cls(**d)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-able dict that `from_dict` turns back into an equal config."""
+        return dataclasses.asdict(self)
+
+    def input_size(self, original_size: tuple[int, int]) -> tuple[int, int]:
+        """``(height, width)`` of the network input for frames of ``(width, height)``."""
+        if self.width is not None:
+            return self.height, self.width
+        w, h = original_size
+        return self.height, max(1, round(self.height * w / h))
