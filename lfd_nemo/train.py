@@ -288,7 +288,7 @@ def train_detector(
             )
     data = TrainingData(pos, negs, cfg)
     gen = seed_everything(cfg.seed)
-    val_batches = [data.batch(data.valid, cfg.batch_size, gen) for _ in range(4)]
+    val_batches = [data.batch(data.valid, cfg.batch_size, gen) for _ in range(cfg.val_batches)]
 
     runs = [_Run(i, cfg, precision) for i in range(cfg.restarts)]
     # Successive halving: rung r trains the survivors to rung_steps * 2^r steps each.

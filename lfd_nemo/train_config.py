@@ -35,11 +35,12 @@ class TrainConfig:
     lr_schedule: str = "cosine"  # "constant", or "cosine" decay to lr / 10 over `steps`
     ema: float = 0.95  # decay of the weight average that is validated and kept; 0: off
     augment: float = 0.0  # photometric jitter of training frames: gain 1 +- a per channel
-    steps: int = 200  # optimiser steps of the run that survives the restarts
-    restarts: int = 4  # random restarts, halved every rung (1: no restarts)
-    rung_steps: int = 40  # steps of the first halving rung; doubles every rung
+    steps: int = 120  # optimiser steps of the run that survives the restarts
+    restarts: int = 3  # random restarts, halved every rung (1: no restarts)
+    rung_steps: int = 80  # steps of the first halving rung; doubles every rung (40 chose noise)
     val_fraction: float = 0.2  # share of each video held out for validation (chunks)
     val_every: int = 25  # steps between validation checks of the surviving run
+    val_batches: int = 16  # held-out minibatches per validation (4 ranked restarts by noise)
     time_budget: float | None = None  # wall-clock cap on training, s; None: no cap
     negative_sampling: str = "video"  # "video": each negative video equally likely; "frame"
     readout: str = "global"  # location readout: "global" (paper), "local" or "argmax"
@@ -75,8 +76,9 @@ class TrainConfig:
             raise bad("lr", "use a number > 0")
         if not isinstance(self.val_fraction, int | float) or not 0 <= self.val_fraction < 0.5:
             raise bad("val_fraction", "use a number in [0, 0.5)")
-        if not isinstance(self.val_every, int) or self.val_every < 1:
-            raise bad("val_every", "use a positive integer")
+        for f in ("val_every", "val_batches"):
+            if not isinstance(getattr(self, f), int) or getattr(self, f) < 1:
+                raise bad(f, "use a positive integer")
         if self.time_budget is not None and (
             not isinstance(self.time_budget, int | float) or not self.time_budget > 0
         ):
