@@ -9,8 +9,8 @@ are then replayed on these records: each schedule picks runs by validation loss 
 
 Not part of `run_all` (about 9 minutes per seed of 3 restarts on the 2-core machine)::
 
-    python -m benchmarks.restart_schedule --seeds 0 1 2 --out out/bench/restarts
-    python -m benchmarks.restart_schedule --out out/bench/restarts --analyse-only \\
+    python -m benchmarks.restart_schedule --seeds 0 1 2 --out benchmarks/results/restarts
+    python -m benchmarks.restart_schedule --out benchmarks/results/restarts --analyse-only \\
         --plot docs/method_restarts.png
 """
 
@@ -209,7 +209,7 @@ def main() -> None:
     ap.add_argument("--restarts", type=int, default=3)
     ap.add_argument("--steps", type=int, default=160)
     ap.add_argument("--checkpoints", type=int, nargs="+", default=[40, 80, 120, 160])
-    ap.add_argument("--out", type=Path, default=Path("out/bench/restarts"))
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/restarts"))
     ap.add_argument("--analyse-only", action="store_true", help="replay the JSONs in --out")
     ap.add_argument("--plot", type=Path, help="PNG of every run's test error")
     args = ap.parse_args()

@@ -11,8 +11,9 @@ them):
 3. ``nemo_<setting>``: one detector per object (default `TrainConfig`), cached in
    ``--cache-dir`` (default ``<out>/cache``), and its detections in the test video.
    Steps 2 and 3 overlap: the baselines run in a subprocess on one core while detectors
-   train on the others (NEMO's training seconds in the accuracy tables are therefore not
-   speed figures; the ablations, run after the baselines, and train_speed.py are).
+   train on one thread (always one, so a rerun trains the same detectors; NEMO's training
+   seconds in the accuracy tables are therefore not speed figures; the ablations, run
+   after the baselines with every thread, and train_speed.py are).
 4. ``accuracy_<setting>``: scores of every method (always recomputed from 2 and 3); bar
    chart ``docs/bench_<setting>.png``.
 5. ``ablations``: `benchmarks.ablations` on one tabletop object.
@@ -46,6 +47,7 @@ logger = logging.getLogger("benchmarks.run_all")
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "benchmarks.md"
 SETTINGS = ("tabletop", "bin", "real")
+NEMO_THREADS = 1  # torch threads of the accuracy tables' training (see `run`)
 
 
 @dataclass
@@ -210,10 +212,13 @@ def run(opts: Options) -> dict:
     nemo: dict[str, Any] = {}
     threads = torch.get_num_threads()
     try:
+        # Leave a core to the baselines (an oversubscribed OpenMP pool is far slower than a
+        # smaller one), and always the same number of threads, whether the baselines are
+        # still running or not: float sums depend on how the work is split across threads,
+        # so a thread count that followed the baselines' progress would make the trained
+        # detectors, and every NEMO number, depend on timing.
+        torch.set_num_threads(NEMO_THREADS)
         for j in jobs:
-            # leave a core to the baselines while they run (an oversubscribed OpenMP pool
-            # is far slower than a smaller one)
-            torch.set_num_threads(max(1, threads - 1) if worker.is_alive() else threads)
             if j.key == "real":
                 fn = functools.partial(acc.nemo_real, j.gt, j.video, cfg, cache)
             else:
