@@ -42,6 +42,7 @@ def test_config_unknown_key_names_it():
         ("val_fraction", 0.7),
         ("width", -1),
         ("time_budget", -5),
+        ("val_batches", 0),
     ],
 )
 def test_config_invalid_value_names_field(key, value):
