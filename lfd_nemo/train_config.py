@@ -37,10 +37,10 @@ class TrainConfig:
     augment: float = 0.0  # photometric jitter of training frames: gain 1 +- a per channel
     steps: int = 120  # optimiser steps of the run that survives the restarts
     restarts: int = 3  # random restarts, halved every rung (1: no restarts)
-    rung_steps: int = 80  # steps of the first halving rung; doubles every rung (40 chose noise)
+    rung_steps: int = 80  # steps of the first halving rung; doubles every rung (40: ranked noise)
     val_fraction: float = 0.2  # share of each video held out for validation (chunks)
     val_every: int = 25  # steps between validation checks of the surviving run
-    val_batches: int = 16  # held-out minibatches per validation (4 ranked restarts by noise)
+    val_batches: int = 16  # held-out minibatches per validation (800 frames; 4 was noisier)
     time_budget: float | None = None  # wall-clock cap on training, s; None: no cap
     negative_sampling: str = "video"  # "video": each negative video equally likely; "frame"
     readout: str = "global"  # location readout: "global" (paper), "local" or "argmax"
