@@ -9,9 +9,15 @@ are then replayed on these records: each schedule picks runs by validation loss 
 
 Not part of `run_all` (about 9 minutes per seed of 3 restarts on the 2-core machine)::
 
-    python -m benchmarks.restart_schedule --seeds 0 1 2 --out benchmarks/results/restarts
+    python -m benchmarks.restart_schedule --seeds 2 --out benchmarks/results/restarts
     python -m benchmarks.restart_schedule --out benchmarks/results/restarts --analyse-only \\
         --plot docs/method_restarts.png
+
+The committed records were made by earlier, ad-hoc versions of `record` on the same
+internals: seed 1 with ``--restarts 4`` (this script reproduces its values exactly, checked
+at step 40), seed 2 with the defaults above, and seed 0 with 4 restarts, ``--steps 200`` and
+checkpoints every 40 steps to 200, before 16-batch validation existed (its ``val16`` is
+null, and the replay skips it there).
 """
 
 from __future__ import annotations
@@ -47,7 +53,7 @@ def record(seed: int, restarts: int, steps: int, checkpoints: list[int]) -> dict
 
     from lfd_nemo.batches import TrainingData
     from lfd_nemo.detector import Detector
-    from lfd_nemo.model import SpatialEncoder
+    from lfd_nemo.model import SpatialEncoder, resolve_precision
     from lfd_nemo.train import TrainConfig, _losses, _Run, seed_everything
     from lfd_nemo.video import read_video
 
@@ -91,7 +97,7 @@ def record(seed: int, restarts: int, steps: int, checkpoints: list[int]) -> dict
         batches = [data.batch(data.valid, cfg.batch_size, gen) for _ in range(16)]
         rows = []
         for i in range(restarts):
-            run = _Run(i, cfg, cfg.precision if cfg.precision != "auto" else _auto())
+            run = _Run(i, cfg, resolve_precision(cfg.precision))
             for c in checkpoints:
                 while run.steps < c:
                     run.step(data)
@@ -106,12 +112,6 @@ def record(seed: int, restarts: int, steps: int, checkpoints: list[int]) -> dict
                 rows.append(row)
         out["objects"][obj] = rows
     return out
-
-
-def _auto() -> str:
-    from lfd_nemo.model import resolve_precision
-
-    return resolve_precision("auto")
 
 
 def replay(rows: list[dict], restarts: int, rungs: list[int], final: int, key: str) -> float:
