@@ -85,9 +85,9 @@ def _step(opts: Options, name: str, fn: Callable[[], Any]) -> Any:
     t0 = time.perf_counter()
     result = fn()
     if isinstance(result, dict):
-        LOAD.append(round(os.getloadavg()[1], 1))
         result.setdefault("_seconds", round(time.perf_counter() - t0, 1))
         result.setdefault("_load", round(os.getloadavg()[1], 1))  # 5-min load at the end
+        LOAD.append(result["_load"])
     _atomic_json(path, result)
     opts.steps_done.append(name)
     logger.info("[%s] %.0f s -> %s", name, time.perf_counter() - t0, path)
