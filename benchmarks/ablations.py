@@ -37,7 +37,7 @@ logger = logging.getLogger(__name__)
 #: name -> overrides of the default TrainConfig (a retraining each).
 VARIANTS: dict[str, dict[str, Any]] = {
     "default": {},
-    "default, seed 1": {"seed": 1},
+    "no mirror augmentation": {"flip": False},
     "no variation loss": {"w_variation": 0.0},
     "no slowness loss": {"w_slowness": 0.0},
     "no presence loss": {"w_presence": 0.0},

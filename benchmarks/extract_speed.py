@@ -48,6 +48,33 @@ def _run(task: Path, out: Path, cache: Path, retrain: bool = False) -> float:
     return seconds
 
 
+def measure(task: Path, cache: Path, out: Path, warm_runs: int = 3, cold: bool = True) -> dict:
+    """Time a cold extract (``cache`` must hold none of the task's detectors) and warm ones.
+
+    Args:
+        task: the task YAML.
+        cache: detector cache of the runs; the cold run fills it.
+        out: folder for the runs' outputs (one subfolder per run).
+        warm_runs: how many warm runs (the median is the figure).
+        cold: False: warm runs only, on a cache that has the detectors.
+
+    Returns:
+        ``{"task", "cold_s" (if cold), "train_s": [per detector, from their metadata],
+        "warm_s": [...], "warm_median_s"}``.
+    """
+    figures: dict[str, object] = {"task": str(task)}
+    if cold:
+        figures["cold_s"] = round(_run(task, out / "cold", cache), 2)
+        figures["train_s"] = {}
+        for meta in sorted((cache / "detectors").glob("*.json")):
+            info = json.loads(meta.read_text())
+            figures["train_s"][info.get("name", meta.stem)] = info.get("seconds")
+    warm = [_run(task, out / f"warm{i}", cache) for i in range(warm_runs)]
+    figures["warm_s"] = [round(w, 2) for w in warm]
+    figures["warm_median_s"] = round(sorted(warm)[len(warm) // 2], 2) if warm else None
+    return figures
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("task", nargs="?", type=Path, default=Path("tasks/cow_top.yaml"))
@@ -66,20 +93,15 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="lfd-nemo-bench-") as tmp:
         tmp_path = Path(tmp)
         cache = args.cache_dir or tmp_path / "cache"
-        figures: dict[str, object] = {
-            "task": str(args.task),
-            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs",
-            "python": platform.python_version(),
-        }
-        if not args.warm_only:
-            if args.cache_dir is not None and any((cache / "detectors").glob("*.pt")):
-                raise SystemExit("the cold run needs an empty cache: drop --cache-dir")
-            cold = _run(args.task, tmp_path / "cold", cache)
-            figures["cold_s"] = round(cold, 2)
-            print(f"cold extract (trains every detector): {cold:7.1f} s")
-        warm = [_run(args.task, tmp_path / f"warm{i}", cache) for i in range(args.warm_runs)]
-        figures["warm_s"] = [round(w, 2) for w in warm]
-        figures["warm_median_s"] = round(sorted(warm)[len(warm) // 2], 2)
+        cold = not args.warm_only
+        if cold and args.cache_dir is not None and any((cache / "detectors").glob("*.pt")):
+            raise SystemExit("the cold run needs an empty cache: drop --cache-dir")
+        figures = measure(args.task, cache, tmp_path, args.warm_runs, cold=cold)
+        figures["machine"] = f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs"
+        figures["python"] = platform.python_version()
+        if "cold_s" in figures:
+            print(f"cold extract (trains every detector): {figures['cold_s']:7.1f} s")
+        warm = figures["warm_s"]
         print(
             f"warm extract (nothing to train):      {figures['warm_median_s']:7.1f} s "
             f"(median of {len(warm)}: {', '.join(f'{w:.1f}' for w in warm)})"

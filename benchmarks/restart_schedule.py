@@ -17,7 +17,8 @@ The committed records were made by earlier, ad-hoc versions of `record` on the s
 internals: seed 1 with ``--restarts 4`` (this script reproduces its values exactly, checked
 at step 40), seed 2 with the defaults above, and seed 0 with 4 restarts, ``--steps 200`` and
 checkpoints every 40 steps to 200, before 16-batch validation existed (its ``val16`` is
-null, and the replay skips it there).
+null, and the replay skips it there). All of them, and `record`, train without mirror
+augmentation (``flip=False``): the study predates it.
 """
 
 from __future__ import annotations
@@ -59,7 +60,9 @@ def record(seed: int, restarts: int, steps: int, checkpoints: list[int]) -> dict
 
     setting = demo_settings()["tabletop"]
     truth = load_ground_truth(setting.ground_truth)
-    cfg = TrainConfig(seed=seed, steps=steps)
+    # unmirrored, as the committed records (they predate `flip`; benchmarks/seed_study.py
+    # measures it)
+    cfg = TrainConfig(seed=seed, steps=steps, flip=False)
     size = cfg.input_size((truth.width, truth.height))
     test = read_video(setting.test_video, size)
     diagonal = float(np.hypot(truth.width, truth.height))

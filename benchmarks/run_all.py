@@ -4,25 +4,31 @@ Steps (each writes one JSON file under ``--out``, default ``out/bench/``, and is
 when that file exists, so an interrupted run resumes where it stopped; ``--force`` redoes
 them):
 
-1. ``real_labels``: label the real person clip (`benchmarks.real_clip`).
-2. ``baselines_<setting>``: template matching and trackers on each test video, run by
+1. ``speed_train``: `benchmarks.train_speed` (paper config in fp32 vs the default), alone on
+   the machine with every thread.
+2. ``speed_extract``: `benchmarks.extract_speed` on ``tasks/cow_top.yaml``: a cold run (new
+   empty cache; trains the five tabletop detectors) and three warm runs, alone on the
+   machine. Its detectors are then copied into ``--cache-dir``, so the tabletop accuracy
+   table scores the very detectors ``lfd-nemo extract`` trained.
+3. ``real_labels``: label the real person clip (`benchmarks.real_clip`).
+4. ``baselines_<setting>``: template matching and trackers on each test video, run by
    ``--baseline-python`` (default: ``out/venv-contrib/bin/python`` when it exists, which
-   adds the opencv-contrib trackers; else this interpreter).
-3. ``nemo_<setting>``: one detector per object (default `TrainConfig`), cached in
+   adds the opencv-contrib trackers; else this interpreter), one core per subprocess.
+5. ``nemo_<setting>``: one detector per object (default `TrainConfig`), cached in
    ``--cache-dir`` (default ``<out>/cache``), and its detections in the test video.
-   Steps 2 and 3 overlap: the baselines run in a subprocess on one core while detectors
+   Steps 4 and 5 overlap: a background thread runs baselines on one core while detectors
    train on one thread (always one, so a rerun trains the same detectors; NEMO's training
-   seconds in the accuracy tables are therefore not speed figures; the ablations, run
-   after the baselines with every thread, and train_speed.py are).
-4. ``accuracy_<setting>``: scores of every method (always recomputed from 2 and 3); bar
+   seconds in the accuracy tables are therefore not speed figures; steps 1, 2 and the
+   ablations are); when the detectors are done, this thread takes baselines too.
+6. ``accuracy_<setting>``: scores of every method (always recomputed from 4 and 5); bar
    chart ``docs/bench_<setting>.png``.
-5. ``ablations``: `benchmarks.ablations` on one tabletop object.
-6. the generated sections of ``docs/benchmarks.md`` (text outside them is kept).
+7. ``ablations``: `benchmarks.ablations` on one tabletop object, every thread.
+8. the generated sections of ``docs/benchmarks.md`` (text outside them is kept).
 
 A setting whose videos are missing (demos not rendered, real clip absent) is skipped with
 a note, never an error. ``--quick`` is a smoke test of every step on a tiny budget (first
-object only, a few training steps, two baselines); it writes only under
-``out/bench_quick/`` and never touches ``docs/``.
+object only, a few training steps, two baselines, a small-budget extract); it writes only
+under ``out/bench_quick/`` and never touches ``docs/``.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ import json
 import logging
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import threading
@@ -61,6 +68,7 @@ class Options:
     baseline_python: Path | None = None  # interpreter that runs the baselines
     settings: tuple[str, ...] = SETTINGS  # which settings to run
     ablations: bool = True  # run the ablation step
+    speed: bool = True  # run the speed steps
     docs: Path | None = None  # markdown to update; None: docs/benchmarks.md (quick: <out>)
     steps_done: list[str] = field(default_factory=list)
 
@@ -196,18 +204,29 @@ def run(opts: Options) -> dict:
     results: dict[str, Any] = {}
     jobs = _jobs(opts, results)
 
+    if opts.speed:
+        results["speed"] = _speed(opts, cache)
     base: dict[str, Any] = {}
     failure: list[BaseException] = []
+    todo = list(jobs)  # settings whose baselines have not started
+    lock = threading.Lock()
 
     def baselines() -> None:
+        while True:
+            with lock:
+                if not todo or failure:
+                    return
+                j = todo.pop(0)
+            fn = functools.partial(_run_baselines, opts, j.video, j.gt, j.objects)
+            base[j.key] = _step(opts, f"baselines_{j.key}", fn)
+
+    def background() -> None:
         try:
-            for j in jobs:
-                fn = functools.partial(_run_baselines, opts, j.video, j.gt, j.objects)
-                base[j.key] = _step(opts, f"baselines_{j.key}", fn)
+            baselines()
         except BaseException as err:  # re-raised in the main thread
             failure.append(err)
 
-    worker = threading.Thread(target=baselines, name="baselines", daemon=True)
+    worker = threading.Thread(target=background, name="baselines", daemon=True)
     worker.start()
     nemo: dict[str, Any] = {}
     threads = torch.get_num_threads()
@@ -224,6 +243,7 @@ def run(opts: Options) -> dict:
             else:
                 fn = functools.partial(acc.nemo_demo, j.setting, cfg, cache, j.objects)
             nemo[j.key] = _step(opts, f"nemo_{j.key}", fn)
+        baselines()  # the detectors are done: help with the baselines still waiting
     finally:
         worker.join()
         torch.set_num_threads(threads)
@@ -246,6 +266,132 @@ def run(opts: Options) -> dict:
         results[j.key] = res
     _write_docs(opts, results, cfg)
     return results
+
+
+TASK = ROOT / "tasks" / "cow_top.yaml"  # the task whose extract is timed
+
+
+def _speed(opts: Options, cache: Path) -> dict:
+    """Steps ``speed_train`` and ``speed_extract``: run first, alone on the machine."""
+    from benchmarks import train_speed
+
+    steps, frames = (1, 32) if opts.quick else (2, 256)  # the paper's step takes ~8 s
+    train = _step(opts, "speed_train", lambda: train_speed.measure(steps, frames))
+    _, skip = _setting_inputs("tabletop")
+    if skip:
+        logger.warning("[speed_extract] skipped: %s", skip)
+        return {"train": train, "extract": {"_skipped": skip}}
+    extract = _step(opts, "speed_extract", lambda: _extract_speed(opts, cache))
+    return {"train": train, "extract": extract}
+
+
+def _extract_speed(opts: Options, cache: Path) -> dict:
+    """Cold + warm ``lfd-nemo extract`` on a new cache, whose detectors then join ``cache``."""
+    import torch
+
+    from benchmarks import extract_speed
+
+    work = opts.out / ".extract_speed"
+    shutil.rmtree(work, ignore_errors=True)
+    try:
+        task = _quick_task(work) if opts.quick else TASK
+        figures = extract_speed.measure(task, work / "cache", work / "runs", warm_runs=3)
+        # The tabletop accuracy table scores these very detectors (same cache key: videos
+        # + config): what a user's extract trains, on every thread, is what gets measured.
+        dest = cache / "detectors"
+        dest.mkdir(parents=True, exist_ok=True)
+        made = sorted((work / "cache" / "detectors").glob("*.pt"))
+        for pt in made:
+            for f in (pt, pt.with_suffix(".json")):  # metadata last: marks the entry whole
+                if not (dest / f.name).exists():
+                    shutil.copyfile(f, dest / f.name)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    figures["task"] = str(TASK.relative_to(ROOT)) + (" (quick budget)" if opts.quick else "")
+    figures["threads"] = torch.get_num_threads()  # what the CLI ran with (its default)
+    return figures
+
+
+def _quick_task(work: Path) -> Path:
+    """`TASK` with absolute paths and the quick training budget (for ``--quick``)."""
+    import yaml
+
+    data = yaml.safe_load(TASK.read_text())
+    here = TASK.parent
+
+    def absolute(p: str) -> str:
+        return str((here / p).resolve()) if "*" not in p else str(here.resolve() / p)
+
+    data["objects"] = {k: absolute(v) for k, v in data["objects"].items()}
+    data["negatives"] = [absolute(v) for v in data.get("negatives", [])]
+    data["demonstrations"] = [absolute(v) for v in data["demonstrations"]]
+    cfg, default = _train_config(True).to_dict(), _train_config(False).to_dict()
+    data["detector"] = {k: v for k, v in cfg.items() if v != default[k]}
+    path = work / "quick_task.yaml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def _load_note(result: dict) -> str:
+    load = result.get("_load")
+    if load is None:
+        return "load not recorded"
+    text = f"5-minute load average {load} when the step ended"
+    if load > (os.cpu_count() or 1):
+        text += ": above the core count, so other jobs shared the machine and these figures "
+        text += "are slower than on an idle one"
+    return text
+
+
+def _speed_markdown(speed: dict) -> str:
+    train, extract = speed["train"], speed["extract"]
+    lines = ["## Training and inference speed", ""]
+    paper, ours = train["rows"]
+    fast = "bf16 autocast + channels_last" if ours["precision"] == "bf16" else "fp32"
+    lines += [
+        f"Measured by `python -m benchmarks.run_all` (step `speed_train`: "
+        f"`benchmarks.train_speed.measure({train['steps']}, {train['frames']})`) on "
+        f"{_machine()}, {train['threads']} threads, CPU capability "
+        f"{train['cpu_capability']}, before any other step starts ({_load_note(train)}). "
+        "One training step = one III-C minibatch "
+        f"of 50 frames (forward, backward, Adam), the mean of {train['steps']} steps after a "
+        f"warm-up; inference on {train['frames']} frames in batches of up to 256.",
+        "",
+        "| config | precision | s / training step | inference frames/s |",
+        "|---|---|---|---|",
+        f"| {paper['config']} | fp32 | {paper['s_per_step']:.2f} | {paper['fps']:.1f} |",
+        f"| {ours['config']} | {fast} | {ours['s_per_step']:.3f} | {ours['fps']:.0f} |",
+        f"| ratio | | {train['train_ratio']:.1f}x faster | {train['fps_ratio']:.1f}x more |",
+        "",
+        f"- Inference: **{ours['fps']:.0f} frames/s** at the default input size (target >= 300).",
+        f"- The default trains {train['default_steps']} steps (restarts and rungs together): "
+        f"{ours['s_per_step'] * train['default_steps']:.0f} s of steps at this rate; "
+        "validation, decoding and calibration come on top (next table).",
+        "",
+    ]
+    if "_skipped" in extract:
+        return "\n".join(lines + [f"`lfd-nemo extract`: skipped: {extract['_skipped']}.", ""])
+    per = [v for v in extract.get("train_s", {}).values() if v is not None]
+    warm = ", ".join(f"{w:.1f}" for w in extract["warm_s"])
+    lines += [
+        f"`lfd-nemo extract {extract['task']}` (step `speed_extract`), each run the real CLI "
+        f"in a fresh process ({extract['threads']} threads), so the figures include "
+        "start-up, imports, decoding and writing every output; the cold run starts from an "
+        f"empty detector cache ({_load_note(extract)}):",
+        "",
+        "| run | seconds | target |",
+        "|---|---|---|",
+        f"| cold: trains {len(per)} detectors, then everything else | "
+        f"{extract['cold_s']:.0f} | < 300 |",
+        "| one detector's training, inside the cold run | "
+        + (f"{min(per):.0f}-{max(per):.0f}" if per else "?")
+        + " | <= 60 |",
+        f"| warm: nothing to train (median of {len(extract['warm_s'])}: {warm}) | "
+        f"{extract['warm_median_s']:.1f} | < 15 |",
+        "",
+    ]
+    return "\n".join(lines)
 
 
 def _ablations(opts: Options, cfg: Any, cache: Path, plots_dir: Path) -> dict:
@@ -304,7 +450,7 @@ def _accuracy_markdown(results: dict, cfg: Any, opts: Options) -> str:
         "Error = distance to the true position / image diagonal, over the frames where the "
         "object is visible after the baselines' init frame (the same frames for every "
         "method); SE = standard error from 2-second blocks of frames. NEMO uses the default "
-        f"`TrainConfig` ({_config_line(cfg)}).",
+        f"`TrainConfig` ({_config_line(cfg)})" + _detectors_note(results) + ".",
         "",
         "Extra supervision, which NEMO never gets:",
         "",
@@ -334,6 +480,19 @@ def _accuracy_markdown(results: dict, cfg: Any, opts: Options) -> str:
                 "",
             ]
     return "\n".join(lines)
+
+
+def _detectors_note(results: dict) -> str:
+    extract = (results.get("speed") or {}).get("extract") or {}
+    tabletop = (results.get("tabletop") or {}).get("nemo") or {}
+    reused = bool(tabletop) and all(v.get("cached") for v in tabletop.values())
+    if "cold_s" not in extract or not reused:
+        return "; each detector trained on one thread next to the baselines"
+    return (
+        "; the tabletop detectors are the ones the timed cold `lfd-nemo extract "
+        f"{extract['task']}` trained ({extract['threads']} threads, below), the others "
+        "trained on one thread next to the baselines"
+    )
 
 
 #: 5-minute load averages at the end of each step (read back for steps done before).
@@ -368,6 +527,8 @@ def _write_docs(opts: Options, results: dict, cfg: Any) -> None:
     doc = opts.docs or (opts.out / "benchmarks.md" if opts.quick else DOC)
     text = doc.read_text() if doc.is_file() else (DOC.read_text() if DOC.is_file() else "")
     text = _replace_block(text, "accuracy", _accuracy_markdown(results, cfg, opts))
+    if results.get("speed") is not None:
+        text = _replace_block(text, "speed", _speed_markdown(results["speed"]))
     abl = results.get("ablations")
     if abl is not None:
         body = "## Ablations\n\n" + (
@@ -396,6 +557,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--baseline-python", type=Path, help="interpreter for the baselines")
     parser.add_argument("--settings", nargs="*", choices=SETTINGS, default=list(SETTINGS))
     parser.add_argument("--no-ablations", action="store_true", help="skip the ablations")
+    parser.add_argument("--no-speed", action="store_true", help="skip the speed steps")
     parser.add_argument("--docs", type=Path, help="markdown file to update")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
@@ -408,6 +570,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         baseline_python=args.baseline_python,
         settings=tuple(args.settings),
         ablations=not args.no_ablations,
+        speed=not args.no_speed,
         docs=args.docs,
     )
     from lfd_nemo.errors import InputError

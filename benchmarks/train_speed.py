@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import time
 
-import numpy as np
 import torch
 
 from lfd_nemo.losses import nemo_losses
@@ -78,6 +77,56 @@ def _inference_fps(
     return done / (time.perf_counter() - t)
 
 
+def measure(steps: int = 5, frames: int = 1024) -> dict:
+    """Training s/step and inference frames/s of the paper's config (fp32) and the default.
+
+    Args:
+        steps: timed training steps per config (after one warm-up step).
+        frames: frames timed for inference per config (in batches of up to 256).
+
+    Returns:
+        ``{"torch", "threads", "cpu_capability", "fast_path", "steps", "frames", "rows":
+        [{"config", "precision", "s_per_step", "fps"}, paper first], "train_ratio",
+        "fps_ratio", "default_steps"}``.
+    """
+    default = TrainConfig()
+    fast = resolve_precision(default.precision)
+    size = default.input_size((320, 240))  # the demo world's frames
+    configs = [
+        ("paper: 8 blocks x 32 ch @ 120x160", 8, 32, (120, 160), "fp32"),
+        (
+            f"default: {default.depth} blocks x {default.channels} ch @ {size[0]}x{size[1]}",
+            default.depth,
+            default.channels,
+            size,
+            fast,
+        ),
+    ]
+    rows = []
+    for name, depth, channels, size, precision in configs:
+        rows.append(
+            {
+                "config": name,
+                "precision": precision,
+                "s_per_step": _train_step_seconds(depth, channels, size, precision, steps),
+                "fps": _inference_fps(depth, channels, size, precision, frames),
+            }
+        )
+    paper, ours = rows
+    return {
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "fast_path": fast,
+        "steps": steps,
+        "frames": frames,
+        "rows": rows,
+        "train_ratio": paper["s_per_step"] / ours["s_per_step"],
+        "fps_ratio": ours["fps"] / paper["fps"],
+        "default_steps": default.restarts * default.rung_steps + default.steps - default.rung_steps,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=5, help="timed training steps per config")
@@ -86,40 +135,24 @@ def main() -> None:
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    default = TrainConfig()
-    fast = resolve_precision(default.precision)
-    size = default.input_size((320, 240))  # the demo world's frames
-    configs = [
-        ("paper 8x32 @120x160", 8, 32, (120, 160), "fp32"),
-        (
-            f"default {default.depth}x{default.channels} @{size[0]}x{size[1]}",
-            default.depth,
-            default.channels,
-            size,
-            fast,
-        ),
-    ]
+    r = measure(args.steps, args.frames)
     print(
-        f"torch {torch.__version__}, {torch.get_num_threads()} threads, "
-        f"cpu capability {torch.backends.cpu.get_cpu_capability()}, fast path {fast}"
+        f"torch {r['torch']}, {r['threads']} threads, cpu capability {r['cpu_capability']}, "
+        f"fast path {r['fast_path']}"
     )
-    rows = []
-    for name, depth, channels, size, precision in configs:
-        s = _train_step_seconds(depth, channels, size, precision, args.steps)
-        fps = _inference_fps(depth, channels, size, precision, args.frames)
-        rows.append((name, precision, s, fps))
+    for row in r["rows"]:
         print(
-            f"{name:28s} {precision:5s} {s:8.3f} s/step  {fps:9.1f} frames/s (inference)",
-            flush=True,
+            f"{row['config']:36s} {row['precision']:5s} {row['s_per_step']:8.3f} s/step  "
+            f"{row['fps']:9.1f} frames/s (inference)"
         )
-    (_, _, s0, f0), (_, _, s1, f1) = rows
     print(
-        f"ratio default/paper: training {s0 / s1:.1f}x faster per step, inference "
-        f"{f1 / f0:.1f}x more frames/s"
+        f"ratio default/paper: training {r['train_ratio']:.1f}x faster per step, inference "
+        f"{r['fps_ratio']:.1f}x more frames/s"
     )
+    s1 = r["rows"][1]["s_per_step"]
     print(
-        f"default training: {np.round(s1 * default.steps, 1)} s for {default.steps} steps "
-        f"(one run, no restarts)"
+        f"default training: {r['default_steps']} steps (restarts and rungs included), "
+        f"{s1 * r['default_steps']:.0f} s of steps"
     )
 
 

@@ -88,8 +88,11 @@ def _losses(
     precision: str,
     gen: torch.Generator | None = None,
     augment: float = 0.0,
+    flip: bool = False,
 ) -> dict[str, torch.Tensor]:
     x = to_input(frames)  # (5b, 3, h, w) uint8
+    if flip:
+        x = _flip_pairs(x, b, gen)
     if augment > 0:
         # per-frame colour gain and brightness shift: the test scene's light is not the
         # training videos' light
@@ -112,6 +115,22 @@ def _losses(
         w_slowness=cfg.w_slowness,
         w_presence=cfg.w_presence,
     )
+
+
+def _flip_pairs(x: torch.Tensor, b: int, gen: torch.Generator | None) -> torch.Tensor:
+    """Mirror frames left-right and/or upside down at random, both frames of a pair alike.
+
+    A pair's two frames share one flip, so the distance between their locations, which the
+    slowness and variation losses see, is the same as without it; negatives flip on their own.
+    """
+    per_pair = torch.rand(2, 2 * b, generator=gen) < 0.5  # (horizontal, vertical) per pair
+    own = torch.rand(2, x.shape[0] - 4 * b, generator=gen) < 0.5
+    # frames are [c0, c1, d0, d1, neg]: pair k of c is (k, b + k), of d is (2b + k, 3b + k)
+    pick = torch.cat([per_pair[:, :b], per_pair[:, :b], per_pair[:, b:], per_pair[:, b:], own], 1)
+    h = pick[0].view(-1, 1, 1, 1)
+    v = pick[1].view(-1, 1, 1, 1)
+    x = torch.where(h, x.flip(-1), x)
+    return torch.where(v, x.flip(-2), x)
 
 
 # --------------------------------------------------------------------------------------------
@@ -156,6 +175,7 @@ class _Run:
             self.precision,
             self.gen,
             augment=self.cfg.augment,
+            flip=self.cfg.flip,
         )
         self.opt.zero_grad(set_to_none=True)
         terms["total"].backward()

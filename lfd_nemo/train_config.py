@@ -35,6 +35,7 @@ class TrainConfig:
     lr_schedule: str = "cosine"  # "constant", or "cosine" decay to lr / 10 over `steps`
     ema: float = 0.95  # decay of the weight average that is validated and kept; 0: off
     augment: float = 0.0  # photometric jitter of training frames: gain 1 +- a per channel
+    flip: bool = True  # mirror training frames at random, a pair's two frames alike (seed study)
     steps: int = 120  # optimiser steps of the run that survives the restarts
     restarts: int = 3  # random restarts, halved every rung (1: no restarts)
     rung_steps: int = 80  # steps of the first halving rung; doubles every rung (40: ranked noise)
@@ -97,6 +98,8 @@ class TrainConfig:
             or not (0 <= self.augment < 1)
         ):
             raise bad("augment", "use a number in [0, 1)")
+        if not isinstance(self.flip, bool):
+            raise bad("flip", "use true or false")
         if self.negative_sampling not in ("video", "frame"):
             raise bad("negative_sampling", "use 'video' or 'frame'")
         if self.readout not in READOUTS:

@@ -173,3 +173,43 @@ def test_step_is_skipped_when_its_result_exists(tmp_path: Path) -> None:
     assert len(calls) == 1
     opts.force = True
     assert run_all._step(opts, "s", work)["value"] == 2
+
+
+def test_quick_task_is_the_timed_task_with_the_quick_budget(tmp_path: Path) -> None:
+    from lfd_nemo.config import TaskConfig
+
+    task = TaskConfig.load(run_all._quick_task(tmp_path), check_videos=False)
+    timed = TaskConfig.load(run_all.TASK, check_videos=False)
+    assert task.objects == timed.objects and task.negatives == timed.negatives
+    assert task.demonstrations == timed.demonstrations
+    assert task.train_config() == run_all._train_config(True)  # same cache key as nemo_demo
+
+
+def test_speed_markdown_reports_every_figure() -> None:
+    row = {"precision": "fp32", "s_per_step": 7.5, "fps": 16.0}
+    speed = {
+        "train": {
+            "rows": [{**row, "config": "paper"}, {**row, "config": "ours", "s_per_step": 0.15}],
+            "steps": 3,
+            "frames": 256,
+            "threads": 2,
+            "cpu_capability": "AVX512",
+            "train_ratio": 50.0,
+            "fps_ratio": 1.0,
+            "default_steps": 280,
+            "_load": 0.4,
+        },
+        "extract": {
+            "task": "tasks/cow_top.yaml",
+            "cold_s": 241.3,
+            "train_s": {"cow": 46.0, "cube": 48.9},
+            "warm_s": [3.3, 3.1, 3.2],
+            "warm_median_s": 3.2,
+            "threads": 2,
+        },
+    }
+    text = run_all._speed_markdown(speed)
+    for figure in ("7.50", "0.150", "50.0x", "241", "46-49", "3.2", "3.3, 3.1, 3.2", "280"):
+        assert figure in text, figure
+    skipped = run_all._speed_markdown({**speed, "extract": {"_skipped": "not rendered"}})
+    assert "skipped: not rendered" in skipped

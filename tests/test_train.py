@@ -253,3 +253,36 @@ def test_augmentation_changes_inputs_not_validation():
     assert plain["total"].detach().item() == again["total"].detach().item()
     assert plain["total"].detach().item() != jitter["total"].detach().item()
     assert torch.equal(frames, before)  # the cached uint8 frames are never modified
+
+
+def test_flip_mirrors_both_frames_of_a_pair_alike():
+    import torch
+
+    from lfd_nemo.train import _flip_pairs
+
+    b, h, w = 4, 6, 8  # even sizes: no pixel is its own mirror image
+    # frame i holds a single bright pixel at (row i % h, col i % w): its flip is traceable
+    x = torch.zeros(5 * b, 3, h, w, dtype=torch.uint8)
+    for i in range(5 * b):
+        x[i, :, i % h, i % w] = 255
+    y = _flip_pairs(x, b, torch.Generator().manual_seed(0))
+
+    def same_flip(i: int, j: int) -> bool:
+        # a frame's flip is recovered from where its pixel went
+        def how(k: int) -> tuple[bool, bool]:
+            for fh in (False, True):
+                for fv in (False, True):
+                    z = x[k].flip(-1) if fh else x[k]
+                    z = z.flip(-2) if fv else z
+                    if torch.equal(z, y[k]):
+                        return fh, fv
+            raise AssertionError(f"frame {k} is not a flip of its input")
+
+        return how(i) == how(j)
+
+    for k in range(b):
+        assert same_flip(k, b + k)  # consecutive pair
+        assert same_flip(2 * b + k, 3 * b + k)  # distant pair
+    changed = [not torch.equal(x[i], y[i]) for i in range(5 * b)]
+    assert any(changed) and not all(changed)
+    assert y.dtype == torch.uint8 and y.shape == x.shape

@@ -1,0 +1,210 @@
+"""Does a training change beat the default across seeds? The measurement behind `flip`.
+
+One seed of one object says little: the same config gives 1-5 % on an object depending on
+the seed, and the cow has reached 18 % on an unlucky draw (docs/method.md). This study
+trains every object of a demo setting with each variant of the default config (written
+out as overrides, e.g. ``flip=false`` and ``flip=true``) for several seeds, on one thread
+(so a rerun trains the same detectors), and scores each detector on the setting's test
+video (all visible frames after the baselines' init frame, % of the diagonal, as in the
+benchmark tables). The analysis pairs runs of the same object and seed, so the seed's luck
+cancels.
+
+Not part of `run_all` (about 90 s per detector on one core; run two processes with
+different ``--seeds`` to use both cores)::
+
+    python -m benchmarks.seed_study --seeds 0 1 2 --variant flip=false --variant flip=true \\
+        --out benchmarks/results/seeds
+    python -m benchmarks.seed_study --out benchmarks/results/seeds --analyse-only \\
+        --reference flip=false
+
+Records are JSON lines in ``<out>/<setting>.jsonl``, one per detector: ``{"variant",
+"object", "seed", "error", "under5", "val", "seconds"}`` (error and under5 in %); a
+detector already recorded is not trained again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+logger = logging.getLogger(__name__)
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT = "default"
+
+
+def variant_name(overrides: dict[str, Any]) -> str:
+    """``{"flip": False}`` -> ``"flip=false"``; no overrides -> ``"default"``."""
+    if not overrides:
+        return DEFAULT
+    return ",".join(f"{k}={json.dumps(v)}" for k, v in sorted(overrides.items()))
+
+
+def parse_variant(text: str) -> dict[str, Any]:
+    """``"flip=false,w_presence=1"`` -> ``{"flip": False, "w_presence": 1}`` (values are JSON)."""
+    out: dict[str, Any] = {}
+    for part in filter(None, text.split(",")):
+        key, _, value = part.partition("=")
+        out[key.strip()] = json.loads(value)
+    return out
+
+
+def record_one(setting_key: str, obj: str, seed: int, overrides: dict, cache: Path) -> dict:
+    """Train (or load from ``cache``) one detector and score it on the test video."""
+    import torch
+
+    from benchmarks.accuracy import (
+        _inits,
+        demo_settings,
+        eval_frames,
+        normalised_errors,
+        train_cached,
+    )
+    from benchmarks.baselines import load_ground_truth
+    from lfd_nemo.train import TrainConfig
+
+    torch.set_num_threads(1)
+    setting = demo_settings(ROOT)[setting_key]
+    truth = load_ground_truth(setting.ground_truth)
+    cfg = TrainConfig(seed=seed, **overrides)
+    positive, negatives = setting.training_videos(obj, list(truth.objects))
+    det, _ = train_cached(positive, negatives, cfg, cache, obj)
+    found = det.detect_video(setting.test_video)
+    frames = eval_frames(truth.objects[obj], truth.segments, _inits({"methods": {}}, obj, truth))
+    err = normalised_errors(found.xy[frames], truth.objects[obj].xy[frames], truth.diagonal)
+    return {
+        "variant": variant_name(overrides),
+        "object": obj,
+        "seed": seed,
+        "error": round(float(np.nanmean(err)) * 100, 3),
+        "under5": round(float(np.mean(err < 0.05)) * 100, 1),
+        "val": min(v for _, v in det.metadata["val_losses"]),
+        "seconds": det.metadata.get("seconds"),
+    }
+
+
+def load_records(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def analyse(records: Sequence[dict], reference: str | None = None) -> list[dict]:
+    """Per variant: mean over objects per seed, median and worst run, and paired wins.
+
+    Args:
+        records: rows of `record_one`.
+        reference: the variant the others are compared with (default: the first recorded).
+
+    Returns:
+        One row per variant, the reference first: ``{"variant", "per_seed": {seed: mean},
+        "mean", "median", "worst", "under3", "runs", "better", "worse"}``, where better /
+        worse count the (object, seed) pairs in which the variant's error is lower / higher
+        than the reference's (None for the reference itself).
+    """
+    by: dict[str, dict[tuple[str, int], float]] = {}
+    for r in records:
+        by.setdefault(r["variant"], {})[(r["object"], r["seed"])] = r["error"]
+    if not by:
+        return []
+    ref = reference if reference in by else next(iter(by))
+    base = by[ref]
+    rows = []
+    for name in sorted(by, key=lambda n: n != ref):
+        runs = by[name]
+        seeds = sorted({s for _, s in runs})
+        per_seed = {s: float(np.mean([e for (o, t), e in runs.items() if t == s])) for s in seeds}
+        errors = np.array(list(runs.values()))
+        paired = [(e, base[k]) for k, e in runs.items() if k in base]
+        rows.append(
+            {
+                "variant": name,
+                "per_seed": per_seed,
+                "mean": float(errors.mean()),
+                "median": float(np.median(errors)),
+                "worst": float(errors.max()),
+                "under3": int((errors < 3).sum()),
+                "runs": len(errors),
+                "better": None if name == ref else sum(e < b for e, b in paired),
+                "worse": None if name == ref else sum(e > b for e, b in paired),
+            }
+        )
+    return rows
+
+
+def markdown(rows: Sequence[dict]) -> str:
+    seeds = sorted({s for r in rows for s in r["per_seed"]})
+    head = " | ".join(f"seed {s}" for s in seeds)
+    lines = [
+        f"| variant | {head} | mean | median run | worst run | runs < 3 % | paired runs |",
+        "|---|" + "---|" * (len(seeds) + 5),
+    ]
+    for r in rows:
+        cells = " | ".join(f"{r['per_seed'][s]:.2f}" if s in r["per_seed"] else "" for s in seeds)
+        vs = "reference" if r["better"] is None else f"better {r['better']}, worse {r['worse']}"
+        lines.append(
+            f"| {r['variant']} | {cells} | {r['mean']:.2f} | {r['median']:.2f} | "
+            f"{r['worst']:.2f} | {r['under3']}/{r['runs']} | {vs} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.seed_study",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--setting", default="tabletop", choices=("tabletop", "bin"))
+    parser.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2])
+    parser.add_argument("--objects", nargs="*", help="default: every object of the setting")
+    parser.add_argument(
+        "--variant",
+        action="append",
+        default=[],
+        help="config overrides, e.g. flip=false (repeatable; none: the default config)",
+    )
+    parser.add_argument("--reference", help="variant to compare with (default: the first)")
+    parser.add_argument("--out", type=Path, default=ROOT / "out" / "seed_study")
+    parser.add_argument("--cache-dir", type=Path, help="detector cache (default <out>/cache)")
+    parser.add_argument("--analyse-only", action="store_true")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
+    path = args.out / f"{args.setting}.jsonl"
+    if not args.analyse_only:
+        from benchmarks.accuracy import demo_settings
+        from benchmarks.baselines import load_ground_truth
+
+        truth = load_ground_truth(demo_settings(ROOT)[args.setting].ground_truth)
+        objects = args.objects or list(truth.objects)
+        variants = [parse_variant(v) for v in args.variant] or [{}]
+        cache = args.cache_dir or args.out / "cache"
+        for seed in args.seeds:
+            for overrides in variants:
+                for obj in objects:
+                    done = {(r["variant"], r["object"], r["seed"]) for r in load_records(path)}
+                    if (variant_name(overrides), obj, seed) in done:
+                        continue
+                    row = record_one(args.setting, obj, seed, overrides, cache)
+                    logger.info("%s", row)
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    with path.open("a") as f:
+                        f.write(json.dumps(row) + "\n")
+    rows = analyse(load_records(path), args.reference)
+    if not rows:
+        sys.stderr.write(f"seed_study: no records in {path}\n")
+        return 2
+    print(f"{args.setting}: test error, % of the diagonal (mean over objects per seed)")
+    print(markdown(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
