@@ -333,12 +333,18 @@ def _quick_task(work: Path) -> Path:
     return path
 
 
+def _busy_load() -> float:
+    """A 5-minute load above this means other jobs ran: this run alone keeps every core
+    busy (two threads or two processes on two cores), which reads as a load of ~cores."""
+    return (os.cpu_count() or 1) + 0.5
+
+
 def _load_note(result: dict) -> str:
     load = result.get("_load")
     if load is None:
         return "load not recorded"
     text = f"5-minute load average {load} when the step ended"
-    if load > (os.cpu_count() or 1):
+    if load > _busy_load():
         text += ": above the core count, so other jobs shared the machine and these figures "
         text += "are slower than on an idle one"
     return text
@@ -441,7 +447,7 @@ def _accuracy_markdown(results: dict, cfg: Any, opts: Options) -> str:
         + (
             " (above the core count, other jobs shared the machine: any seconds below are "
             "slower than on an idle one)"
-            if LOAD and max(LOAD) > (os.cpu_count() or 1)
+            if LOAD and max(LOAD) > _busy_load()
             else ""
         )
         + (" (**--quick smoke test: not real numbers**)" if opts.quick else "")

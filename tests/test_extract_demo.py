@@ -90,10 +90,9 @@ def test_all_top_left(tmp_path, cache):
         tx, ty = gt[name][:, 1].mean(axis=0)
         assert tx < 0.5 * w and ty < 0.5 * h, name  # the ground truth agrees on the region
     # Known limit (docs/specs.md): with the default detectors two of the eight demos end with
-    # an object whose confidence is under its threshold in the last frame (demo_02: the phone;
-    # demo_06: the phone and the cable, coiled in a pose its training video hardly shows), so
-    # that object's term cannot rise and the last frame is no success. Every other demo must
-    # pass.
+    # an object whose confidence is under its threshold in the last frame (demo_01: the cow;
+    # demo_08: the cable), so that object's term cannot rise and the last frame is no
+    # success. Every other demo must pass.
     _check_reward(result, task, allowed_misses=2)
 
 
