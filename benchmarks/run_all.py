@@ -245,6 +245,8 @@ def run(opts: Options) -> dict:
             nemo[j.key] = _step(opts, f"nemo_{j.key}", fn)
         baselines()  # the detectors are done: help with the baselines still waiting
     finally:
+        with lock:
+            todo.clear()  # on an error or Ctrl-C here, the worker stops after its current one
         worker.join()
         torch.set_num_threads(threads)
     if failure:
@@ -275,7 +277,7 @@ def _speed(opts: Options, cache: Path) -> dict:
     """Steps ``speed_train`` and ``speed_extract``: run first, alone on the machine."""
     from benchmarks import train_speed
 
-    steps, frames = (1, 32) if opts.quick else (2, 256)  # the paper's step takes ~8 s
+    steps, frames = (1, 32) if opts.quick else (2, 256)  # the paper's fp32 step takes 8-15 s here
     train = _step(opts, "speed_train", lambda: train_speed.measure(steps, frames))
     _, skip = _setting_inputs("tabletop")
     if skip:
