@@ -9,14 +9,14 @@ same test frames as in `benchmarks.accuracy`:
 - restarts 1 vs the default;
 - input size (network input height) and network width (channels);
 - fp32 vs bf16 autocast (accuracy and time);
-- a second seed of the default, to show how much of a difference is seed noise;
+- mirror augmentation off (`flip`);
 - the location readout (local soft-argmax, the paper's global soft-argmax, hard argmax),
   which needs no retraining: the default detector is read out three ways.
 
 One seed per variant (budget: the whole benchmark runs in 30 minutes, which is also why the
 input-size variant is 1.5x, not the paper's 2x, and the paper's 8 x 32 network is measured
 for speed only, by ``benchmarks/train_speed.py``): differences smaller than the
-seed-to-seed difference of the default are noise.
+seed-to-seed spread that ``benchmarks/seed_study.py`` measures are noise.
 """
 
 from __future__ import annotations
@@ -164,7 +164,8 @@ def markdown_ablations(result: dict, plot: str | None = None) -> str:
     base = v.get("default", {}).get("score", {}).get("mean")
     lines = [
         f"On `{result['object']}` in the {result['setting']} setting, one seed per variant "
-        "(compare differences with the seed-to-seed difference of the default).",
+        "(differences smaller than the seed-to-seed spread of "
+        "[method.md](method.md#mirror-augmentation-across-seeds) are noise).",
         "",
     ]
     if plot:

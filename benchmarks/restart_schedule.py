@@ -32,6 +32,7 @@ import numpy as np
 
 from benchmarks.accuracy import demo_settings
 from benchmarks.baselines import load_ground_truth
+from lfd_nemo.train import schedule_steps
 
 logger = logging.getLogger(__name__)
 
@@ -153,10 +154,7 @@ def analyse(records: list[dict]) -> list[dict]:
                     float(np.mean([replay(rows, n, rungs, final, key) for rows in objs]))
                 )
             if per_seed:
-                steps, alive, prev = 0, n, 0
-                for rung in rungs:
-                    steps, alive, prev = steps + alive * (rung - prev), (alive + 1) // 2, rung
-                steps += final - prev
+                steps = schedule_steps(n, rungs, final)
                 out.append(
                     {"schedule": name, "validation": key, "steps": steps, "per_seed": per_seed}
                 )

@@ -186,17 +186,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         objects = args.objects or list(truth.objects)
         variants = [parse_variant(v) for v in args.variant] or [{}]
         cache = args.cache_dir or args.out / "cache"
+        done = {(r["variant"], r["object"], r["seed"]) for r in load_records(path)}
+        path.parent.mkdir(parents=True, exist_ok=True)
         for seed in args.seeds:
             for overrides in variants:
                 for obj in objects:
-                    done = {(r["variant"], r["object"], r["seed"]) for r in load_records(path)}
                     if (variant_name(overrides), obj, seed) in done:
                         continue
                     row = record_one(args.setting, obj, seed, overrides, cache)
                     logger.info("%s", row)
-                    path.parent.mkdir(parents=True, exist_ok=True)
                     with path.open("a") as f:
                         f.write(json.dumps(row) + "\n")
+                    done.add((row["variant"], obj, seed))
     rows = analyse(load_records(path), args.reference)
     if not rows:
         sys.stderr.write(f"seed_study: no records in {path}\n")

@@ -29,7 +29,7 @@ from lfd_nemo.model import (
     spatial_softmax,
     to_input,
 )
-from lfd_nemo.train import TrainConfig
+from lfd_nemo.train import TrainConfig, halving_rungs, schedule_steps
 
 
 def _train_step_seconds(
@@ -123,7 +123,7 @@ def measure(steps: int = 5, frames: int = 1024) -> dict:
         "rows": rows,
         "train_ratio": paper["s_per_step"] / ours["s_per_step"],
         "fps_ratio": ours["fps"] / paper["fps"],
-        "default_steps": default.restarts * default.rung_steps + default.steps - default.rung_steps,
+        "default_steps": schedule_steps(default.restarts, halving_rungs(default), default.steps),
     }
 
 

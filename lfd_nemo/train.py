@@ -258,6 +258,24 @@ def _even(n: int, k: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, min(n, k)).round().astype(int))
 
 
+def halving_rungs(cfg: TrainConfig) -> list[int]:
+    """Successive halving: rung r trains the survivors to ``rung_steps * 2^r`` steps each."""
+    rungs: list[int] = []
+    n, target = cfg.restarts, cfg.rung_steps
+    while n > 1 and target < cfg.steps:
+        rungs.append(target)
+        n, target = (n + 1) // 2, target * 2
+    return rungs
+
+
+def schedule_steps(restarts: int, rungs: Sequence[int], final: int) -> int:
+    """Optimiser steps of a schedule: every rung halves the runs, the last one goes to `final`."""
+    total, alive, prev = 0, restarts, 0
+    for rung in rungs:
+        total, alive, prev = total + alive * (rung - prev), (alive + 1) // 2, rung
+    return total + final - prev
+
+
 # --------------------------------------------------------------------------------------------
 # public API
 
@@ -311,18 +329,8 @@ def train_detector(
     val_batches = [data.batch(data.valid, cfg.batch_size, gen) for _ in range(cfg.val_batches)]
 
     runs = [_Run(i, cfg, precision) for i in range(cfg.restarts)]
-    # Successive halving: rung r trains the survivors to rung_steps * 2^r steps each.
-    rungs: list[int] = []
-    n, target = cfg.restarts, cfg.rung_steps
-    while n > 1 and target < cfg.steps:
-        rungs.append(target)
-        n, target = (n + 1) // 2, target * 2
-    total = 0
-    n, prev = cfg.restarts, 0
-    for target in rungs:
-        total += n * (target - prev)
-        n, prev = (n + 1) // 2, target
-    total += cfg.steps - prev
+    rungs = halving_rungs(cfg)
+    total = schedule_steps(cfg.restarts, rungs, cfg.steps)
     done = 0
     interrupted = False
     out_of_time = False

@@ -43,6 +43,7 @@ def test_config_unknown_key_names_it():
         ("width", -1),
         ("time_budget", -5),
         ("val_batches", 0),
+        ("flip", "yes"),
     ],
 )
 def test_config_invalid_value_names_field(key, value):
