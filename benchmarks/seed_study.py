@@ -1,9 +1,10 @@
-"""Does a training change beat the default across seeds? The measurement behind `flip`.
+"""Does a training change beat the default across seeds? The measurement behind `flip`,
+`rotate` and `clutter`.
 
 One seed of one object says little: the same config gives 1-5 % on an object depending on
 the seed, and the cow has reached 18 % on an unlucky draw (docs/method.md). This study
 trains every object of a demo setting with each variant of the default config (written
-out as overrides, e.g. ``flip=false`` and ``flip=true``) for several seeds, on one thread
+out as overrides, e.g. ``rotate=false`` and ``rotate=true``) for several seeds, on one thread
 (so a rerun trains the same detectors), and scores each detector on the setting's test
 video (all visible frames after the baselines' init frame, % of the diagonal, as in the
 benchmark tables). The analysis pairs runs of the same object and seed, so the seed's luck
@@ -12,14 +13,17 @@ cancels.
 Not part of `run_all` (about 90 s per detector on one core; run two processes with
 different ``--seeds`` to use both cores)::
 
-    python -m benchmarks.seed_study --seeds 0 1 2 --variant flip=false --variant flip=true \\
-        --out benchmarks/results/seeds
+    python -m benchmarks.seed_study --seeds 0 1 2 --variant clutter=0,rotate=false \\
+        --variant clutter=0.5,rotate=true --out benchmarks/results/seeds
     python -m benchmarks.seed_study --out benchmarks/results/seeds --analyse-only \\
-        --reference flip=false
+        --reference clutter=0,flip=true,rotate=false
 
 Records are JSON lines in ``<out>/<setting>.jsonl``, one per detector: ``{"variant",
 "object", "seed", "error", "under5", "val", "seconds"}`` (error and under5 in %); a
-detector already recorded is not trained again.
+detector already recorded is not trained again. A variant names its overrides of the
+default *of its day*, so the committed records spell out every knob that has changed its
+default since (``clutter=0,flip=true,rotate=false`` is the default before clutter and
+turns); with ``--analyse-only``, ``--variant`` picks the rows to show.
 """
 
 from __future__ import annotations
@@ -198,7 +202,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                     with path.open("a") as f:
                         f.write(json.dumps(row) + "\n")
                     done.add((row["variant"], obj, seed))
-    rows = analyse(load_records(path), args.reference)
+    records = load_records(path)
+    if args.analyse_only and args.variant:
+        keep = {variant_name(parse_variant(v)) for v in args.variant} | {args.reference}
+        records = [r for r in records if r["variant"] in keep]
+    rows = analyse(records, args.reference)
     if not rows:
         sys.stderr.write(f"seed_study: no records in {path}\n")
         return 2

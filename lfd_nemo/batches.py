@@ -3,6 +3,14 @@
 The frames of every video are one uint8 tensor (decoded and resized once). Validation frames
 are contiguous chunks that no training pair touches, so a restart is judged on frames it never
 trained on.
+
+Clutter (``TrainConfig.clutter``, an extension of the paper): each training video shows one
+object, but a task's demonstrations end with every object side by side. So a share of the
+training samples get the moving things of a random negative frame (another object, the hand)
+pasted in: wherever that frame differs from its own video's static background (the median
+frame) and the sample's own foreground is not. A positive pair gets one paste for both frames,
+a still distractor next to the moving object; a negative gets one of its own. No label is
+used: the masks come from the videos alone.
 """
 
 from __future__ import annotations
@@ -10,6 +18,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import torch
 
@@ -17,6 +26,52 @@ from lfd_nemo.train_config import TrainConfig
 from lfd_nemo.video import Video
 
 logger = logging.getLogger(__name__)
+
+FOREGROUND_LEVEL = 30  # a foreground pixel differs from the background by more (0-255, any channel)
+MAX_FOREGROUND = 0.3  # frames with more foreground than this share are not used for clutter
+MAX_BLOB = 0.04  # larger connected foreground parts (the arm, what it holds) are not pasted
+BACKGROUND_FRAMES = 200  # frames whose median is the static background
+
+
+def foreground_masks(frames: np.ndarray) -> np.ndarray:
+    """Where each frame differs from its video's static background (the per-pixel median).
+
+    Args:
+        frames: ``(N, h, w, 3) uint8``, one video from a fixed camera.
+
+    Returns:
+        ``(N, h, w) bool``, dilated by one pixel so edges and shadows come along. A frame whose
+        foreground covers more than `MAX_FOREGROUND` of it (a moving camera, a light change:
+        the median is no background there) gets an empty mask.
+    """
+    n = frames.shape[0]
+    idx = np.unique(np.linspace(0, n - 1, min(n, BACKGROUND_FRAMES)).round().astype(int))
+    background = np.median(frames[idx], axis=0).astype(np.int16)  # (h, w, 3)
+    masks = np.empty(frames.shape[:3], dtype=bool)
+    for i in range(n):  # per frame: an int16 copy of the whole video would be large
+        diff = np.abs(frames[i].astype(np.int16) - background).max(axis=-1) > FOREGROUND_LEVEL
+        # opening drops compression speckle; dilation brings back the edges
+        m = cv2.morphologyEx(diff.astype(np.uint8), cv2.MORPH_OPEN, np.ones((2, 2), np.uint8))
+        masks[i] = cv2.dilate(m, np.ones((3, 3), np.uint8)) > 0
+    masks[masks.reshape(n, -1).mean(axis=1) > MAX_FOREGROUND] = False
+    return masks
+
+
+def small_parts(masks: np.ndarray) -> np.ndarray:
+    """The connected parts of each ``(N, h, w)`` mask up to `MAX_BLOB` of the frame.
+
+    That keeps things at rest and drops the arm and what it carries: the demonstrations'
+    first and last frames, where clutter matters, show no hand.
+    """
+    out = np.zeros_like(masks)
+    for i in np.flatnonzero(masks.reshape(len(masks), -1).any(axis=1)):
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(
+            masks[i].astype(np.uint8), connectivity=8
+        )
+        keep = stats[:, cv2.CC_STAT_AREA] <= MAX_BLOB * masks[i].size
+        keep[0] = False  # label 0 is the background
+        out[i] = keep[labels]
+    return out
 
 
 def val_mask(n: int, fraction: float, chunks: int = 10) -> np.ndarray:
@@ -95,22 +150,95 @@ class TrainingData:
             i if len(i) else np.arange(len(v)) for i, v in zip(valid.negatives, negs, strict=True)
         ]
         self.train, self.valid = train, valid
+        self.pos_masks: torch.Tensor | None = None  # (N, h, w) foreground of each video
+        self.neg_masks: list[torch.Tensor] = []
+        self.neg_parts: list[torch.Tensor] = []  # ... its small parts, what gets pasted
+        # per split: (video, frame) of its negative frames that have something to paste
+        self.clutter_pools: dict[int, np.ndarray] = {}
+        if cfg.clutter > 0:
+            self._prepare_clutter()
 
-    def _negative_frames(self, split: Split, count: int, gen: torch.Generator) -> torch.Tensor:
+    def _prepare_clutter(self) -> None:
+        self.pos_masks = torch.from_numpy(foreground_masks(self.pos.numpy()))
+        full = [foreground_masks(v.numpy()) for v in self.negs]
+        self.neg_masks = [torch.from_numpy(m) for m in full]
+        self.neg_parts = [torch.from_numpy(small_parts(m)) for m in full]
+        for split in (self.train, self.valid):
+            pool = [
+                np.stack([np.full(len(idx), v), idx], axis=1)[
+                    self.neg_parts[v][torch.from_numpy(idx)].flatten(1).any(dim=1).numpy()
+                ]
+                for v, idx in enumerate(split.negatives)
+            ]
+            self.clutter_pools[id(split)] = (
+                np.concatenate(pool) if pool else np.zeros((0, 2), dtype=np.int64)
+            )
+        if len(self.clutter_pools[id(self.train)]) == 0:
+            logger.warning("clutter: no negative frame has a usable foreground; training without")
+
+    def _paste_clutter(
+        self,
+        frames: torch.Tensor,
+        masks: torch.Tensor,
+        b: int,
+        gen: torch.Generator,
+        pool: np.ndarray,
+    ) -> torch.Tensor:
+        """Paste random negatives' small foreground parts behind the batch's own foreground.
+
+        A share ``cfg.clutter`` of the samples (positive pairs and negatives) gets 1 to
+        ``cfg.clutter_max`` pastes; both frames of a positive pair get the same ones.
+        """
+        n_pairs = 2 * b
+        samples = n_pairs + (frames.shape[0] - 4 * b)  # positive pairs, then negatives
+        chosen = torch.rand(samples, generator=gen) < self.cfg.clutter
+        count = torch.randint(1, self.cfg.clutter_max + 1, (samples,), generator=gen)
+        src = pool[
+            torch.randint(len(pool), (samples, self.cfg.clutter_max), generator=gen)
+            .flatten()
+            .numpy()
+        ].reshape(samples, self.cfg.clutter_max, 2)
+        # frames are [c0, c1, d0, d1, neg]: pair k of c is (k, b + k), of d is (2b + k, 3b + k)
+        k = torch.arange(b)
+        frame_sample = torch.cat([k, k, b + k, b + k, n_pairs + torch.arange(len(frames) - 4 * b)])
+        out = frames.clone()
+        for i in torch.nonzero(chosen[frame_sample]).flatten().tolist():
+            sample = int(frame_sample[i])
+            for v, t in src[sample, : int(count[sample])]:
+                paste = self.neg_parts[v][t] & ~masks[i]
+                out[i][paste] = self.negs[v][t][paste]
+        return out
+
+    def _negative_indices(self, split: Split, count: int, gen: torch.Generator) -> np.ndarray:
         if self.cfg.negative_sampling == "video":
             which = torch.randint(len(self.negs), (count,), generator=gen).tolist()
         else:
             sizes = torch.tensor([len(i) for i in split.negatives], dtype=torch.float64)
             which = torch.multinomial(sizes, count, replacement=True, generator=gen).tolist()
-        frames = []
+        out = []
         for v in which:
             idx = split.negatives[v]
-            frames.append(self.negs[v][int(idx[torch.randint(len(idx), (1,), generator=gen)])])
-        return torch.stack(frames)
+            out.append((v, int(idx[torch.randint(len(idx), (1,), generator=gen)])))
+        return np.array(out, dtype=np.int64).reshape(-1, 2)
 
-    def batch(self, split: Split, b: int, gen: torch.Generator) -> torch.Tensor:
-        """``(5 b, h, w, 3) uint8``: b consecutive pairs, b distant pairs, b negatives."""
+    def batch(
+        self, split: Split, b: int, gen: torch.Generator, clutter: bool = False
+    ) -> torch.Tensor:
+        """``(5 b, h, w, 3) uint8``: b consecutive pairs, b distant pairs, b negatives.
+
+        `clutter`: paste distractors into a share ``cfg.clutter`` of the samples (training
+        batches only; a no-op when ``cfg.clutter`` is 0).
+        """
         c = split.consecutive[torch.randint(len(split.consecutive), (b,), generator=gen).numpy()]
         d = split.distant[torch.randint(len(split.distant), (b,), generator=gen).numpy()]
         pos_idx = torch.from_numpy(np.concatenate([c[:, 0], c[:, 1], d[:, 0], d[:, 1]]))
-        return torch.cat([self.pos[pos_idx], self._negative_frames(split, b, gen)])
+        neg_idx = self._negative_indices(split, b, gen)
+        negs = torch.stack([self.negs[v][t] for v, t in neg_idx])
+        frames = torch.cat([self.pos[pos_idx], negs])
+        pool = self.clutter_pools.get(id(split), np.zeros((0, 2), dtype=np.int64))
+        if not clutter or self.pos_masks is None or len(pool) == 0:
+            return frames
+        masks = torch.cat(
+            [self.pos_masks[pos_idx], torch.stack([self.neg_masks[v][t] for v, t in neg_idx])]
+        )
+        return self._paste_clutter(frames, masks, b, gen, pool)

@@ -12,10 +12,18 @@ there (``xy: null`` and a note): nothing is invented.
 
 All locations are pixels of the original frame (x = column, y = row). Statistics are the
 population (maximum-likelihood, ``ddof=0``) estimates over the demos where the object was found.
+
+Outliers (an extension of the paper): a detector that locks onto another object in one
+demo's last frame would drag the goal mean towards it and widen the 3-sigma ellipse until
+almost anything succeeds. So with at least `MIN_DEMOS_FOR_OUTLIERS` last locations, one
+whose distance from their median exceeds both `OUTLIER_SIGMAS` robust standard deviations
+and `OUTLIER_SIGMAS` times the reward's smallest goal std (`min_std_px`) is marked
+``outlier`` and left out of the goal and the motion, with a note. It stays in the spec.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -24,6 +32,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from lfd_nemo.reward import default_min_std
 from lfd_nemo.spec import (
     DemoEntry,
     EndDetection,
@@ -40,6 +49,30 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 FALLBACK_WINDOW = 15  # frames searched from an end of a demo when the object is not present there
+MIN_DEMOS_FOR_OUTLIERS = 4  # fewer last locations than this: no outlier test
+OUTLIER_SIGMAS = 3.0  # an outlier is this many robust standard deviations from the median
+# For a 2-D Gaussian with per-axis std s the distance to the centre has median s*sqrt(2 ln 2).
+RAYLEIGH_MEDIAN = float(np.sqrt(2 * np.log(2)))
+
+
+def outliers(points: np.ndarray, min_std_px: float) -> np.ndarray:
+    """Which 2-D locations lie far from all the others (a robust 3-sigma test).
+
+    Args:
+        points: ``(K, 2)`` px.
+        min_std_px: Smallest standard deviation the goal may have (px): nothing within
+            ``OUTLIER_SIGMAS * min_std_px`` of the median is an outlier.
+
+    Returns:
+        ``(K,) bool``; all false for fewer than `MIN_DEMOS_FOR_OUTLIERS` points. Fewer than
+        half the points can be outliers, as the scale is their median distance.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(pts) < MIN_DEMOS_FOR_OUTLIERS:
+        return np.zeros(len(pts), dtype=bool)
+    d = np.linalg.norm(pts - np.median(pts, axis=0), axis=1)
+    sigma = max(float(np.median(d)) / RAYLEIGH_MEDIAN, float(min_std_px))
+    return d > OUTLIER_SIGMAS * sigma
 
 
 def end_indices(num_frames: int, end: str, window: int = FALLBACK_WINDOW) -> list[int]:
@@ -157,24 +190,42 @@ def _vec(a: np.ndarray) -> tuple[float, float]:
 
 
 def object_goal(
-    demos: Sequence[tuple[str, EndDetection, EndDetection]], relevance_px: float
+    demos: Sequence[tuple[str, EndDetection, EndDetection]],
+    relevance_px: float,
+    min_std_px: float | None = None,
 ) -> ObjectGoal:
     """Statistics of one object over demonstrations.
 
     Args:
         demos: Per demonstration ``(video, first, last)``.
         relevance_px: Motion (px) from which the object counts as relevant.
+        min_std_px: The reward's floor on goal standard deviations (px), the outlier test's
+            smallest scale; None: no outlier test.
 
     Returns:
         The `ObjectGoal`: start over demos whose first frame found it, goal over demos whose
-        last frame found it, motion over demos with both; notes on fallbacks and misses.
+        last frame found it (outliers left out), motion over demos with both (outliers left
+        out); notes on fallbacks, misses and outliers.
     """
     entries = [DemoEntry(video=v, first=f, last=la) for v, f, la in demos]
-    starts = np.array([e.first.xy for e in entries if e.first.xy is not None]).reshape(-1, 2)
-    ends = np.array([e.last.xy for e in entries if e.last.xy is not None]).reshape(-1, 2)
-    both = [e for e in entries if e.first.xy is not None and e.last.xy is not None]
-
+    found_last = [i for i, e in enumerate(entries) if e.last.xy is not None]
     notes: list[str] = []
+    if min_std_px is not None and found_last:
+        pts = np.array([entries[i].last.xy for i in found_last])
+        far = outliers(pts, min_std_px)
+        median = np.median(pts, axis=0)
+        for i, p, is_far in zip(found_last, pts, far, strict=True):
+            if is_far:
+                entries[i] = dataclasses.replace(entries[i], outlier=True)
+                notes.append(
+                    f"{Path(entries[i].video).name}: last location {np.linalg.norm(p - median):.0f}"
+                    " px from the other demos' median, left out of the goal (a detection error?)"
+                )
+    kept = [e for e in entries if not e.outlier]
+    starts = np.array([e.first.xy for e in entries if e.first.xy is not None]).reshape(-1, 2)
+    ends = np.array([e.last.xy for e in kept if e.last.xy is not None]).reshape(-1, 2)
+    both = [e for e in kept if e.first.xy is not None and e.last.xy is not None]
+
     for e in entries:
         for end in (e.first, e.last):
             if end.note is not None:
@@ -240,6 +291,7 @@ def goal_spec(
     relevance_px: float,
     demos: Sequence[DemoEnds],
     detectors: dict[str, Callable[[np.ndarray], Detections]],
+    min_std_px: float | None = None,
 ) -> GoalSpec:
     """Detect every object at both ends of every demo and compute the goal spec (IV-B).
 
@@ -249,7 +301,10 @@ def goal_spec(
         relevance_px: Motion threshold for relevance (px).
         demos: The end frames of each demonstration.
         detectors: Object name -> detect function (``(K, H, W, 3) uint8 -> Detections``).
+        min_std_px: Smallest scale of the outlier test (px); default: the reward's floor on
+            goal standard deviations, `lfd_nemo.reward.default_min_std`.
     """
+    floor = default_min_std(frame_size) if min_std_px is None else float(min_std_px)
     objects: dict[str, ObjectGoal] = {}
     n = len(demos)
     for name, detect in detectors.items():
@@ -263,7 +318,7 @@ def goal_spec(
             first = locate_end(detect, d.first_frames, d.first_indices, "first", _take(ends, i))
             last = locate_end(detect, d.last_frames, d.last_indices, "last", _take(ends, n + i))
             rows.append((d.video, first, last))
-        objects[name] = object_goal(rows, relevance_px)
+        objects[name] = object_goal(rows, relevance_px, floor)
         logger.debug("goal of %s: %s", name, objects[name])
     return GoalSpec(
         task=task, frame_size=frame_size, relevance_px=float(relevance_px), objects=objects

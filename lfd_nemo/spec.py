@@ -167,17 +167,27 @@ class DemoEntry:
     video: str  # the demo video's path as written in the spec
     first: EndDetection  # at (or near) the first frame
     last: EndDetection  # at (or near) the last frame
+    # extension: the last location is far from every other demo's and is left out of the
+    # goal statistics and the motion (written only when true)
+    outlier: bool = False
 
     def to_dict(self) -> dict[str, Any]:
-        return {"video": self.video, "first": self.first.to_dict(), "last": self.last.to_dict()}
+        d = {"video": self.video, "first": self.first.to_dict(), "last": self.last.to_dict()}
+        if self.outlier:
+            d["outlier"] = True
+        return d
 
     @classmethod
     def from_dict(cls, d: Any, r: _Reader, key: str) -> DemoEntry:
         d = r.mapping(d, key)
+        outlier = d.get("outlier", False)
+        if not isinstance(outlier, bool):
+            raise r.fail(f"{key}.outlier", "true or false", outlier)
         return cls(
             video=r.string(r.get(d, "video", f"{key}."), f"{key}.video"),
             first=EndDetection.from_dict(r.get(d, "first", f"{key}."), r, f"{key}.first"),
             last=EndDetection.from_dict(r.get(d, "last", f"{key}."), r, f"{key}.last"),
+            outlier=outlier,
         )
 
 

@@ -89,8 +89,14 @@ def _losses(
     gen: torch.Generator | None = None,
     augment: float = 0.0,
     flip: bool = False,
+    rotate: bool = False,
 ) -> dict[str, torch.Tensor]:
     x = to_input(frames)  # (5b, 3, h, w) uint8
+    if rotate and bool(torch.rand(1, generator=gen) < 0.5):
+        # the whole minibatch turned by 90 degrees (a transpose; with the flips below, all
+        # eight turns and mirrors): objects put down at any angle. The network has no
+        # striding, so a (w, h) input is as good as an (h, w) one.
+        x = x.transpose(-1, -2).contiguous(memory_format=torch.channels_last)
     if flip:
         x = _flip_pairs(x, b, gen)
     if augment > 0:
@@ -166,7 +172,7 @@ class _Run:
 
     def step(self, data: TrainingData) -> dict[str, float]:
         self.model.train()
-        frames = data.batch(data.train, self.cfg.batch_size, self.gen)
+        frames = data.batch(data.train, self.cfg.batch_size, self.gen, clutter=True)
         terms = _losses(
             self.model,
             frames,
@@ -176,6 +182,7 @@ class _Run:
             self.gen,
             augment=self.cfg.augment,
             flip=self.cfg.flip,
+            rotate=self.cfg.rotate,
         )
         self.opt.zero_grad(set_to_none=True)
         terms["total"].backward()

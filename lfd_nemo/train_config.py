@@ -36,6 +36,9 @@ class TrainConfig:
     ema: float = 0.95  # decay of the weight average that is validated and kept; 0: off
     augment: float = 0.0  # photometric jitter of training frames: gain 1 +- a per channel
     flip: bool = True  # mirror training frames at random, a pair's two frames alike (seed study)
+    rotate: bool = False  # also train on minibatches turned by 90 degrees (seed study: opt-in)
+    clutter: float = 0.0  # share of training samples with negatives' still things pasted in
+    clutter_max: int = 1  # most pastes per such sample (each gets 1 to clutter_max)
     steps: int = 120  # optimiser steps of the run that survives the restarts
     restarts: int = 3  # random restarts, halved every rung (1: no restarts)
     rung_steps: int = 80  # steps of the first halving rung; doubles every rung (40: ranked noise)
@@ -60,7 +63,16 @@ class TrainConfig:
                 f"detector config '{field}' = {getattr(self, field)!r} is invalid: {allowed}"
             )
 
-        for f in ("height", "depth", "channels", "batch_size", "steps", "restarts", "rung_steps"):
+        for f in (
+            "height",
+            "depth",
+            "channels",
+            "batch_size",
+            "steps",
+            "restarts",
+            "rung_steps",
+            "clutter_max",
+        ):
             if not isinstance(getattr(self, f), int) or getattr(self, f) < 1:
                 raise bad(f, "use a positive integer")
         if self.width is not None and (not isinstance(self.width, int) or self.width < 1):
@@ -98,8 +110,15 @@ class TrainConfig:
             or not (0 <= self.augment < 1)
         ):
             raise bad("augment", "use a number in [0, 1)")
-        if not isinstance(self.flip, bool):
-            raise bad("flip", "use true or false")
+        if (
+            isinstance(self.clutter, bool)
+            or not isinstance(self.clutter, int | float)
+            or not (0 <= self.clutter <= 1)
+        ):
+            raise bad("clutter", "use a number in [0, 1]")
+        for f in ("flip", "rotate"):
+            if not isinstance(getattr(self, f), bool):
+                raise bad(f, "use true or false")
         if self.negative_sampling not in ("video", "frame"):
             raise bad("negative_sampling", "use 'video' or 'frame'")
         if self.readout not in READOUTS:
@@ -131,6 +150,7 @@ class TrainConfig:
             "lr",
             "ema",
             "augment",
+            "clutter",
         ):
             if isinstance(d.get(k), int) and not isinstance(d.get(k), bool):
                 d[k] = float(d[k])

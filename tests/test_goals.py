@@ -14,6 +14,7 @@ from lfd_nemo.goals import (
     location_stats,
     never_detected,
     object_goal,
+    outliers,
     pick_end,
 )
 from lfd_nemo.spec import EndDetection, FrameSize
@@ -160,6 +161,33 @@ def test_object_goal_partial_and_missing_demos():
     assert g.demos[1].first.xy is None
     assert any(n.startswith("d1.mp4: not detected") for n in g.notes)
     assert not never_detected(g)
+
+
+def test_outliers_robust_three_sigma():
+    rng = np.random.default_rng(0)
+    pts = np.array([100.0, 50.0]) + rng.normal(0, 3, (8, 2))  # a tight goal, 3 px noise
+    pts[5] = (147, 50)  # one detector mistake, 47 px away
+    assert outliers(pts, min_std_px=8.0).tolist() == [i == 5 for i in range(8)]
+    assert not outliers(pts[:3], min_std_px=8.0).any()  # too few demos to tell
+    pts[5] = (120, 50)  # 20 px: within 3 x the 8 px floor
+    assert not outliers(pts, min_std_px=8.0).any()
+    wide = np.array([100.0, 50.0]) + rng.normal(0, 40, (8, 2))  # a goal that varies a lot
+    assert not outliers(wide, min_std_px=8.0).any()
+
+
+def test_object_goal_leaves_an_outlier_out():
+    ends = [(100, 50), (102, 51), (99, 49), (101, 52), (100, 48), (98, 50), (160, 80)]
+    rows = [(f"d{i}.mp4", found(10, 10), found(*e)) for i, e in enumerate(ends)]
+    g = object_goal(rows, relevance_px=10.0, min_std_px=8.0)
+    assert [d.outlier for d in g.demos] == [False] * 6 + [True]
+    assert g.goal.mean == pytest.approx(np.mean(ends[:6], axis=0))
+    assert g.goal.std == pytest.approx(np.std(ends[:6], axis=0))
+    inliers = [np.hypot(x - 10, y - 10) for x, y in ends[:6]]
+    assert g.motion_px == pytest.approx(np.mean(inliers))
+    assert any(n.startswith("d6.mp4: last location 6") for n in g.notes)  # ~66 px away
+    plain = object_goal(rows, relevance_px=10.0)  # no floor given: the paper's plain mean
+    assert not any(d.outlier for d in plain.demos)
+    assert plain.goal.mean == pytest.approx(np.mean(ends, axis=0))
 
 
 def test_object_goal_never_detected():

@@ -40,7 +40,13 @@ def make_goal() -> GoalSpec:
                 last=EndDetection(
                     xy=(161.0, 40.0), confidence=2.5, frame=117, note="not detected in frame 119"
                 ),
-            )
+            ),
+            DemoEntry(
+                video="demos/cow_top/demo_02.mp4",
+                first=EndDetection(xy=(80.0, 120.0), confidence=3.0, frame=0),
+                last=EndDetection(xy=(220.0, 90.0), confidence=2.0, frame=99),
+                outlier=True,
+            ),
         ],
         notes=["demo_01.mp4: not detected in frame 119"],
     )
@@ -96,6 +102,8 @@ def test_goal_json_layout_matches_design():
     demo = cow["demos"][0]
     assert demo["video"] == "demos/cow_top/demo_01.mp4"
     assert demo["first"] == {"xy": [99.0, 151.0], "confidence": 3.25, "frame": 0}
+    assert "outlier" not in demo  # written only where true (an extension of DESIGN.md)
+    assert cow["demos"][1]["outlier"] is True
     ghost = d["objects"]["ghost"]
     assert ghost["goal"] is None and ghost["motion_px"] is None
     assert ghost["demos"][0]["first"]["xy"] is None
@@ -147,6 +155,7 @@ def _mutate(d: dict, path: list, value) -> dict:
             1.5,
             "'objects.cow.demos[0].last.frame' must be an integer or null",
         ),
+        (["objects", "cow", "demos", 1, "outlier"], "no", "'objects.cow.demos[1].outlier'"),
     ],
 )
 def test_goal_validation_names_the_field(path, value, message):

@@ -44,6 +44,7 @@ def test_config_unknown_key_names_it():
         ("time_budget", -5),
         ("val_batches", 0),
         ("flip", "yes"),
+        ("clutter", 1.5),
     ],
 )
 def test_config_invalid_value_names_field(key, value):
@@ -287,3 +288,109 @@ def test_flip_mirrors_both_frames_of_a_pair_alike():
     changed = [not torch.equal(x[i], y[i]) for i in range(5 * b)]
     assert any(changed) and not all(changed)
     assert y.dtype == torch.uint8 and y.shape == x.shape
+
+
+# ---------------------------------------------------------------------------------- clutter
+
+
+def _scene(n: int, rng: np.random.Generator) -> np.ndarray:
+    """``(n, 30, 40, 3)`` frames of one static textured table."""
+    table = rng.integers(90, 130, (30, 40, 3), dtype=np.uint8)
+    return np.repeat(table[None], n, axis=0)
+
+
+def test_foreground_masks_find_what_moves():
+    from lfd_nemo.batches import foreground_masks
+
+    frames = _scene(60, np.random.default_rng(0))
+    for t in range(60):  # a 4x4 white square sliding right; the last frame is relit
+        frames[t, 10:14, t % 30 : t % 30 + 4] = 255
+    frames[-1] = np.clip(frames[-1].astype(int) + 80, 0, 255).astype(np.uint8)
+    masks = foreground_masks(frames)
+    assert masks[5, 10:14, 5:9].all()  # the square
+    assert masks[5].sum() <= 6 * 6  # ... plus at most its one-pixel rim
+    assert not masks[5, 20:, :].any()  # no speckle on the table
+    assert not masks[-1].any()  # the median is no background there: nothing to paste
+
+
+def test_small_parts_drop_the_arm():
+    from lfd_nemo.batches import small_parts
+
+    m = np.zeros((1, 30, 40), bool)
+    m[0, 0:5, 0:30] = True  # 150 px: an arm reaching in (12.5 % of the frame)
+    m[0, 20:24, 30:34] = True  # 16 px: an object at rest
+    parts = small_parts(m)
+    assert parts[0].sum() == 16 and parts[0, 20:24, 30:34].all()
+
+
+def _clutter_data(clutter: float):
+    rng = np.random.default_rng(1)
+    pos = _scene(300, rng)
+    for t in range(300):  # the object: a white square moving along a circle, lower half
+        y, x = int(19 + 5 * np.sin(t / 20)), int(18 + 12 * np.cos(t / 20))
+        pos[t, y : y + 4, x : x + 4] = 255
+    neg = _scene(300, rng)
+    for t in range(300):  # a distractor: a red square that rests at one of six places, top row
+        k = (t // 50) % 6
+        neg[t, 2:5, 2 + 6 * k : 5 + 6 * k] = (255, 0, 0)
+    cfg = TrainConfig(height=30, width=40, batch_size=4, d_min=20, d_max=40, clutter=clutter)
+    return TrainingData(_video(pos), [_video(neg)], cfg)
+
+
+def test_clutter_pastes_a_still_distractor_behind_the_object():
+    import torch
+
+    data = _clutter_data(1.0)
+    frames = data.batch(data.train, 4, torch.Generator().manual_seed(0), clutter=True).numpy()
+    # the same draw without the paste: the frames the pastes went into
+    plain = data.batch(data.train, 4, torch.Generator().manual_seed(0)).numpy()
+    red = (frames[..., 0] == 255) & (frames[..., 1] == 0)  # (20, h, w)
+    white = (frames == 255).all(axis=-1)
+    assert red[:16].reshape(16, -1).any(axis=1).all()  # every positive got a distractor
+    for k in range(4):  # both frames of a pair: the same distractor, in the same place
+        assert (red[k] == red[4 + k]).all() and (red[8 + k] == red[12 + k]).all()
+    assert (white[:16].reshape(16, -1).sum(axis=1) == 16).all()  # the object is never covered
+    changed = (frames != plain).any(axis=-1)  # (20, h, w)
+    assert changed[16:].any()  # negatives get distractors of their own
+    # only the distractor and its rim of table pixels come along, never the hand-sized rest
+    assert changed.reshape(20, -1).sum(axis=1).max() <= 2 * 5 * 5
+
+
+def test_clutter_off_leaves_batches_as_before():
+    import torch
+
+    on, off = _clutter_data(1.0), _clutter_data(0.0)
+    plain = off.batch(off.train, 4, torch.Generator().manual_seed(0), clutter=True)
+    # validation batches (clutter=False) and clutter=0 draw the same frames as ever
+    assert torch.equal(plain, on.batch(on.train, 4, torch.Generator().manual_seed(0)))
+    assert off.pos_masks is None  # nothing is computed when clutter is off
+
+
+def test_clutter_max_pastes_up_to_that_many():
+    import torch
+
+    data = _clutter_data(1.0)
+    data.cfg.clutter_max = 3
+    frames = data.batch(data.train, 4, torch.Generator().manual_seed(0), clutter=True).numpy()
+    red = (frames[..., 0] == 255) & (frames[..., 1] == 0)
+    # distractors rest at six places 6 px apart: count the 3x3 squares in the positives' top
+    # row (two pastes of one place look like one)
+    squares = red[:16, 3, :].sum(axis=1) // 3
+    assert squares.min() >= 1 and squares.max() <= 3 and squares.max() > 1
+
+
+def test_rotate_turns_whole_minibatches():
+    import torch
+
+    from lfd_nemo.model import SpatialEncoder
+    from lfd_nemo.train import _losses
+
+    model = SpatialEncoder(1, 4).eval()
+    frames = torch.randint(0, 256, (10, 6, 8, 3), dtype=torch.uint8)
+    cfg = TrainConfig(batch_size=2, noise_std=0.0)
+    seen = []
+    forward = model.forward
+    model.forward = lambda x: (seen.append(tuple(x.shape[-2:])), forward(x))[1]
+    for seed in range(8):
+        _losses(model, frames, 2, cfg, "fp32", torch.Generator().manual_seed(seed), rotate=True)
+    assert set(seen) == {(6, 8), (8, 6)}  # some minibatches turned, some not, never mixed

@@ -1,0 +1,143 @@
+"""How a draw of detectors does on the bundled demonstrations: the measurement behind `clutter`.
+
+`benchmarks.seed_study` scores each detector on the tabletop test video. This study takes the
+five tabletop detectors of one (variant, seed) draw, as trained by the seed study (same
+cache, one thread; what is missing is trained) or by ``lfd-nemo extract`` (``--threads 2``
+with the extract's cache), and runs the product's own goal and reward code over both demo
+tasks:
+
+- ``wrong``: end detections more than `WRONG_PX` from the ground truth, over the first and
+  last frames of all demos of ``cow_top`` and ``all_top_left``, times five objects;
+- ``cow_goal_px``: distance of the ``cow_top`` goal mean to the true goal (issue 4: < 8 px);
+- ``cow_top`` / ``all_top_left``: last frames where ``success`` is true (of 8 each).
+
+Records are JSON lines in ``<out>/demos.jsonl``, one per draw::
+
+    python -m benchmarks.demo_study --seeds 0 1 2 --variant clutter=0.5,rotate=true \\
+        --out benchmarks/results/seeds
+    python -m benchmarks.demo_study --out benchmarks/results/seeds --analyse-only
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.seed_study import load_records, parse_variant, variant_name
+
+logger = logging.getLogger(__name__)
+
+ROOT = Path(__file__).resolve().parents[1]
+TASKS = ("cow_top", "all_top_left")
+WRONG_PX = 15.0
+
+
+def _truth(video: Path) -> dict[str, np.ndarray]:
+    """Object -> ``(2, 2)`` true (first, last) location of one demo, px."""
+    gt = json.loads(video.with_suffix(".json").read_text())
+    return {k: np.array([o["xy"][0], o["xy"][-1]], dtype=float) for k, o in gt["objects"].items()}
+
+
+def record_draw(seed: int, overrides: dict, cache: Path, threads: int) -> dict:
+    """Train or load the draw's five detectors, then score them on both demo tasks."""
+    import torch
+
+    from benchmarks.accuracy import demo_settings, train_cached
+    from lfd_nemo.config import TaskConfig
+    from lfd_nemo.goals import goal_spec
+    from lfd_nemo.pipeline import read_demo_ends
+    from lfd_nemo.reward import RewardFunction, build_reward_spec
+    from lfd_nemo.train import TrainConfig
+    from lfd_nemo.video import read_video
+
+    torch.set_num_threads(threads)
+    setting = demo_settings(ROOT)["tabletop"]
+    objects = list(TaskConfig.load(ROOT / "tasks" / "all_top_left.yaml").objects)
+    cfg = TrainConfig(seed=seed, **overrides)
+    detectors = {}
+    for obj in objects:
+        positive, negatives = setting.training_videos(obj, objects)
+        detectors[obj], _ = train_cached(positive, negatives, cfg, cache, obj)
+    row: dict = {"variant": variant_name(overrides), "seed": seed, "threads": threads}
+    wrong = 0
+    for task in TASKS:
+        paths = sorted((ROOT / "demos" / task).glob("*.mp4"))
+        demos, size = read_demo_ends(paths)
+        goal = goal_spec(task, size, 10.0, demos, {k: d.detect for k, d in detectors.items()})
+        rf = RewardFunction(build_reward_spec(goal, {k: k for k in detectors}), detectors)
+        successes = 0
+        for p in paths:
+            frames = read_video(p).frames[[0, -1]]
+            successes += bool(rf.evaluate(frames).success[1])
+            truth = _truth(p)
+            for k, d in detectors.items():
+                err = np.linalg.norm(d.detect(frames).xy - truth[k], axis=1)
+                wrong += int((err > WRONG_PX).sum())
+        row[task] = successes
+        if task == "cow_top":
+            true_goal = np.mean([_truth(p)["cow"][1] for p in paths], axis=0)
+            g = goal.objects["cow"].goal
+            err = None if g is None else float(np.hypot(*np.subtract(g.mean, true_goal)))
+            row["cow_goal_px"] = None if err is None else round(err, 2)
+    row["wrong"] = wrong
+    return row
+
+
+def markdown(records: Sequence[dict]) -> str:
+    lines = [
+        "| variant | seed | threads | wrong end detections | cow_top goal px "
+        "| cow_top success | all_top_left success |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in records:
+        lines.append(
+            f"| {r['variant']} | {r['seed']} | {r['threads']} | {r['wrong']} | "
+            f"{r['cow_goal_px']} | {r['cow_top']}/8 | {r['all_top_left']}/8 |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.demo_study",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2])
+    parser.add_argument("--variant", action="append", default=[], help="e.g. rotate=true")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads for training")
+    parser.add_argument("--out", type=Path, default=ROOT / "out" / "seed_study")
+    parser.add_argument("--cache-dir", type=Path, help="detector cache (default <out>/cache)")
+    parser.add_argument("--analyse-only", action="store_true")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
+    path = args.out / "demos.jsonl"
+    if not args.analyse_only:
+        done = {(r["variant"], r["seed"], r["threads"]) for r in load_records(path)}
+        path.parent.mkdir(parents=True, exist_ok=True)
+        for overrides in [parse_variant(v) for v in args.variant] or [{}]:
+            for seed in args.seeds:
+                if (variant_name(overrides), seed, args.threads) in done:
+                    continue
+                row = record_draw(
+                    seed, overrides, args.cache_dir or args.out / "cache", args.threads
+                )
+                logger.info("%s", row)
+                with path.open("a") as f:
+                    f.write(json.dumps(row) + "\n")
+    records = load_records(path)
+    if not records:
+        sys.stderr.write(f"demo_study: no records in {path}\n")
+        return 2
+    print(markdown(records))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
