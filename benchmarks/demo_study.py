@@ -59,7 +59,9 @@ def record_draw(seed: int, overrides: dict, cache: Path, threads: int) -> dict:
     torch.set_num_threads(threads)
     setting = demo_settings(ROOT)["tabletop"]
     objects = list(TaskConfig.load(ROOT / "tasks" / "all_top_left.yaml").objects)
-    cfg = TrainConfig(seed=seed, **overrides)
+    # from_dict, as for a task file: "clutter=0" gives the float the default has, so the
+    # detector has the same cache key as `lfd-nemo extract` with the same config
+    cfg = TrainConfig.from_dict({"seed": seed, **overrides})
     detectors = {}
     for obj in objects:
         positive, negatives = setting.training_videos(obj, objects)

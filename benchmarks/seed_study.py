@@ -77,7 +77,9 @@ def record_one(setting_key: str, obj: str, seed: int, overrides: dict, cache: Pa
     torch.set_num_threads(1)
     setting = demo_settings(ROOT)[setting_key]
     truth = load_ground_truth(setting.ground_truth)
-    cfg = TrainConfig(seed=seed, **overrides)
+    # from_dict, as for a task file: "clutter=0" gives the float the default has, so the
+    # detector has the same cache key as `lfd-nemo extract` with the same config
+    cfg = TrainConfig.from_dict({"seed": seed, **overrides})
     positive, negatives = setting.training_videos(obj, list(truth.objects))
     det, _ = train_cached(positive, negatives, cfg, cache, obj)
     found = det.detect_video(setting.test_video)

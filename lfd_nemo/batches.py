@@ -6,11 +6,12 @@ trained on.
 
 Clutter (``TrainConfig.clutter``, an extension of the paper): each training video shows one
 object, but a task's demonstrations end with every object side by side. So a share of the
-training samples get the moving things of a random negative frame (another object, the hand)
-pasted in: wherever that frame differs from its own video's static background (the median
-frame) and the sample's own foreground is not. A positive pair gets one paste for both frames,
-a still distractor next to the moving object; a negative gets one of its own. No label is
-used: the masks come from the videos alone.
+training samples get the small things of a random negative frame (another object at rest,
+not the arm) pasted in: its connected parts of at most `MAX_BLOB` of the frame that differ
+from that video's static background (the median frame), wherever the sample's own
+foreground is not. A positive pair gets the same pastes in both frames, a still distractor
+next to the moving object; a negative gets its own. No label is used: the masks come from
+the videos alone. Off by default (``clutter: 0``; docs/method.md has the measurement).
 """
 
 from __future__ import annotations

@@ -219,7 +219,8 @@ def object_goal(
                 entries[i] = dataclasses.replace(entries[i], outlier=True)
                 notes.append(
                     f"{Path(entries[i].video).name}: last location {np.linalg.norm(p - median):.0f}"
-                    " px from the other demos' median, left out of the goal (a detection error?)"
+                    " px from the median of the demos' last locations, left out of the goal"
+                    " (a detection error?)"
                 )
     kept = [e for e in entries if not e.outlier]
     starts = np.array([e.first.xy for e in entries if e.first.xy is not None]).reshape(-1, 2)
