@@ -54,7 +54,6 @@ def record_draw(seed: int, overrides: dict, cache: Path, threads: int) -> dict:
     from lfd_nemo.pipeline import read_demo_ends
     from lfd_nemo.reward import RewardFunction, build_reward_spec
     from lfd_nemo.train import TrainConfig
-    from lfd_nemo.video import read_video
 
     torch.set_num_threads(threads)
     setting = demo_settings(ROOT)["tabletop"]
@@ -73,20 +72,21 @@ def record_draw(seed: int, overrides: dict, cache: Path, threads: int) -> dict:
         demos, size = read_demo_ends(paths)
         goal = goal_spec(task, size, 10.0, demos, {k: d.detect for k, d in detectors.items()})
         rf = RewardFunction(build_reward_spec(goal, {k: k for k in detectors}), detectors)
+        truths = [_truth(p) for p in paths]
         successes = 0
-        for p in paths:
-            frames = read_video(p).frames[[0, -1]]
+        for demo, truth in zip(demos, truths, strict=True):
+            frames = np.concatenate([demo.first_frames[:1], demo.last_frames[:1]])
             successes += bool(rf.evaluate(frames).success[1])
-            truth = _truth(p)
             for k, d in detectors.items():
                 err = np.linalg.norm(d.detect(frames).xy - truth[k], axis=1)
                 wrong += int((err > WRONG_PX).sum())
         row[task] = successes
         if task == "cow_top":
-            true_goal = np.mean([_truth(p)["cow"][1] for p in paths], axis=0)
             g = goal.objects["cow"].goal
-            err = None if g is None else float(np.hypot(*np.subtract(g.mean, true_goal)))
-            row["cow_goal_px"] = None if err is None else round(err, 2)
+            true_goal = np.mean([t["cow"][1] for t in truths], axis=0)
+            row["cow_goal_px"] = (
+                None if g is None else round(float(np.hypot(*np.subtract(g.mean, true_goal))), 2)
+            )
     row["wrong"] = wrong
     return row
 

@@ -17,7 +17,7 @@ the videos alone. Off by default (``clutter: 0``; docs/method.md has the measure
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -106,6 +106,8 @@ class Split:
     consecutive: np.ndarray  # (M, 2) positive frame pairs (t, t + 1)
     distant: np.ndarray  # (M, 2) positive frame pairs (t, t + d)
     negatives: list[np.ndarray]  # per negative video, allowed frame indices
+    # (K, 2) (video, frame) of those negatives with something to paste (filled with clutter)
+    clutter_pool: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
 
 
 class TrainingData:
@@ -154,8 +156,6 @@ class TrainingData:
         self.pos_masks: torch.Tensor | None = None  # (N, h, w) foreground of each video
         self.neg_masks: list[torch.Tensor] = []
         self.neg_parts: list[torch.Tensor] = []  # ... its small parts, what gets pasted
-        # per split: (video, frame) of its negative frames that have something to paste
-        self.clutter_pools: dict[int, np.ndarray] = {}
         if cfg.clutter > 0:
             self._prepare_clutter()
 
@@ -171,10 +171,9 @@ class TrainingData:
                 ]
                 for v, idx in enumerate(split.negatives)
             ]
-            self.clutter_pools[id(split)] = (
-                np.concatenate(pool) if pool else np.zeros((0, 2), dtype=np.int64)
-            )
-        if len(self.clutter_pools[id(self.train)]) == 0:
+            if pool:
+                split.clutter_pool = np.concatenate(pool)
+        if len(self.train.clutter_pool) == 0:
             logger.warning("clutter: no negative frame has a usable foreground; training without")
 
     def _paste_clutter(
@@ -236,7 +235,7 @@ class TrainingData:
         neg_idx = self._negative_indices(split, b, gen)
         negs = torch.stack([self.negs[v][t] for v, t in neg_idx])
         frames = torch.cat([self.pos[pos_idx], negs])
-        pool = self.clutter_pools.get(id(split), np.zeros((0, 2), dtype=np.int64))
+        pool = split.clutter_pool
         if not clutter or self.pos_masks is None or len(pool) == 0:
             return frames
         masks = torch.cat(
