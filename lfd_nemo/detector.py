@@ -3,6 +3,13 @@
 On disk a detector is two files: ``DET.pt``, the network's ``state_dict`` (loaded with
 ``weights_only=True``), and ``DET.json``, its metadata (network shape, input size, readout,
 presence threshold, training config, losses, seconds, library version, fingerprint).
+
+Test-time mirroring (``tta``, opt-in): the logits are the mean of the network's logits on the
+frame and its three mirror images (left-right, up-down, both), each mirrored back. A detector
+trained with ``flip`` knows all four views, so the mean is a less noisy map, and the detector
+becomes mirror-equivariant (a mirrored frame gives the mirrored location and the same
+confidence, up to float rounding); it costs four network passes per frame. The presence
+threshold is calibrated with the readout the detector uses, so it belongs to that setting.
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ logger = logging.getLogger(__name__)
 
 SCHEMA = "lfd-nemo/detector/1"
 READOUTS = ("local", "global", "argmax")
+MIRRORS = ((), (3,), (2,), (2, 3))  # input dims flipped by each test-time view: none, x, y, both
 
 
 @dataclass(frozen=True)
@@ -81,6 +89,7 @@ class Detector:
         name: Object name, if known.
         metadata: JSON-able extra information (config, losses, seconds, fingerprint, ...).
         precision: ``"auto"``, ``"bf16"`` or ``"fp32"`` for inference.
+        tta: Average the logits over the frame's four mirror images (see the module doc).
     """
 
     def __init__(
@@ -94,6 +103,7 @@ class Detector:
         name: str | None = None,
         metadata: dict[str, Any] | None = None,
         precision: str = "auto",
+        tta: bool = False,
     ) -> None:
         if readout not in READOUTS:
             raise ValueError(f"readout must be one of {READOUTS}, got {readout!r}")
@@ -105,6 +115,7 @@ class Detector:
         self.name = name
         self.metadata: dict[str, Any] = dict(metadata or {})
         self.precision = resolve_precision(precision)
+        self.tta = bool(tta)
         self.batch_size = 256
 
     # ------------------------------------------------------------------ inference
@@ -119,10 +130,20 @@ class Detector:
         with torch.inference_mode(), autocast(self.precision):
             for i in range(0, frames.shape[0], self.batch_size):
                 chunk = resize_frames(frames[i : i + self.batch_size], self.input_size)
-                out.append(self.model(to_input(np.ascontiguousarray(chunk))))
+                x = to_input(np.ascontiguousarray(chunk))  # (B, 3, h, w)
+                out.append(self._mirror_mean(x) if self.tta else self.model(x).float())
         if not out:
             return torch.zeros((0, *self.input_size))
         return torch.cat(out)
+
+    def _mirror_mean(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, h, w)`` input -> ``(B, h, w)`` float32 mean logits over its mirror images."""
+        total = torch.zeros((x.shape[0], *x.shape[2:]), dtype=torch.float32)
+        for dims in MIRRORS:  # a mirror is its own inverse: flip in, flip the map back
+            view = x.flip(dims).contiguous(memory_format=torch.channels_last) if dims else x
+            logits = self.model(view).float()
+            total += logits.flip([d - 1 for d in dims]) if dims else logits
+        return total / len(MIRRORS)
 
     def readout_z(self, logits: torch.Tensor) -> torch.Tensor:
         """``(N, h, w)`` logits -> ``(N, 2)`` normalised locations with this detector's readout."""
@@ -189,6 +210,7 @@ class Detector:
                 "input_size": list(self.input_size),
                 "readout": self.readout,
                 "readout_radius": self.readout_radius,
+                "tta": self.tta,
             },
         )
         meta.setdefault("version", __version__)
@@ -241,4 +263,5 @@ class Detector:
             readout_radius=int(m.get("readout_radius", 2)),
             name=meta.get("name"),
             metadata=meta,
+            tta=bool(m.get("tta", False)),  # files from before tta: plain readout
         )

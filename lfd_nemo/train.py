@@ -412,6 +412,7 @@ def train_detector(
         readout=cfg.readout,
         readout_radius=cfg.readout_radius,
         precision=precision,
+        tta=cfg.tta,  # before calibration: the threshold belongs to the readout it is used with
     )
 
     # Presence threshold from positive vs negative frames (evenly spaced, at most 300 each).

@@ -50,6 +50,7 @@ class TrainConfig:
     readout: str = "global"  # location readout: "global" (paper), "local" or "argmax"
     readout_radius: int = 2  # window half-size of the local readout, network cells
     precision: str = "auto"  # "auto" (bf16 where the CPU supports it), "bf16" or "fp32"
+    tta: bool = False  # detect on the frame and its 3 mirror images, mean logits (4x the time)
     seed: int = 0  # seeds initialisation and minibatch sampling
 
     def __post_init__(self) -> None:
@@ -116,9 +117,15 @@ class TrainConfig:
             or not (0 <= self.clutter <= 1)
         ):
             raise bad("clutter", "use a number in [0, 1]")
-        for f in ("flip", "rotate"):
+        for f in ("flip", "rotate", "tta"):
             if not isinstance(getattr(self, f), bool):
                 raise bad(f, "use true or false")
+        if self.tta and not self.flip:
+            raise InputError(
+                "detector config 'tta' = True needs 'flip' = True: a detector trained without "
+                "mirrored frames does not know the mirror images tta averages over; set "
+                "flip: true or tta: false"
+            )
         if self.negative_sampling not in ("video", "frame"):
             raise bad("negative_sampling", "use 'video' or 'frame'")
         if self.readout not in READOUTS:

@@ -85,6 +85,49 @@ def test_save_load_round_trip(detector, tmp_path, readout):
     assert all(isinstance(v, torch.Tensor) for v in state.values())
 
 
+def test_tta_is_the_mean_over_mirror_images(detector):
+    frames = _frames(3)
+    plain = detector._logits(frames)
+    views = []
+    for flip_y in (False, True):
+        for flip_x in (False, True):
+            view = frames[:, ::-1] if flip_y else frames
+            view = view[:, :, ::-1] if flip_x else view
+            logits = detector._logits(np.ascontiguousarray(view))  # (N, h, w)
+            logits = logits.flip(1) if flip_y else logits
+            views.append(logits.flip(2) if flip_x else logits)
+    detector.tta = True
+    np.testing.assert_allclose(detector._logits(frames), torch.stack(views).mean(0), atol=1e-5)
+    assert not torch.allclose(detector._logits(frames), plain)  # the views do differ
+
+
+def test_tta_detector_is_mirror_equivariant(detector):
+    """With tta, a mirrored frame gives the mirrored location and the same confidence."""
+    detector.tta = True
+    frames = _frames(3, 48, 64)
+    d = detector.detect(frames)
+    lr = detector.detect(np.ascontiguousarray(frames[:, :, ::-1]))
+    ud = detector.detect(np.ascontiguousarray(frames[:, ::-1]))
+    np.testing.assert_allclose(lr.xy[:, 0], 63 - d.xy[:, 0], atol=1e-3)  # x' = W - 1 - x
+    np.testing.assert_allclose(lr.xy[:, 1], d.xy[:, 1], atol=1e-3)
+    np.testing.assert_allclose(ud.xy[:, 1], 47 - d.xy[:, 1], atol=1e-3)
+    np.testing.assert_allclose(lr.confidence, d.confidence, rtol=1e-4)
+    detector.tta = False
+    plain = detector.detect(np.ascontiguousarray(frames[:, :, ::-1]))
+    assert np.abs(plain.xy[:, 0] - (63 - detector.detect(frames).xy[:, 0])).max() > 1e-2
+
+
+def test_tta_survives_save_and_old_files_load_plain(detector, tmp_path):
+    detector.tta = True
+    detector.save(tmp_path / "d.pt")
+    assert Detector.load(tmp_path / "d.pt").tta
+    meta_file = tmp_path / "d.json"
+    meta = json.loads(meta_file.read_text())
+    del meta["model"]["tta"]  # as written before tta existed
+    meta_file.write_text(json.dumps(meta))
+    assert not Detector.load(tmp_path / "d.pt").tta
+
+
 def test_load_missing(tmp_path):
     with pytest.raises(InputError, match="not found"):
         Detector.load(tmp_path / "none.pt")

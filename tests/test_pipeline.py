@@ -18,6 +18,7 @@ from conftest import write_frame_folder
 
 from lfd_nemo.cli import main
 from lfd_nemo.config import TaskConfig
+from lfd_nemo.detector import Detector
 from lfd_nemo.errors import InputError
 from lfd_nemo.pipeline import (
     ExtractError,
@@ -168,6 +169,22 @@ def test_extract_outputs_cache_and_retrain(tmp_path):
 
     third = run(task, out, cache, retrain=True)
     assert sorted(third.trained) == ["blue", "red"]
+
+
+def test_tta_from_the_task_file_reaches_the_detectors(tmp_path):
+    """`detector: {tta: true}`: the cached and output detectors read out with tta (and
+    `RewardFunction.from_spec` loads them with `Detector.load`, which keeps it)."""
+    world = make_world(tmp_path / "w")
+    task = json.loads(world.read_text())
+    task["detector"] = {**TINY, "tta": True}
+    world.write_text(json.dumps(task))
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    run(TaskConfig.load(world), out, cache)
+    set_thresholds(cache, -1e9)
+    result = extract(TaskConfig.load(world), out, cache_dir=cache)
+    assert sorted(result.cached) == ["blue", "red"]
+    for name in ("red", "blue"):  # the copies in the output folder
+        assert Detector.load(result.paths[f"detector:{name}"]).tta
 
 
 def test_cli_extract_and_reward(tmp_path, capsys):

@@ -37,3 +37,10 @@ def test_demo_study_table():
     row = {"variant": "rotate=true", "seed": 1, "threads": 2, "wrong": 3}
     row |= {"cow_goal_px": 4.5, "cow_top": 8, "all_top_left": 7}
     assert markdown([row]).splitlines()[-1] == "| rotate=true | 1 | 2 | 3 | 4.5 | 8/8 | 7/8 |"
+
+
+def test_detect_speed_times_both_readouts():
+    from benchmarks.detect_speed import detect_fps
+
+    assert detect_fps(False, frames=1, size=(64, 48)) > 0
+    assert detect_fps(True, frames=1, size=(64, 48)) > 0

@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from lfd_nemo.batches import TrainingData, pairs, val_mask
 from lfd_nemo.errors import InputError
@@ -45,11 +46,33 @@ def test_config_unknown_key_names_it():
         ("val_batches", 0),
         ("flip", "yes"),
         ("clutter", 1.5),
+        ("tta", 1),
     ],
 )
 def test_config_invalid_value_names_field(key, value):
     with pytest.raises(InputError, match=f"'{key}'"):
         TrainConfig.from_dict({key: value})
+
+
+def test_config_tta_needs_flip():
+    with pytest.raises(InputError, match="'tta'.*flip: true or tta: false"):
+        TrainConfig.from_dict({"tta": True, "flip": False})
+
+
+def test_tta_changes_the_readout_not_the_training(synthetic_clip):
+    """Same weights and losses; the threshold is calibrated on the readout that is used."""
+    pos, neg = synthetic_clip.positive, [synthetic_clip.negative]
+    plain = train_detector(pos, neg, TrainConfig(**TINY))
+    tta = train_detector(pos, neg, TrainConfig(**TINY, tta=True))
+    assert tta.tta and not plain.tta
+    assert tta.metadata["losses"] == plain.metadata["losses"]
+    for k, v in plain.model.state_dict().items():
+        assert torch.equal(v, tta.model.state_dict()[k]), k
+    frames = read_video(pos).frames[::10]
+    conf = tta.detect(frames).confidence
+    assert not np.allclose(conf, plain.detect(frames).confidence)
+    assert tta.threshold != plain.threshold
+    np.testing.assert_array_equal(tta.detect(frames).present, conf >= tta.threshold)
 
 
 def test_config_yaml_ints_become_floats():
