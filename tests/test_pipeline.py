@@ -172,7 +172,7 @@ def test_extract_outputs_cache_and_retrain(tmp_path):
 
 
 def test_tta_from_the_task_file_reaches_the_detectors(tmp_path):
-    """`detector: {tta: true}`: the cached and output detectors read out with tta (and
+    """`detector: {tta: true}`: the detectors extract writes read out with tta (and
     `RewardFunction.from_spec` loads them with `Detector.load`, which keeps it)."""
     world = make_world(tmp_path / "w")
     task = json.loads(world.read_text())
