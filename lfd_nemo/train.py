@@ -4,8 +4,9 @@ Minibatches are as in the paper: ``b`` consecutive pairs, ``b`` pairs ``d in [d_
 apart and ``b`` negatives, with the presence loss over all ``2 b^2`` positive-negative pairs.
 Random restarts are selected by successive halving on the loss of held-out frames (chunks of
 the videos no training pair touches); the surviving run keeps its best checkpoint by that
-validation loss. At the end a presence threshold is calibrated from positive vs negative
-frames.
+validation loss. Optionally (``distill_steps``, opt-in) the kept network is then fitted to
+its own mirror-averaged logit maps (`distill_mirror_mean`). At the end a presence threshold
+is calibrated from positive vs negative frames.
 """
 
 from __future__ import annotations
@@ -237,6 +238,50 @@ class _Run:
 
 
 # --------------------------------------------------------------------------------------------
+# self-distillation of the mirror-averaged map
+
+DISTILL_FRAMES = 256  # frames whose teacher maps are computed once (half from the positive)
+DISTILL_BATCH = 32  # frames per distillation step
+DISTILL_LR = 3e-4  # Adam learning rate of the distillation steps
+
+
+def distill_mirror_mean(
+    model: SpatialEncoder, data: TrainingData, cfg: TrainConfig, precision: str
+) -> tuple[SpatialEncoder, float]:
+    """Fit the network to its own test-time-mirrored logits: tta's map at one pass per frame.
+
+    The teacher is the trained network read out with ``tta`` (mean logits over the frame's
+    four mirror images, `Detector`); its maps are computed once for `DISTILL_FRAMES` frames,
+    half from the positive video and half from the negatives, and the student (a copy,
+    batch-norm statistics frozen) takes ``cfg.distill_steps`` Adam steps on the mean squared
+    difference between its logits and them.
+
+    Returns:
+        ``(student, loss)``: the fitted network (eval mode) and its last step's loss.
+    """
+    gen = torch.Generator().manual_seed(cfg.seed)
+    half = DISTILL_FRAMES // 2
+    pos = data.pos[torch.randint(len(data.pos), (half,), generator=gen)]
+    everything = torch.cat(data.negs)
+    neg = everything[torch.randint(len(everything), (DISTILL_FRAMES - half,), generator=gen)]
+    frames = torch.cat([pos, neg]).numpy()  # (F, h, w, 3) uint8 at the network size
+    teacher = Detector(model, frames.shape[1:3], precision=precision, tta=True)
+    targets = teacher._logits(frames).clone()  # (F, h, w); clone: out of inference mode
+    student = copy.deepcopy(model).eval()  # eval: batch norm keeps the trained statistics
+    opt = torch.optim.Adam(student.parameters(), lr=DISTILL_LR)
+    loss = torch.zeros(())
+    for _ in range(cfg.distill_steps):
+        i = torch.randint(len(frames), (DISTILL_BATCH,), generator=gen)
+        with autocast(precision):
+            pred = student(to_input(np.ascontiguousarray(frames[i.numpy()])))
+        loss = torch.nn.functional.mse_loss(pred.float(), targets[i])
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    return student.eval(), float(loss.detach())
+
+
+# --------------------------------------------------------------------------------------------
 # calibration
 
 
@@ -405,6 +450,9 @@ def train_detector(
     train_seconds = time.perf_counter() - t0
     model = SpatialEncoder(cfg.depth, cfg.channels)
     model.load_state_dict(best.best_state)
+    distill_loss = None
+    if cfg.distill_steps and not (interrupted or out_of_time):
+        model, distill_loss = distill_mirror_mean(model, data, cfg, precision)
     detector = Detector(
         model,
         size,
@@ -434,6 +482,7 @@ def train_detector(
         val_losses=[[s, round(v, 6)] for s, v in best.val_history],
         best_step=best.best_step,
         best_restart=best.index,
+        distill_loss=distill_loss,  # None: not distilled
         restarts={
             str(r.index): {
                 "steps": r.steps,

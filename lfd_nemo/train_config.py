@@ -51,6 +51,7 @@ class TrainConfig:
     readout_radius: int = 2  # window half-size of the local readout, network cells
     precision: str = "auto"  # "auto" (bf16 where the CPU supports it), "bf16" or "fp32"
     tta: bool = False  # detect on the frame and its 3 mirror images, mean logits (4x the time)
+    distill_steps: int = 0  # then fit the network to its tta maps: one pass per frame (opt-in)
     seed: int = 0  # seeds initialisation and minibatch sampling
 
     def __post_init__(self) -> None:
@@ -120,12 +121,16 @@ class TrainConfig:
         for f in ("flip", "rotate", "tta"):
             if not isinstance(getattr(self, f), bool):
                 raise bad(f, "use true or false")
-        if self.tta and not self.flip:
-            raise InputError(
-                "detector config 'tta' = True needs 'flip' = True: a detector trained without "
-                "mirrored frames does not know the mirror images tta averages over; set "
-                "flip: true or tta: false"
-            )
+        steps = self.distill_steps
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+            raise bad("distill_steps", "use an integer >= 0")
+        for f, off in (("tta", "false"), ("distill_steps", "0")):
+            if getattr(self, f) and not self.flip:
+                raise InputError(
+                    f"detector config '{f}' = {getattr(self, f)!r} needs 'flip' = True: a "
+                    f"detector trained without mirrored frames does not know the mirror "
+                    f"images it averages over; set flip: true or {f}: {off}"
+                )
         if self.negative_sampling not in ("video", "frame"):
             raise bad("negative_sampling", "use 'video' or 'frame'")
         if self.readout not in READOUTS:

@@ -47,6 +47,8 @@ def test_config_unknown_key_names_it():
         ("flip", "yes"),
         ("clutter", 1.5),
         ("tta", 1),
+        ("distill_steps", -1),
+        ("distill_steps", True),
     ],
 )
 def test_config_invalid_value_names_field(key, value):
@@ -57,6 +59,23 @@ def test_config_invalid_value_names_field(key, value):
 def test_config_tta_needs_flip():
     with pytest.raises(InputError, match="'tta'.*flip: true or tta: false"):
         TrainConfig.from_dict({"tta": True, "flip": False})
+    with pytest.raises(InputError, match="'distill_steps'.*flip: true or distill_steps: 0"):
+        TrainConfig.from_dict({"distill_steps": 5, "flip": False})
+
+
+def test_distillation_brings_the_single_pass_map_to_the_mirrored_one(synthetic_clip):
+    pos, neg = synthetic_clip.positive, [synthetic_clip.negative]
+    plain = train_detector(pos, neg, TrainConfig(**TINY))
+    student = train_detector(pos, neg, TrainConfig(**TINY, distill_steps=40))
+    assert plain.metadata["distill_loss"] is None and student.metadata["distill_loss"] >= 0
+    assert not student.tta  # one pass per frame
+    frames = read_video(pos, plain.input_size).frames[::5]
+    plain.tta = True
+    target = plain._logits(frames)  # the teacher: the trained network, mirrored
+    plain.tta = False
+    before = float((plain._logits(frames) - target).pow(2).mean())
+    after = float((student._logits(frames) - target).pow(2).mean())
+    assert after < 0.75 * before, (before, after)  # measured: about 0.46
 
 
 def test_tta_changes_the_readout_not_the_training(synthetic_clip):
