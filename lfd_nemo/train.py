@@ -452,7 +452,11 @@ def train_detector(
     model.load_state_dict(best.best_state)
     distill_loss = None
     if cfg.distill_steps and not (interrupted or out_of_time):
-        model, distill_loss = distill_mirror_mean(model, data, cfg, precision)
+        try:
+            model, distill_loss = distill_mirror_mean(model, data, cfg, precision)
+        except KeyboardInterrupt:  # keep the trained network, as Ctrl-C does during training
+            interrupted = True
+            logger.warning("interrupted: keeping the trained network without distillation")
     detector = Detector(
         model,
         size,

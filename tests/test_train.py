@@ -215,6 +215,18 @@ def test_keyboard_interrupt_keeps_best_so_far(synthetic_clip):
     assert not det.metadata["out_of_time"]
 
 
+def test_keyboard_interrupt_in_distillation_keeps_the_trained_network(synthetic_clip, monkeypatch):
+    import lfd_nemo.train as train_module
+
+    def stop(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train_module, "distill_mirror_mean", stop)
+    cfg = TrainConfig(**TINY, distill_steps=5)
+    det = train_detector(synthetic_clip.positive, [synthetic_clip.negative], cfg)
+    assert det.metadata["interrupted"] and det.metadata["distill_loss"] is None
+
+
 def test_keyboard_interrupt_before_any_model_propagates(synthetic_clip):
     def stop(step, total, losses):
         raise KeyboardInterrupt
