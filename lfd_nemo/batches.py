@@ -221,6 +221,11 @@ class TrainingData:
             out.append((v, int(idx[torch.randint(len(idx), (1,), generator=gen)])))
         return np.array(out, dtype=np.int64).reshape(-1, 2)
 
+    def negatives(self, split: Split, count: int, gen: torch.Generator) -> torch.Tensor:
+        """``(count, h, w, 3) uint8`` negative frames, drawn as a batch draws its own."""
+        idx = self._negative_indices(split, count, gen)
+        return torch.stack([self.negs[v][t] for v, t in idx])
+
     def batch(
         self, split: Split, b: int, gen: torch.Generator, clutter: bool = False
     ) -> torch.Tensor:

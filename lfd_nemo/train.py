@@ -174,6 +174,8 @@ class _Run:
     def step(self, data: TrainingData) -> dict[str, float]:
         self.model.train()
         frames = data.batch(data.train, self.cfg.batch_size, self.gen, clutter=True)
+        if self.cfg.hard_negatives > 1:
+            frames = self._hardest_negatives(data, frames)
         terms = _losses(
             self.model,
             frames,
@@ -208,6 +210,23 @@ class _Run:
         for k, v in values.items():
             self.history[k].append(v)
         return values
+
+    @torch.no_grad()
+    def _hardest_negatives(self, data: TrainingData, frames: torch.Tensor) -> torch.Tensor:
+        """Swap the batch's b negatives for the b most confident of ``hard_negatives * b``.
+
+        Confidence is what the presence loss sees of a negative, the log-sum-exp of its
+        logits, under the current weights in eval mode (batch-norm statistics untouched).
+        """
+        b = self.cfg.batch_size
+        extra = data.negatives(data.train, (self.cfg.hard_negatives - 1) * b, self.gen)
+        candidates = torch.cat([frames[4 * b :], extra])
+        self.model.eval()
+        with autocast(self.precision):
+            logits = self.model(to_input(candidates)).float()
+        self.model.train()
+        hardest = torch.topk(torch.logsumexp(logits.flatten(1), dim=1), b).indices
+        return torch.cat([frames[: 4 * b], candidates[hardest]])
 
     @torch.no_grad()
     def validate(self, val_batches: list[torch.Tensor]) -> float:

@@ -36,7 +36,7 @@ class TrainConfig:
     ema: float = 0.95  # decay of the weight average that is validated and kept; 0: off
     augment: float = 0.0  # photometric jitter of training frames: gain 1 +- a per channel
     flip: bool = True  # mirror training frames at random, a pair's two frames alike (seed study)
-    rotate: bool = False  # also train on minibatches turned by 90 degrees (seed study: opt-in)
+    rotate: bool = True  # also train on minibatches turned by 90 degrees (demo study)
     clutter: float = 0.0  # share of training samples with negatives' still things pasted in
     clutter_max: int = 1  # most pastes per such sample (each gets 1 to clutter_max)
     steps: int = 120  # optimiser steps of the run that survives the restarts
@@ -52,6 +52,7 @@ class TrainConfig:
     precision: str = "auto"  # "auto" (bf16 where the CPU supports it), "bf16" or "fp32"
     tta: bool = False  # detect on the frame and its 3 mirror images, mean logits (4x the time)
     distill_steps: int = 0  # then fit the network to its tta maps: one pass per frame (opt-in)
+    hard_negatives: int = 3  # negatives scored per one kept (the most confident); 1: paper
     seed: int = 0  # seeds initialisation and minibatch sampling
 
     def __post_init__(self) -> None:
@@ -74,6 +75,7 @@ class TrainConfig:
             "restarts",
             "rung_steps",
             "clutter_max",
+            "hard_negatives",
         ):
             if not isinstance(getattr(self, f), int) or getattr(self, f) < 1:
                 raise bad(f, "use a positive integer")

@@ -47,11 +47,10 @@ def cache(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("detector-cache")
 
 
-def _check_reward(result, task: TaskConfig, allowed_misses: int = 0) -> None:
+def _check_reward(result, task: TaskConfig) -> None:
     """Reward rises first -> last frame on every demo; success false at the start, true at the end.
 
-    `allowed_misses` is how many demos may fail the per-object part of the check: the known
-    limit of the current detector (see the test that passes it).
+    Per demo, every relevant object's term rises too.
     """
     rf = RewardFunction.from_spec(result.paths["reward"])
     misses = []
@@ -63,7 +62,7 @@ def _check_reward(result, task: TaskConfig, allowed_misses: int = 0) -> None:
         not_rising = [k for k in rf.objects if not res.terms[k][1] > res.terms[k][0]]
         if not_rising or not res.success[1]:
             misses.append((video.name, not_rising, bool(res.success[1])))
-    assert len(misses) <= allowed_misses, misses
+    assert not misses, misses
 
 
 def test_cow_top(tmp_path, cache):
@@ -89,11 +88,7 @@ def test_all_top_left(tmp_path, cache):
         assert x < 0.5 * w and y < 0.5 * h, (name, o.goal.mean)  # the top-left quarter
         tx, ty = gt[name][:, 1].mean(axis=0)
         assert tx < 0.5 * w and ty < 0.5 * h, name  # the ground truth agrees on the region
-    # Known limit (docs/specs.md): with the default detectors two of the eight demos end with
-    # an object whose confidence is under its threshold in the last frame (demo_01: the cow;
-    # demo_08: the cable), so that object's term cannot rise and the last frame is no
-    # success. Every other demo must pass.
-    _check_reward(result, task, allowed_misses=2)
+    _check_reward(result, task)
 
 
 def test_second_run_trains_nothing(tmp_path, cache):

@@ -49,6 +49,7 @@ def test_config_unknown_key_names_it():
         ("tta", 1),
         ("distill_steps", -1),
         ("distill_steps", True),
+        ("hard_negatives", 0),
     ],
 )
 def test_config_invalid_value_names_field(key, value):
@@ -143,6 +144,38 @@ def test_batches_follow_section_3c():
     assert (frames[20:] == 7).all()  # negatives
     val = set(np.flatnonzero(val_mask(n, cfg.val_fraction)))
     assert not val & set(idx[:20].tolist())  # no held-out frame in a training batch
+
+
+def test_hard_negatives_keep_the_most_confident_candidates():
+    from lfd_nemo.model import to_input
+    from lfd_nemo.train import _Run
+
+    rng = np.random.default_rng(0)
+    pos = rng.integers(0, 256, (200, 12, 16, 3), dtype=np.uint8)
+    neg = rng.integers(0, 256, (60, 12, 16, 3), dtype=np.uint8)
+    cfg = TrainConfig(
+        height=12, width=16, depth=1, channels=4, batch_size=4, d_min=5, d_max=10,
+        hard_negatives=3, precision="fp32",
+    )  # fmt: skip
+    data = TrainingData(_video(pos), [_video(neg)], cfg)
+    run = _Run(0, cfg, "fp32")
+    frames = data.batch(data.train, 4, run.gen)
+    # the candidates it will draw: the batch's 4 negatives and 8 more from the same stream
+    extra = data.negatives(data.train, 8, torch.Generator().set_state(run.gen.get_state()))
+    out = run._hardest_negatives(data, frames)
+    assert run.model.training  # back in train mode for the step
+    assert torch.equal(out[:16], frames[:16])  # the positive pairs are untouched
+
+    def score(x: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            run.model.eval()
+            s = torch.logsumexp(run.model(to_input(x)).flatten(1), dim=1)
+            run.model.train()
+        return s
+
+    best = torch.sort(score(torch.cat([frames[16:], extra])), descending=True).values[:4]
+    torch.testing.assert_close(torch.sort(score(out[16:]), descending=True).values, best)
+    assert not torch.equal(out[16:], frames[16:])  # 4 of 12 random frames: some swap
 
 
 # ---------------------------------------------------------------------------------- calibration
