@@ -215,7 +215,11 @@ def object_goal(
         far = outliers(pts, min_std_px)
         median = np.median(pts, axis=0)
         for i, p, is_far in zip(found_last, pts, far, strict=True):
-            if is_far:
+            # an object left where it was ends wherever that demo's layout put it: no goal
+            # attempt, so no outlier
+            first = entries[i].first.xy
+            still = first is not None and float(np.hypot(*np.subtract(p, first))) < relevance_px
+            if is_far and not still:
                 entries[i] = dataclasses.replace(entries[i], outlier=True)
                 notes.append(
                     f"{Path(entries[i].video).name}: last location {np.linalg.norm(p - median):.0f}"

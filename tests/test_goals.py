@@ -190,6 +190,15 @@ def test_object_goal_leaves_an_outlier_out():
     assert plain.goal.mean == pytest.approx(np.mean(ends, axis=0))
 
 
+def test_an_object_left_where_it_was_is_no_outlier():
+    """cow_top's cable: never moved, it ends wherever each demo's layout put it."""
+    ends = [(100, 50), (102, 51), (99, 49), (101, 52), (100, 48), (98, 50), (230, 140)]
+    rows = [(f"d{i}.mp4", found(*e), found(e[0] + 1, e[1])) for i, e in enumerate(ends)]
+    g = object_goal(rows, relevance_px=10.0, min_std_px=8.0)
+    assert not any(d.outlier for d in g.demos) and not g.notes
+    assert not g.relevant
+
+
 def test_object_goal_never_detected():
     g = object_goal([("d0.mp4", MISSING, MISSING), ("d1.mp4", MISSING, MISSING)], 10.0)
     assert g.start is None and g.goal is None and g.motion_px is None
