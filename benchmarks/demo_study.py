@@ -1,9 +1,11 @@
-"""How a draw of detectors does on the bundled demonstrations: the measurement behind `clutter`.
+"""How a draw of detectors does on the bundled demonstrations: the measurement behind
+`clutter`, `tta`, `distill_steps`, `hard_negatives` and `rotate`.
 
 `benchmarks.seed_study` scores each detector on the tabletop test video. This study takes the
 five tabletop detectors of one (variant, seed) draw, as trained by the seed study (same
 cache, one thread; what is missing is trained) or by ``lfd-nemo extract`` (``--threads 2``
-with the extract's cache), and runs the product's own goal and reward code over both demo
+with the extract's cache; the cache key has no thread count, so give each thread count
+its own ``--cache-dir``), and runs the product's own goal and reward code over both demo
 tasks:
 
 - ``wrong``: end detections more than `WRONG_PX` from the ground truth, over the first and
@@ -13,7 +15,7 @@ tasks:
 
 Records are JSON lines in ``<out>/demos.jsonl``, one per draw::
 
-    python -m benchmarks.demo_study --seeds 0 1 2 --variant clutter=0.5,rotate=true \\
+    python -m benchmarks.demo_study --seeds 0 1 2 --variant hard_negatives=3,rotate=true \\
         --out benchmarks/results/seeds
     python -m benchmarks.demo_study --out benchmarks/results/seeds --analyse-only
 """

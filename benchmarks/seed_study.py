@@ -1,5 +1,5 @@
 """Does a training change beat the default across seeds? The measurement behind `flip`,
-`rotate` and `clutter`.
+`rotate`, `clutter` and `hard_negatives`.
 
 One seed of one object says little: the same config gives 1-5 % on an object depending on
 the seed, and the cow has reached 18 % on an unlucky draw (docs/method.md). This study
@@ -13,17 +13,18 @@ cancels.
 Not part of `run_all` (about 90 s per detector on one core; run two processes with
 different ``--seeds`` to use both cores)::
 
-    python -m benchmarks.seed_study --seeds 0 1 2 --variant clutter=0,rotate=false \\
-        --variant clutter=0.5,rotate=true --out benchmarks/results/seeds
+    python -m benchmarks.seed_study --seeds 0 1 2 --variant hard_negatives=1,rotate=false \\
+        --variant hard_negatives=3,rotate=true --out benchmarks/results/seeds
     python -m benchmarks.seed_study --out benchmarks/results/seeds --analyse-only \\
-        --reference clutter=0,flip=true,rotate=false
+        --reference clutter=0,flip=true,hard_negatives=1,rotate=false
 
 Records are JSON lines in ``<out>/<setting>.jsonl``, one per detector: ``{"variant",
 "object", "seed", "error", "under5", "val", "seconds"}`` (error and under5 in %); a
 detector already recorded is not trained again. A variant names its overrides of the
 default *of its day*, so the committed records spell out every knob that has changed its
-default since (``clutter=0,flip=true,rotate=false`` is the default before clutter and
-turns); with ``--analyse-only``, ``--variant`` picks the rows to show.
+default since (``clutter=0,flip=true,hard_negatives=1,rotate=false`` is the default
+before hard negatives and turns, 2026-12-15); with ``--analyse-only``, ``--variant`` picks
+the rows to show.
 """
 
 from __future__ import annotations
