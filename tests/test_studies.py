@@ -15,7 +15,7 @@ def test_variant_names_are_canonical():
 def test_variant_of_todays_defaults_has_the_default_cache_key():
     # "clutter=0" parses to an int; the studies build configs as a task file does, so the
     # detector is the one `lfd-nemo extract` trains and caches for the default
-    overrides = parse_variant("clutter=0,flip=true,rotate=false")
+    overrides = parse_variant("clutter=0,flip=true,hard_negatives=3,rotate=true")
     assert TrainConfig.from_dict({"seed": 0, **overrides}).to_dict() == TrainConfig().to_dict()
 
 

@@ -282,7 +282,10 @@ def test_learns_synthetic_square(synthetic_clip):
     """Issue 2 'Done when': error < 3 % of the diagonal, `present` separates the clips."""
     from conftest import make_synthetic_frames
 
-    cfg = TrainConfig(height=48, steps=150, restarts=2, rung_steps=30)
+    # the default schedule (3 restarts, rung at 80, survivor to 120): seeds 0-2 measured 2.3,
+    # 2.0, 0.7 px. A cut-down one (2 restarts, rung at 30, to 150) ranks restarts by noise
+    # and gave 0.6-4.9 px over two seeds.
+    cfg = TrainConfig(height=48)
     det = train_detector(synthetic_clip.positive, [synthetic_clip.negative_dir], cfg)
     # held-out clip: new background noise and trajectory phase (other seed)
     pos, neg, xy = make_synthetic_frames(seed=1)
