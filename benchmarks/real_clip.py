@@ -22,8 +22,9 @@ annotation, so this module labels it with a simple rule (all steps at 1/`scale` 
    (the person's centre of mass, near the hips), with the blob's bounding box.
 6. **Visitors and split**: maximal runs of present frames of at least `min_run` frames are
    visitors. Whole visitors go to the test split (every `test_every`-th visitor starting at
-   `test_offset`), as do the empty-room gaps that follow them, so no test frame is a
-   neighbour of a training frame. `guard` frames at each label change are dropped.
+   `test_offset`, or the `test_visitors` named), as do the empty-room gaps that follow
+   them, so no test frame is a neighbour of a training frame. `guard` frames at each label
+   change are dropped.
 
 Known failure modes (checked on this clip by eye, see ``docs/benchmarks.md``):
 - Auto-exposure changes when a dark-clothed person fills the view: the whole wall shifts in
@@ -77,6 +78,7 @@ class RealClipConfig:
     min_run: int = 5  # shortest run of present frames that counts as a visitor, frames
     test_every: int = 3  # every test_every-th visitor (and the gap after it) is a test visitor
     test_offset: int = 1  # index of the first test visitor (0-based)
+    test_visitors: tuple[int, ...] | None = None  # explicit test visitors (overrides the two above)
     guard: int = 3  # frames dropped on both sides of every label change, frames
 
     def __post_init__(self) -> None:
@@ -96,6 +98,8 @@ class RealClipConfig:
             "test_every": self.test_every >= 1,
             "test_offset": self.test_offset >= 0,
             "guard": self.guard >= 0,
+            "test_visitors": self.test_visitors is None
+            or all(isinstance(i, int) and i >= 0 for i in self.test_visitors),
         }
         for name, ok in checks.items():
             if not ok:
@@ -314,7 +318,11 @@ def label_frames(
     present = present_in_run
     xy[flicker] = np.nan
     box[flicker] = np.nan
-    tests = list(range(cfg.test_offset, len(visitors), cfg.test_every))
+    tests = (
+        [i for i in cfg.test_visitors if i < len(visitors)]
+        if cfg.test_visitors is not None
+        else list(range(cfg.test_offset, len(visitors), cfg.test_every))
+    )
     return RealClipLabels(
         width=int(original_size[0]),
         height=int(original_size[1]),

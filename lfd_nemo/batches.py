@@ -119,6 +119,7 @@ class TrainingData:
         self.cfg = cfg
         n = len(pos)
         val = val_mask(n, cfg.val_fraction)
+        self.val = val  # (N,) bool: positive frames held out for validation
         train = Split(
             pairs(~val, range(1, 2)),
             pairs(~val, range(cfg.d_min, cfg.d_max + 1)),
@@ -146,6 +147,7 @@ class TrainingData:
                 [np.arange(len(v)) for v in negs],
             )
             valid = train
+            self.val = np.zeros(n, dtype=bool)
         train.negatives = [
             i if len(i) else np.arange(len(v)) for i, v in zip(train.negatives, negs, strict=True)
         ]

@@ -133,10 +133,11 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     if args.output is not None:
         _check_writable(args.output)
     det = detector.detect_video(args.video)
-    lines = ["frame,x,y,confidence,present"]
+    lines = ["frame,x,y,confidence,present,x0,y0,x1,y1"]
     for i in range(len(det)):
         x, y = det.xy[i]
-        lines.append(f"{i},{x:.2f},{y:.2f},{det.confidence[i]:.4f},{int(det.present[i])}")
+        box = ",,," if det.box is None else ",".join(f"{v:.2f}" for v in det.box[i])
+        lines.append(f"{i},{x:.2f},{y:.2f},{det.confidence[i]:.4f},{int(det.present[i])},{box}")
     _write_csv(lines, args.output, f"{len(det)} detections")
     return 0
 
@@ -332,7 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--output",
         type=Path,
         metavar="CSV",
-        help="CSV file (frame,x,y,confidence,present); default: stdout",
+        help="CSV file (frame,x,y,confidence,present,x0,y0,x1,y1); default: stdout",
     )
     p.set_defaults(func=_cmd_detect)
 

@@ -4,6 +4,11 @@ On disk a detector is two files: ``DET.pt``, the network's ``state_dict`` (loade
 ``weights_only=True``), and ``DET.json``, its metadata (network shape, input size, readout,
 presence threshold, training config, losses, seconds, library version, fingerprint).
 
+Centre and box (``extent``, the default since issue 13): a detector trained with an extent
+head (`lfd_nemo.extent`) reports the centre of the object's mask around the location map's
+peak as its location, and the mask's bounding box as ``box``; without one (older files,
+``extent: false``) the location is the map's soft-argmax and ``box`` is None.
+
 Test-time mirroring (``tta``, opt-in): the logits are the mean of the network's logits on the
 frame and its three mirror images (left-right, up-down, both), each mirrored back. A detector
 trained with ``flip`` knows all four views, so the mean is a less noisy map, and the detector
@@ -25,10 +30,12 @@ import torch
 
 from lfd_nemo import __version__
 from lfd_nemo.errors import InputError
+from lfd_nemo.extent import ExtentHead, default_box, read_extent
 from lfd_nemo.fileio import write_bytes_atomic
 from lfd_nemo.model import (
     SpatialEncoder,
     autocast,
+    box_to_pixels,
     local_soft_argmax,
     resolve_precision,
     soft_argmax,
@@ -43,6 +50,7 @@ logger = logging.getLogger(__name__)
 SCHEMA = "lfd-nemo/detector/1"
 READOUTS = ("local", "global", "argmax")
 MIRRORS = ((), (3,), (2,), (2, 3))  # input dims flipped by each test-time view: none, x, y, both
+EXTENT_PREFIX = "extent."  # state_dict keys of the extent head in DET.pt
 
 
 @dataclass(frozen=True)
@@ -50,21 +58,31 @@ class Detections:
     """Per-frame detections of one object.
 
     Attributes:
-        xy: ``(N, 2)`` float64 original-frame pixels, x = column, y = row.
+        xy: ``(N, 2)`` float64 original-frame pixels, x = column, y = row: the centre of the
+            object's mask with an extent head, else the location map's soft-argmax.
         confidence: ``(N,)`` float32, maximum pre-softmax activation.
         present: ``(N,)`` bool, ``confidence >= threshold`` of the detector.
+        box: ``(N, 4)`` float64 ``(x0, y0, x1, y1)`` original-frame pixels, the outermost
+            pixels of the object (inclusive), or None for a detector without an extent head.
     """
 
     xy: np.ndarray
     confidence: np.ndarray
     present: np.ndarray
+    box: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = self.xy.shape[0]
-        if self.xy.shape != (n, 2) or self.confidence.shape != (n,) or self.present.shape != (n,):
+        if (
+            self.xy.shape != (n, 2)
+            or self.confidence.shape != (n,)
+            or self.present.shape != (n,)
+            or (self.box is not None and self.box.shape != (n, 4))
+        ):
             raise ValueError(
                 f"Detections shapes disagree: xy {self.xy.shape}, confidence "
-                f"{self.confidence.shape}, present {self.present.shape}"
+                f"{self.confidence.shape}, present {self.present.shape}, box "
+                f"{None if self.box is None else self.box.shape}"
             )
 
     def __len__(self) -> int:
@@ -90,6 +108,9 @@ class Detector:
         metadata: JSON-able extra information (config, losses, seconds, fingerprint, ...).
         precision: ``"auto"``, ``"bf16"`` or ``"fp32"`` for inference.
         tta: Average the logits over the frame's four mirror images (see the module doc).
+        extent: The extent head (`lfd_nemo.extent`), or None: no centre or box.
+        box_cells: ``(rows, cols)`` of the box drawn around the location map's point where
+            the extent head finds no mask there (network cells).
     """
 
     def __init__(
@@ -104,6 +125,8 @@ class Detector:
         metadata: dict[str, Any] | None = None,
         precision: str = "auto",
         tta: bool = False,
+        extent: ExtentHead | None = None,
+        box_cells: tuple[float, float] = (4.0, 4.0),
     ) -> None:
         if readout not in READOUTS:
             raise ValueError(f"readout must be one of {READOUTS}, got {readout!r}")
@@ -116,34 +139,50 @@ class Detector:
         self.metadata: dict[str, Any] = dict(metadata or {})
         self.precision = resolve_precision(precision)
         self.tta = bool(tta)
+        self.extent = None if extent is None else extent.eval()
+        self.box_cells = (float(box_cells[0]), float(box_cells[1]))
         self.batch_size = 256
 
     # ------------------------------------------------------------------ inference
 
     def _logits(self, frames: np.ndarray) -> torch.Tensor:
         """``(N, H, W, 3) uint8`` frames -> ``(N, h, w)`` float32 logits at the input size."""
+        return self._maps(frames, with_extent=False)[0]
+
+    def _maps(
+        self, frames: np.ndarray, with_extent: bool = True
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``(N, H, W, 3) uint8`` frames -> location logits ``(N, h, w)`` float32 and, with
+        an extent head and `with_extent`, its mask logits ``(N, h, w)`` (else None).
+
+        With ``tta`` both are the means over the frame's mirror images, each mirrored back.
+        """
         if frames.ndim != 4 or frames.shape[3] != 3:
             raise InputError(f"frames must be (N, H, W, 3) uint8 RGB, got shape {frames.shape}")
         if frames.dtype != np.uint8:
             raise InputError(f"frames must be uint8 RGB, got dtype {frames.dtype}")
-        out = []
+        extent = self.extent if with_extent else None
+        views = MIRRORS if self.tta else ((),)
+        logits, masks = [], []
         with torch.inference_mode(), autocast(self.precision):
             for i in range(0, frames.shape[0], self.batch_size):
                 chunk = resize_frames(frames[i : i + self.batch_size], self.input_size)
                 x = to_input(np.ascontiguousarray(chunk))  # (B, 3, h, w)
-                out.append(self._mirror_mean(x) if self.tta else self.model(x).float())
-        if not out:
-            return torch.zeros((0, *self.input_size))
-        return torch.cat(out)
-
-    def _mirror_mean(self, x: torch.Tensor) -> torch.Tensor:
-        """``(B, 3, h, w)`` input -> ``(B, h, w)`` float32 mean logits over its mirror images."""
-        total = torch.zeros((x.shape[0], *x.shape[2:]), dtype=torch.float32)
-        for dims in MIRRORS:  # a mirror is its own inverse: flip in, flip the map back
-            view = x.flip(dims).contiguous(memory_format=torch.channels_last) if dims else x
-            logits = self.model(view).float()
-            total += logits.flip([d - 1 for d in dims]) if dims else logits
-        return total / len(MIRRORS)
+                total = [torch.zeros((x.shape[0], *x.shape[2:])) for _ in range(2)]
+                for dims in views:  # a mirror is its own inverse: flip in, flip the maps back
+                    view = x.flip(dims).contiguous(memory_format=torch.channels_last) if dims else x
+                    f = self.model.features(view)  # (B, C, h, w)
+                    maps = [self.model.head(f)[:, 0].float()]
+                    if extent is not None:
+                        maps.append(extent(f))
+                    for k, m in enumerate(maps):
+                        total[k] += m.flip([d - 1 for d in dims]) if dims else m
+                logits.append(total[0] / len(views))
+                masks.append(total[1] / len(views))
+        if not logits:
+            empty = torch.zeros((0, *self.input_size))
+            return empty, (empty if extent is not None else None)
+        return torch.cat(logits), (torch.cat(masks) if extent is not None else None)
 
     def readout_z(self, logits: torch.Tensor) -> torch.Tensor:
         """``(N, h, w)`` logits -> ``(N, 2)`` normalised locations with this detector's readout."""
@@ -167,16 +206,25 @@ class Detector:
             `Detections` in original pixels.
         """
         frames = np.asarray(frames)
-        logits = self._logits(frames)  # (N, h, w)
-        if logits.shape[0] == 0:
-            return Detections(np.zeros((0, 2)), np.zeros(0, np.float32), np.zeros(0, bool))
-        z = self.readout_z(logits)
+        logits, mask_logits = self._maps(frames)  # (N, h, w) each
+        n = logits.shape[0]
         size = original_size or (int(frames.shape[2]), int(frames.shape[1]))  # (width, height)
-        confidence = logits.reshape(logits.shape[0], -1).amax(dim=1).numpy().astype(np.float32)
+        z = self.readout_z(logits).numpy().astype(np.float64) if n else np.zeros((0, 2))
+        box = None
+        if mask_logits is not None:
+            centre, box_z, found = read_extent(logits, mask_logits)
+            z = np.where(found[:, None], centre, z)
+            box_z = np.where(
+                found[:, None], box_z, default_box(z, self.box_cells, *self.input_size)
+            )
+            box = box_to_pixels(box_z, size)
+        confidence = logits.reshape(n, -1).amax(dim=1).numpy() if n else np.zeros(0)
+        confidence = confidence.astype(np.float32)
         return Detections(
             xy=z_to_pixels(z, size),
             confidence=confidence,
             present=confidence >= self.threshold,
+            box=box,
         )
 
     def detect_video(self, video: str | Path | Video) -> Detections:
@@ -196,6 +244,12 @@ class Detector:
         """Spatial-softmax probabilities, ``(N, h, w)`` float32 at the network's input size."""
         return spatial_softmax(self._logits(np.asarray(frames))).numpy().astype(np.float32)
 
+    def masks(self, frames: np.ndarray) -> np.ndarray | None:
+        """The extent head's probability that a cell shows the object, ``(N, h, w)`` float32
+        in [0, 1] at the network's input size; None without an extent head."""
+        _, mask_logits = self._maps(np.asarray(frames))
+        return None if mask_logits is None else torch.sigmoid(mask_logits).numpy()
+
     # ------------------------------------------------------------------ files
 
     def _full_metadata(self) -> dict[str, Any]:
@@ -211,6 +265,8 @@ class Detector:
                 "readout": self.readout,
                 "readout_radius": self.readout_radius,
                 "tta": self.tta,
+                "extent": self.extent is not None,
+                "box_cells": list(self.box_cells),
             },
         )
         meta.setdefault("version", __version__)
@@ -224,6 +280,10 @@ class Detector:
         """
         path = Path(path)
         state = {k: v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
+        if self.extent is not None:
+            state.update(
+                {EXTENT_PREFIX + k: v.detach().cpu() for k, v in self.extent.state_dict().items()}
+            )
         meta = json.dumps(self._full_metadata(), indent=1, allow_nan=False).encode()
         try:
             write_bytes_atomic(path, lambda fh: torch.save(state, fh))
@@ -250,7 +310,16 @@ class Detector:
             m = meta["model"]
             state = torch.load(path, map_location="cpu", weights_only=True)
             model = SpatialEncoder(depth=int(m["depth"]), channels=int(m["channels"]))
+            extent_state = {
+                k[len(EXTENT_PREFIX) :]: state.pop(k)
+                for k in list(state)
+                if k.startswith(EXTENT_PREFIX)
+            }
             model.load_state_dict(state)
+            extent = None
+            if m.get("extent", False):  # files from before issue 13 have no extent head
+                extent = ExtentHead(int(m["channels"]))
+                extent.load_state_dict(extent_state)
         except (ValueError, KeyError, TypeError, RuntimeError, OSError) as err:
             raise InputError(
                 f"'{path}' is not a readable lfd-nemo detector ({type(err).__name__}): retrain it"
@@ -264,4 +333,6 @@ class Detector:
             name=meta.get("name"),
             metadata=meta,
             tta=bool(m.get("tta", False)),  # files from before tta: plain readout
+            extent=extent,
+            box_cells=tuple(m.get("box_cells", (4.0, 4.0))),
         )

@@ -117,11 +117,13 @@ def pick_end(detections: Detections, indices: Sequence[int], end: str) -> EndDet
                     f"not detected in the {end} frame {indices[0]}; used frame {frame}, the "
                     f"nearest where it is"
                 )
+            box = detections.box
             return EndDetection(
                 xy=(float(xy[0]), float(xy[1])),
                 confidence=float(detections.confidence[i]),
                 frame=int(frame),
                 note=note,
+                box=None if box is None else tuple(float(v) for v in box[i]),
             )
     span = f"frames {min(indices)}-{max(indices)}" if len(indices) > 1 else f"frame {indices[0]}"
     return EndDetection(
@@ -153,16 +155,22 @@ def locate_end(
 
 
 def _take(d: Detections, i: int) -> Detections:
+    box = d.box
     return type(d)(
-        xy=d.xy[i : i + 1], confidence=d.confidence[i : i + 1], present=d.present[i : i + 1]
+        xy=d.xy[i : i + 1],
+        confidence=d.confidence[i : i + 1],
+        present=d.present[i : i + 1],
+        box=None if box is None else box[i : i + 1],
     )
 
 
 def _concat(parts: Sequence[Detections]) -> Detections:
+    boxes = [p.box for p in parts]
     return type(parts[0])(
         xy=np.concatenate([p.xy for p in parts]),
         confidence=np.concatenate([p.confidence for p in parts]),
         present=np.concatenate([p.present for p in parts]),
+        box=None if any(b is None for b in boxes) else np.concatenate(boxes),
     )
 
 
@@ -248,6 +256,11 @@ def object_goal(
             cov=(_vec(cov[0]), _vec(cov[1])),
             three_sigma=_vec(3.0 * std),
         )
+    boxes = [end.box for e in entries for end in (e.first, e.last) if end.box is not None]
+    box_size = None
+    if boxes:
+        wh = np.array([[b[2] - b[0] + 1, b[3] - b[1] + 1] for b in boxes])  # (K, 2) px
+        box_size = _vec(wh.mean(axis=0))
     motion = None
     if both:
         d = np.array([np.subtract(e.last.xy, e.first.xy) for e in both])  # (K, 2)
@@ -263,6 +276,7 @@ def object_goal(
         goal=goal,
         demos=entries,
         notes=notes,
+        box_size=box_size,
     )
 
 

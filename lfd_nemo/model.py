@@ -72,9 +72,12 @@ class SpatialEncoder(nn.Module):
         Returns:
             ``(B, H, W)`` float32 pre-softmax logits ``O``.
         """
+        return self.head(self.features(images))[:, 0].float()  # (B, H, W)
+
+    def features(self, images: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, H, W)`` uint8 RGB -> ``(B, C, H, W)`` features of the last block."""
         x = (images.float() - self.mean) / self.std  # (B, 3, H, W)
-        x = self.blocks(self.stem(x))  # (B, C, H, W)
-        return self.head(x)[:, 0].float()  # (B, H, W)
+        return self.blocks(self.stem(x))  # (B, C, H, W)
 
 
 def spatial_softmax(logits: torch.Tensor) -> torch.Tensor:
@@ -154,6 +157,24 @@ def z_to_pixels(z: np.ndarray | torch.Tensor, size: tuple[int, int]) -> np.ndarr
     z = np.asarray(z, dtype=np.float64)
     wh = np.asarray(size, dtype=np.float64)
     return (z + 1.0) / 2.0 * wh - 0.5
+
+
+def box_to_pixels(box: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Normalised box edges to original-frame pixel boxes.
+
+    Args:
+        box: ``(N, 4)`` ``(u0, v0, u1, v1)``: the left, top, right and bottom edges in z
+            (a box of whole cells has ``u0 = 2 j0 / w - 1`` and ``u1 = 2 (j1 + 1) / w - 1``).
+        size: ``(width, height)`` of the original frame in pixels.
+
+    Returns:
+        ``(N, 4)`` float64 ``(x0, y0, x1, y1)``: the outermost pixels inside the box
+        (inclusive, as a segmentation's bounding box), x = column, y = row.
+    """
+    box = np.asarray(box, dtype=np.float64).reshape(-1, 4)
+    lo = z_to_pixels(box[:, :2], size) + 0.5  # an edge is half a pixel before the first centre
+    hi = z_to_pixels(box[:, 2:], size) - 0.5
+    return np.concatenate([lo, hi], axis=1)
 
 
 def pixels_to_z(xy: np.ndarray, size: tuple[int, int]) -> np.ndarray:

@@ -25,6 +25,7 @@ REWARD_SCHEMA = "lfd-nemo/reward/1"
 
 Vec2 = tuple[float, float]
 Mat2 = tuple[Vec2, Vec2]
+Box = tuple[float, float, float, float]  # (x0, y0, x1, y1) px, inclusive outermost pixels
 
 
 # --------------------------------------------------------------------------------------------
@@ -65,6 +66,16 @@ class _Reader:
 
     def opt_vec2(self, v: Any, key: str) -> Vec2 | None:
         return None if v is None else self.vec2(v, key)
+
+    def opt_box(self, v: Any, key: str) -> Box | None:
+        if v is None:
+            return None
+        if not isinstance(v, (list, tuple)) or len(v) != 4:
+            raise self.fail(key, "a list [x0, y0, x1, y1] of 4 numbers", v)
+        x0, y0, x1, y1 = (self.number(c, key) for c in v)
+        if x1 < x0 or y1 < y0:
+            raise self.fail(key, "a box with x0 <= x1 and y0 <= y1", v)
+        return (x0, y0, x1, y1)
 
     def mat2(self, v: Any, key: str) -> Mat2:
         if not isinstance(v, (list, tuple)) or len(v) != 2:
@@ -126,12 +137,15 @@ class EndDetection:
             when not found.
         note: Why another frame was used, or why there is no location; None when the end
             frame itself was used.
+        box: The object's box ``(x0, y0, x1, y1)`` in original pixels (extension, issue 13:
+            written when the detector has an extent head), or None.
     """
 
     xy: Vec2 | None
     confidence: float | None
     frame: int | None
     note: str | None = None
+    box: Box | None = None
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {
@@ -139,6 +153,8 @@ class EndDetection:
             "confidence": self.confidence,
             "frame": self.frame,
         }
+        if self.box is not None:
+            d["box"] = list(self.box)
         if self.note is not None:
             d["note"] = self.note
         return d
@@ -157,6 +173,7 @@ class EndDetection:
             confidence=r.opt_number(d.get("confidence"), f"{key}.confidence"),
             frame=frame,
             note=note,
+            box=r.opt_box(d.get("box"), f"{key}.box"),
         )
 
 
@@ -250,6 +267,8 @@ class ObjectGoal:
         goal: Last-frame statistics, None when the object was never found at an end.
         demos: One entry per demonstration, in task order.
         notes: Human-readable remarks (fallback frames used, never detected).
+        box_size: Mean ``(width, height)`` px of the object's boxes at the demos' ends
+            (extension, issue 13: written when the detector reports boxes), or None.
     """
 
     relevant: bool
@@ -258,6 +277,7 @@ class ObjectGoal:
     goal: GoalStats | None
     demos: list[DemoEntry]
     notes: list[str] = field(default_factory=list)
+    box_size: Vec2 | None = None
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {
@@ -267,6 +287,8 @@ class ObjectGoal:
             "goal": None if self.goal is None else self.goal.to_dict(),
             "demos": [e.to_dict() for e in self.demos],
         }
+        if self.box_size is not None:
+            d["box_size"] = {"mean": _list2(self.box_size)}
         if self.notes:
             d["notes"] = list(self.notes)
         return d
@@ -284,6 +306,12 @@ class ObjectGoal:
         notes = d.get("notes", [])
         if not isinstance(notes, list):
             raise r.fail(f"{key}.notes", "a list of strings", notes)
+        box_size = d.get("box_size")
+        if box_size is not None:
+            box_size = r.vec2(
+                r.get(r.mapping(box_size, f"{key}.box_size"), "mean", f"{key}.box_size."),
+                f"{key}.box_size.mean",
+            )
         return cls(
             relevant=relevant,
             motion_px=r.opt_number(r.get(d, "motion_px", f"{key}."), f"{key}.motion_px"),
@@ -291,6 +319,7 @@ class ObjectGoal:
             goal=None if goal is None else GoalStats.from_dict(goal, r, f"{key}.goal"),
             demos=[DemoEntry.from_dict(e, r, f"{key}.demos[{i}]") for i, e in enumerate(demos)],
             notes=[r.string(n, f"{key}.notes[{i}]") for i, n in enumerate(notes)],
+            box_size=box_size,
         )
 
 

@@ -5,8 +5,10 @@ apart and ``b`` negatives, with the presence loss over all ``2 b^2`` positive-ne
 Random restarts are selected by successive halving on the loss of held-out frames (chunks of
 the videos no training pair touches); the surviving run keeps its best checkpoint by that
 validation loss. Optionally (``distill_steps``, opt-in) the kept network is then fitted to
-its own mirror-averaged logit maps (`distill_mirror_mean`). At the end a presence threshold
-is calibrated from positive vs negative frames.
+its own mirror-averaged logit maps (`distill_mirror_mean`). Then an extent head is fitted to
+the positive video's motion masks (`lfd_nemo.extent`; ``extent``, on by default), so the
+detector reports the object's centre and box. At the end a presence threshold is calibrated
+from positive vs negative frames.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from lfd_nemo import __version__
 from lfd_nemo.batches import TrainingData
 from lfd_nemo.detector import Detector
 from lfd_nemo.errors import InputError
+from lfd_nemo.extent import fit_extent_head
 from lfd_nemo.losses import nemo_losses
 from lfd_nemo.model import (
     SpatialEncoder,
@@ -476,6 +479,15 @@ def train_detector(
         except KeyboardInterrupt:  # keep the trained network, as Ctrl-C does during training
             interrupted = True
             logger.warning("interrupted: keeping the trained network without distillation")
+    extent, extent_fit = None, None
+    if cfg.extent and not (interrupted or out_of_time):
+        try:
+            extent, extent_fit = fit_extent_head(
+                model.eval(), data.pos, data.negs, ~data.val, precision, cfg.seed
+            )
+        except KeyboardInterrupt:  # keep the trained network, as Ctrl-C does during training
+            interrupted = True
+            logger.warning("interrupted: keeping the trained network without an extent head")
     detector = Detector(
         model,
         size,
@@ -484,6 +496,8 @@ def train_detector(
         readout_radius=cfg.readout_radius,
         precision=precision,
         tta=cfg.tta,  # before calibration: the threshold belongs to the readout it is used with
+        extent=extent,
+        box_cells=extent_fit.box_cells if extent_fit else (4.0, 4.0),
     )
 
     # Presence threshold from positive vs negative frames (evenly spaced, at most 300 each).
@@ -506,6 +520,7 @@ def train_detector(
         best_step=best.best_step,
         best_restart=best.index,
         distill_loss=distill_loss,  # None: not distilled
+        extent=extent_fit.to_dict() if extent_fit else None,  # None: no extent head
         restarts={
             str(r.index): {
                 "steps": r.steps,

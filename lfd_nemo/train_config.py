@@ -53,6 +53,7 @@ class TrainConfig:
     tta: bool = False  # detect on the frame and its 3 mirror images, mean logits (4x the time)
     distill_steps: int = 0  # then fit the network to its tta maps: one pass per frame (opt-in)
     hard_negatives: int = 3  # negatives scored per one kept (the most confident); 1: paper
+    extent: bool = True  # fit the extent head: report the object's centre and box (issue 13)
     seed: int = 0  # seeds initialisation and minibatch sampling
 
     def __post_init__(self) -> None:
@@ -120,7 +121,7 @@ class TrainConfig:
             or not (0 <= self.clutter <= 1)
         ):
             raise bad("clutter", "use a number in [0, 1]")
-        for f in ("flip", "rotate", "tta"):
+        for f in ("flip", "rotate", "tta", "extent"):
             if not isinstance(getattr(self, f), bool):
                 raise bad(f, "use true or false")
         steps = self.distill_steps

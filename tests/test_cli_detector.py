@@ -63,18 +63,20 @@ def test_detect_csv(trained, synthetic_clip, tmp_path):
     out = tmp_path / "det.csv"
     assert main(["-q", "detect", str(trained), str(synthetic_clip.positive), "-o", str(out)]) == 0
     rows = list(csv.DictReader(out.open()))
-    assert list(rows[0]) == ["frame", "x", "y", "confidence", "present"]
+    assert list(rows[0]) == ["frame", "x", "y", "confidence", "present", "x0", "y0", "x1", "y1"]
     assert [int(r["frame"]) for r in rows] == list(range(240))
     xy = np.array([[float(r["x"]), float(r["y"])] for r in rows])
     w, h = synthetic_clip.size
     assert (xy >= -0.5).all() and (xy[:, 0] <= w - 0.5).all() and (xy[:, 1] <= h - 0.5).all()
     assert {r["present"] for r in rows} <= {"0", "1"}
+    box = np.array([[float(r[k]) for k in ("x0", "y0", "x1", "y1")] for r in rows])
+    assert (box[:, :2] <= box[:, 2:]).all()  # the trained detector has an extent head
 
 
 def test_detect_stdout(trained, synthetic_clip, capsys):
     assert main(["-q", "detect", str(trained), str(synthetic_clip.negative_dir)]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert lines[0] == "frame,x,y,confidence,present" and len(lines) == 241
+    assert lines[0] == "frame,x,y,confidence,present,x0,y0,x1,y1" and len(lines) == 241
 
 
 def _train_args(positive, negative, output, *extra: str) -> list[str]:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from benchmarks.real_study import box_iou
 from lfd_nemo.batches import TrainingData, pairs, val_mask
 from lfd_nemo.errors import InputError
 from lfd_nemo.train import TrainConfig, calibrate_threshold, train_detector
@@ -295,6 +296,10 @@ def test_learns_synthetic_square(synthetic_clip):
     assert err.mean() < 0.03 * diagonal
     assert d.present.mean() > 0.95
     assert det.detect(neg).present.mean() < 0.05
+    # issue 13: the extent head reports the square's box (12 x 12 px, known exactly)
+    assert det.metadata["extent"]["masks"] > 0.5  # the square is alone in most frames
+    true_box = np.concatenate([xy - 5.5, xy + 5.5], axis=1)
+    assert box_iou(d.box, true_box).mean() > 0.6
 
 
 REAL_CLIP = (

@@ -1,0 +1,441 @@
+"""The object's extent, learned from motion: pseudo-masks, a segmentation head, centre and box.
+
+NEMO's location map peaks on whichever part of the object training locked onto (a person's
+head, a marker's cap), so its soft-argmax is a part, not the object. This module adds what
+the paper's conclusion names as the next representation, the object's extent, with no label:
+
+1. **Background** (`background`): the scene without the object, the per-pixel median of the
+   negative videos that share the positive video's view (their medians agree on most
+   pixels), else of the positive video itself.
+2. **Motion segments** (`foreground`, `object_masks`): in each positive frame, the pixels
+   that differ from the background, shadows (darker copies of it) left out, form connected
+   parts; the object is the part under the trained location map's peak, kept only when it
+   is whole and alone: not touching the frame border (where the arm that carries it, or a
+   person walking in, enters) and at most `MAX_AREA` of the frame.
+3. **Segmentation head** (`ExtentHead`, `fit_extent_head`): a small conv head on the trained
+   network's features (frozen, so the location map is unchanged) fitted to those masks,
+   with every pixel of the negative frames as background: it learns what the object looks
+   like, not what moves, so it works on frames with no known background.
+4. **Readout** (`read_extent`): the object is the connected part of the head's mask at the
+   location map's peak; its probability-weighted centroid is the location (the centre) and
+   its extent the box.
+
+All maps are at the network's input size ``(h, w)``; `model.z_to_pixels` /
+`model.box_to_pixels` take the results to original pixels.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+logger = logging.getLogger(__name__)
+
+FOREGROUND_LEVEL = 30  # foreground: differs from the background by more (0-255, any channel)
+SHADOW_RATIO = (0.4, 0.95)  # a shadow's brightness / the background's
+SHADOW_CHROMA = 0.03  # ... and its normalised-rgb difference from the background is below this
+SAME_VIEW = 0.25  # a negative shares the positive's view: medians differ on less of the frame
+BACKGROUND_FRAMES = 200  # frames whose per-pixel median is the background
+MAX_FOREGROUND = 0.5  # frames with more foreground are not used (a light change, a moved camera)
+MAX_AREA = 0.25  # largest object mask, share of the frame
+MIN_CELLS = 4  # smallest object mask, cells
+MASK_LEVEL = 0.5  # the head's probability above which a cell belongs to the object
+SEARCH_RADIUS = 2  # cells around the location map's peak searched for the object's mask
+
+
+# --------------------------------------------------------------------------------------------
+# pseudo-masks from the positive video's motion
+
+
+def _even(n: int, k: int) -> np.ndarray:
+    return np.unique(np.linspace(0, n - 1, min(n, k)).round().astype(int))
+
+
+def _median(frames: np.ndarray) -> np.ndarray:
+    return np.median(frames[_even(len(frames), BACKGROUND_FRAMES)], axis=0).astype(np.float32)
+
+
+def background(positive: np.ndarray, negatives: list[np.ndarray]) -> np.ndarray:
+    """The scene without the object, from the training videos alone.
+
+    Args:
+        positive: ``(N, h, w, 3) uint8`` frames of the positive video.
+        negatives: ``(M_k, h, w, 3) uint8`` frames of each negative video (same size).
+
+    Returns:
+        ``(h, w, 3) float32``: the per-pixel median of the negatives whose own median differs
+        from the positive's on less than `SAME_VIEW` of the pixels (the object is absent
+        there by definition, however long it stays in one place in the positive video);
+        the positive's own median when none does.
+    """
+    own = _median(positive)
+    same = [
+        n
+        for n in negatives
+        if len(n) and (np.abs(_median(n) - own).max(axis=-1) > FOREGROUND_LEVEL).mean() < SAME_VIEW
+    ]
+    if not same:
+        return own
+    per = max(1, BACKGROUND_FRAMES // len(same))
+    return np.median(np.concatenate([n[_even(len(n), per)] for n in same]), axis=0).astype(
+        np.float32
+    )
+
+
+def foreground(frames: np.ndarray, bg: np.ndarray) -> np.ndarray:
+    """Where each frame shows something the background does not, shadows left out.
+
+    Args:
+        frames: ``(N, h, w, 3) uint8``.
+        bg: ``(h, w, 3) float32`` from `background`.
+
+    Returns:
+        ``(N, h, w) bool``; all false in a frame whose foreground covers more than
+        `MAX_FOREGROUND` of it.
+    """
+    bg_sum = bg.sum(axis=-1) + 1.0
+    bg_chroma = bg / bg_sum[..., None]
+    out = np.empty(frames.shape[:3], dtype=bool)
+    for i, f in enumerate(frames):  # per frame: a float copy of the whole video would be large
+        f = f.astype(np.float32)
+        diff = np.abs(f - bg).max(axis=-1) > FOREGROUND_LEVEL
+        f_sum = f.sum(axis=-1) + 1.0
+        ratio = f_sum / bg_sum
+        chroma = np.abs(f / f_sum[..., None] - bg_chroma).max(axis=-1)
+        shadow = (ratio > SHADOW_RATIO[0]) & (ratio < SHADOW_RATIO[1]) & (chroma < SHADOW_CHROMA)
+        out[i] = diff & ~shadow
+    out[out.reshape(len(out), -1).mean(axis=1) > MAX_FOREGROUND] = False
+    return out
+
+
+def object_masks(fg: np.ndarray, peaks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The connected part of each frame's foreground under the location map's peak.
+
+    Args:
+        fg: ``(N, h, w) bool`` from `foreground`.
+        peaks: ``(N, 2) int`` ``(row, col)`` of each frame's strongest cell.
+
+    Returns:
+        ``(masks (N, h, w) bool, ok (N,) bool)``: ``ok`` where the part is whole and alone:
+        found within one cell of the peak, `MIN_CELLS` to `MAX_AREA` of the frame, not
+        touching the border. Masks of frames that are not ok are empty.
+    """
+    n, h, w = fg.shape
+    masks = np.zeros_like(fg)
+    ok = np.zeros(n, dtype=bool)
+    grow = np.ones((3, 3), np.uint8)
+    for i in range(n):
+        # parts closer than a cell are one part: an object next to the hand is not alone
+        # (and a hand that the shadow test cut into pieces is one hand)
+        count, labels = cv2.connectedComponents(cv2.dilate(fg[i].astype(np.uint8), grow), 8)
+        if count <= 1:
+            continue
+        r, c = int(peaks[i, 0]), int(peaks[i, 1])
+        near = labels[max(0, r - 1) : r + 2, max(0, c - 1) : c + 2]
+        near = near[near > 0]
+        if near.size == 0:
+            continue
+        part = (labels == int(np.bincount(near).argmax())) & fg[i]
+        r0, c0, r1, c1 = _mask_box(part)
+        touches = r0 == 0 or c0 == 0 or r1 == h - 1 or c1 == w - 1
+        if touches or not MIN_CELLS <= part.sum() <= MAX_AREA * h * w:
+            continue
+        masks[i] = fill_holes(part)
+        ok[i] = True
+    return masks, ok
+
+
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """A ``(h, w) bool`` part with its holes filled: clothes or a label that match the
+    background are still the object."""
+    closed = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    outside = np.pad(closed == 0, 1, constant_values=True).astype(np.uint8)
+    count, labels = cv2.connectedComponents(outside, 4)
+    if count <= 1:
+        return mask | (closed > 0)
+    return mask | (labels[1:-1, 1:-1] != labels[0, 0])
+
+
+# --------------------------------------------------------------------------------------------
+# the segmentation head
+
+
+class ExtentHead(nn.Module):
+    """A per-cell MLP (1x1 convs C -> C -> 1): the logit that a cell shows the object.
+
+    Runs on `model.SpatialEncoder.features` (receptive field 19x19 cells at the default
+    depth), so the location map and the mask share one pass of the network, and the mask
+    costs two 1x1 convolutions more.
+    """
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.channels = channels
+        self.hidden = nn.Conv2d(channels, channels, 1)
+        self.out = nn.Conv2d(channels, 1, 1)
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        """``(B, C, h, w)`` features -> ``(B, h, w)`` float32 mask logits."""
+        return self.out(F.relu(self.hidden(features)))[:, 0].float()
+
+    def cells(self, features: torch.Tensor) -> torch.Tensor:
+        """``(K, C)`` feature vectors of single cells -> ``(K,)`` logits (what is fitted)."""
+        w1, w2 = self.hidden.weight[:, :, 0, 0], self.out.weight[:, :, 0, 0]
+        return (F.relu(features @ w1.T + self.hidden.bias) @ w2.T + self.out.bias)[:, 0]
+
+
+@dataclass(frozen=True)
+class ExtentFit:
+    """What fitting the head found (JSON-able through `to_dict`).
+
+    Attributes:
+        masks: Share of the sampled positive frames with a usable motion mask.
+        box_cells: Median ``(rows, cols)`` of those masks' boxes, cells (the box drawn
+            around the location map's point where the head finds nothing there).
+        val_iou: Mean IoU of the head's mask with the motion mask on held-out positive
+            frames (None without any).
+        loss: Last step's loss.
+    """
+
+    masks: float
+    box_cells: tuple[float, float]
+    val_iou: float | None
+    loss: float
+
+    def to_dict(self) -> dict:
+        return {
+            "masks": round(self.masks, 4),
+            "box_cells": [round(v, 2) for v in self.box_cells],
+            "val_iou": None if self.val_iou is None else round(self.val_iou, 4),
+            "loss": round(self.loss, 5),
+        }
+
+
+PEAK_FRAMES = 600  # positive frames searched for usable motion masks (evenly spaced)
+FIT_FRAMES = 192  # of those, frames whose cells are fitted (and as many negative frames)
+CELLS_PER_FRAME = 64  # background cells sampled per fitted frame (besides the object's ring)
+FIT_STEPS = 300  # Adam steps of the head
+FIT_BATCH = 4096  # cells per step
+FIT_LR = 1e-2
+MIN_MASKS = 8  # fewer usable motion masks than this: no head (the point readout only)
+
+
+def _mirror(frames: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """Each ``(h, w, ...)`` item of `frames` mirrored by its ``k`` (0-3: none, left-right,
+    up-down, both)."""
+    lr = (k & 1).bool().view(-1, *[1] * (frames.dim() - 1))
+    ud = (k & 2).bool().view(-1, *[1] * (frames.dim() - 1))
+    frames = torch.where(lr, frames.flip(2), frames)
+    return torch.where(ud, frames.flip(1), frames)
+
+
+@torch.no_grad()
+def _pass(
+    model: nn.Module, frames: torch.Tensor, precision: str
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(N, h, w, 3) uint8`` -> ``(logits (N, h, w) float32, features (N, C, h, w))``."""
+    from lfd_nemo.model import autocast, to_input
+
+    logits, feats = [], []
+    for i in range(0, len(frames), 128):
+        with autocast(precision):
+            f = model.features(to_input(frames[i : i + 128].contiguous()))
+            logits.append(model.head(f)[:, 0].float())
+        feats.append(f.to(torch.bfloat16 if precision == "bf16" else torch.float32))
+    return torch.cat(logits), torch.cat(feats)
+
+
+def fit_extent_head(
+    model: nn.Module,
+    positive: torch.Tensor,
+    negatives: list[torch.Tensor],
+    train: np.ndarray,
+    precision: str,
+    seed: int = 0,
+) -> tuple[ExtentHead | None, ExtentFit | None]:
+    """Fit an `ExtentHead` to the positive video's motion masks (module docstring, 1-3).
+
+    Frames are mirrored at random first (the trunk was trained on mirror images), and the
+    peak, the motion mask and the features all come from the mirrored frame.
+
+    Args:
+        model: The trained `SpatialEncoder` (eval mode; not changed).
+        positive: ``(N, h, w, 3) uint8`` positive frames at the network size.
+        negatives: Each negative video's ``(M_k, h, w, 3) uint8`` frames.
+        train: ``(N,) bool``, the positive frames fitting may use; the rest are held out and
+            measure the head (`ExtentFit.val_iou`).
+        precision: ``"bf16"`` or ``"fp32"``.
+        seed: Seeds the frame and cell picks and the head's initialisation.
+
+    Returns:
+        ``(head, fit)``, or ``(None, None)`` when fewer than `MIN_MASKS` frames give a
+        usable mask (a moving camera, an object never alone): the detector then reports the
+        location map's point and no box.
+    """
+    gen = torch.Generator().manual_seed(seed)
+    bg = background(positive.numpy(), [n.numpy() for n in negatives])
+    idx = torch.from_numpy(_even(len(positive), PEAK_FRAMES))
+    flips = torch.randint(4, (len(idx),), generator=gen)
+    frames = _mirror(positive[idx], flips)  # (K, h, w, 3)
+    fg = _mirror(torch.from_numpy(foreground(positive[idx].numpy(), bg)), flips).numpy()
+    logits, feats = _pass(model, frames, precision)
+    n, h, w = logits.shape
+    peaks = np.stack(np.divmod(logits.reshape(n, -1).argmax(dim=1).numpy(), w), axis=1)
+    masks, ok = object_masks(fg, peaks)
+    is_train = train[idx.numpy()]
+    usable = np.flatnonzero(ok & is_train)
+    if len(usable) < MIN_MASKS:
+        logger.warning(
+            "extent: only %d positive frames show the object whole and alone against the "
+            "background; the detector reports the location map's point and no box",
+            len(usable),
+        )
+        return None, None
+    usable = usable[torch.randperm(len(usable), generator=gen)[:FIT_FRAMES].numpy()]
+    everything = torch.cat(negatives)
+    neg = everything[torch.randint(len(everything), (len(usable),), generator=gen)]
+    _, neg_feats = _pass(
+        model, _mirror(neg, torch.randint(4, (len(neg),), generator=gen)), precision
+    )
+    x, y = _sample_cells(feats[usable], torch.from_numpy(masks[usable]), neg_feats, gen)
+    torch.manual_seed(seed)
+    head = ExtentHead(model.channels)
+    opt = torch.optim.Adam(head.parameters(), lr=FIT_LR)
+    loss = torch.zeros(())
+    for _ in range(FIT_STEPS):
+        i = torch.randint(len(x), (FIT_BATCH,), generator=gen)
+        loss = _balanced_bce(head.cells(x[i]), y[i])
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    head.eval()
+    held = np.flatnonzero(ok & ~is_train)
+    val_iou = None
+    if len(held):
+        with torch.no_grad():
+            pred = torch.sigmoid(head(feats[held].float())).numpy() > MASK_LEVEL
+        val_iou = float(np.mean(_iou(pred, masks[held])))
+    boxes = np.array([_mask_box(m) for m in masks[ok]], dtype=np.float64)  # (K, 4) cells
+    rows_cols = np.median(boxes[:, 2:] - boxes[:, :2] + 1, axis=0)
+    fit = ExtentFit(
+        masks=float(ok.mean()),
+        box_cells=(float(rows_cols[0]), float(rows_cols[1])),
+        val_iou=val_iou,
+        loss=float(loss.detach()),
+    )
+    return head, fit
+
+
+def _sample_cells(
+    pos_feats: torch.Tensor, masks: torch.Tensor, neg_feats: torch.Tensor, gen: torch.Generator
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Cells to fit: every object cell, its ring (the 2 cells around it, where the box's
+    edges are decided), random other cells of the same frames, and random cells of negatives.
+
+    Returns:
+        ``(features (K, C) float32, target (K,) float32 in {0, 1})``.
+    """
+    ring = F.max_pool2d(masks[:, None].float(), 5, stride=1, padding=2)[:, 0].bool() & ~masks
+    rand = torch.rand(masks.shape, generator=gen) < CELLS_PER_FRAME / masks[0].numel()
+    pick_pos = masks | ring | rand  # (P, h, w)
+    pick_neg = torch.rand(neg_feats.shape[:1] + neg_feats.shape[2:], generator=gen) < (
+        4 * CELLS_PER_FRAME / masks[0].numel()
+    )
+    x = torch.cat(
+        [pos_feats.permute(0, 2, 3, 1)[pick_pos], neg_feats.permute(0, 2, 3, 1)[pick_neg]]
+    ).float()
+    y = torch.cat([masks[pick_pos].float(), torch.zeros(int(pick_neg.sum()))])
+    return x, y
+
+
+def _balanced_bce(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean BCE over object cells plus mean BCE over the other cells.
+
+    The object covers ~1 % of a frame; weighting the two sets equally keeps the head from
+    learning "never the object".
+    """
+    bce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
+    obj = target > 0.5
+    loss = bce[~obj].mean() if (~obj).any() else bce.sum() * 0
+    if obj.any():
+        loss = loss + bce[obj].mean()
+    return loss
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    inter = (a & b).reshape(len(a), -1).sum(axis=1)
+    union = (a | b).reshape(len(a), -1).sum(axis=1)
+    return inter / np.maximum(union, 1)
+
+
+def _mask_box(mask: np.ndarray) -> tuple[int, int, int, int]:
+    """``(row0, col0, row1, col1)`` inclusive cells of a non-empty ``(h, w)`` mask."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    return int(rows[0]), int(cols[0]), int(rows[-1]), int(cols[-1])
+
+
+# --------------------------------------------------------------------------------------------
+# readout
+
+
+def read_extent(
+    logits: torch.Tensor, mask_logits: torch.Tensor
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centre and box of the object: the head's mask at the location map's peak.
+
+    Args:
+        logits: ``(N, h, w)`` location logits (the peak says which part of the mask is the
+            object when the mask has several).
+        mask_logits: ``(N, h, w)`` `ExtentHead` logits.
+
+    Returns:
+        ``(centre (N, 2), box (N, 4), found (N,) bool)`` in z: the probability-weighted
+        centroid ``(u, v)`` of the connected part of ``sigmoid(mask) > MASK_LEVEL`` at the peak
+        (or with the most probability within `SEARCH_RADIUS` cells of it) and its edges
+        ``(u0, v0, u1, v1)``; NaN where no part is found.
+    """
+    n, h, w = logits.shape
+    if n == 0:
+        return np.zeros((0, 2)), np.zeros((0, 4)), np.zeros(0, dtype=bool)
+    peak = logits.reshape(n, -1).argmax(dim=1).numpy()
+    prob = torch.sigmoid(mask_logits.float()).numpy()  # (N, h, w)
+    centre = np.full((n, 2), np.nan)
+    box = np.full((n, 4), np.nan)
+    found = np.zeros(n, dtype=bool)
+    rows, cols = np.mgrid[0:h, 0:w]
+    for i in range(n):
+        count, labels = cv2.connectedComponents((prob[i] > MASK_LEVEL).astype(np.uint8), 8)
+        if count <= 1:
+            continue
+        r, c = divmod(int(peak[i]), w)
+        k = int(labels[r, c])
+        if k == 0:
+            win = np.s_[
+                max(0, r - SEARCH_RADIUS) : r + SEARCH_RADIUS + 1,
+                max(0, c - SEARCH_RADIUS) : c + SEARCH_RADIUS + 1,
+            ]
+            near, p = labels[win].ravel(), prob[i][win].ravel()
+            if not (near > 0).any():
+                continue
+            k = int(np.bincount(near, weights=p * (near > 0)).argmax())
+        part = labels == k
+        weight = prob[i] * part
+        cy, cx = (weight * rows).sum() / weight.sum(), (weight * cols).sum() / weight.sum()
+        centre[i] = [(2 * cx + 1) / w - 1, (2 * cy + 1) / h - 1]
+        r0, c0, r1, c1 = _mask_box(part)
+        box[i] = [2 * c0 / w - 1, 2 * r0 / h - 1, 2 * (c1 + 1) / w - 1, 2 * (r1 + 1) / h - 1]
+        found[i] = True
+    return centre, box, found
+
+
+def default_box(centre: np.ndarray, box_cells: tuple[float, float], h: int, w: int) -> np.ndarray:
+    """``(N, 4)`` z edges of a box of the typical size ``(rows, cols)`` around ``(N, 2)`` z."""
+    half = np.array([box_cells[1] / w, box_cells[0] / h])  # half-size in z: cells * 2 / size / 2
+    return np.concatenate([centre - half, centre + half], axis=1)

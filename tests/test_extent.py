@@ -1,0 +1,148 @@
+"""The extent stage: background, motion masks, the head and the centre/box readout."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from lfd_nemo import extent as ex
+from lfd_nemo.model import SpatialEncoder, box_to_pixels, z_to_pixels
+
+TABLE = (150, 110, 80)
+
+
+def _scene(n: int = 6, h: int = 20, w: int = 24) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    base = np.empty((h, w, 3), np.float32)
+    base[:] = TABLE
+    frames = base + rng.normal(0, 2, (n, h, w, 3))
+    return np.clip(frames, 0, 255).astype(np.uint8)
+
+
+# ------------------------------------------------------------------------------ background
+
+
+def test_background_prefers_negatives_of_the_same_view():
+    pos = _scene()
+    pos[:, 5:9, 5:9] = (20, 200, 20)  # the object never moves: it is in the positive's median
+    neg = _scene()
+    bg = ex.background(pos, [neg])
+    assert np.abs(bg[6, 6] - TABLE).max() < 10  # the negatives' empty table
+
+
+def test_background_ignores_negatives_of_another_view():
+    pos = _scene()
+    other = np.full_like(pos, 30)  # another camera: differs almost everywhere
+    bg = ex.background(pos, [other])
+    assert np.abs(bg - TABLE).max() < 10  # the positive's own median
+
+
+# ------------------------------------------------------------------------------ foreground
+
+
+def test_foreground_finds_the_object_not_its_shadow():
+    frames = _scene(n=1)
+    bg = ex.background(_scene(), [])
+    frames[0, 2:6, 2:6] = (230, 40, 40)  # a red object
+    frames[0, 10:14, 10:14] = (np.array(TABLE) * 0.6).astype(np.uint8)  # a darker copy: shadow
+    fg = ex.foreground(frames, bg)[0]
+    assert fg[2:6, 2:6].all()
+    assert not fg[10:14, 10:14].any()
+    assert fg.sum() == 16
+
+
+def test_foreground_drops_frames_that_changed_everywhere():
+    frames = np.full((1, 20, 24, 3), 250, np.uint8)  # the light went on
+    assert not ex.foreground(frames, ex.background(_scene(), [])).any()
+
+
+# ------------------------------------------------------------------------------ object masks
+
+
+@pytest.mark.parametrize(
+    ("blob", "peak", "ok"),
+    [
+        (np.s_[5:9, 5:10], (6, 6), True),  # alone, under the peak
+        (np.s_[5:9, 5:10], (6, 8), True),
+        (np.s_[5:9, 5:10], (4, 4), True),  # one cell off the peak still counts
+        (np.s_[5:9, 5:10], (15, 20), False),  # the peak is elsewhere
+        (np.s_[0:4, 5:10], (1, 6), False),  # touches the border: the arm may carry it
+        (np.s_[2:18, 2:22], (8, 8), False),  # larger than MAX_AREA of the frame
+        (np.s_[5:6, 5:7], (5, 5), False),  # smaller than MIN_CELLS
+    ],
+)
+def test_object_masks_keep_a_whole_object_alone(blob, peak, ok):
+    fg = np.zeros((1, 20, 24), bool)
+    fg[0][blob] = True
+    masks, good = ex.object_masks(fg, np.array([peak]))
+    assert bool(good[0]) is ok
+    if ok:
+        np.testing.assert_array_equal(masks[0], fg[0])
+    else:
+        assert not masks[0].any()
+
+
+def test_object_next_to_the_arm_is_not_alone():
+    fg = np.zeros((1, 20, 24), bool)
+    fg[0, 8:12, 4:8] = True  # the object
+    fg[0, 9:11, 9:24] = True  # the arm, one cell away, entering from the right border
+    _, good = ex.object_masks(fg, np.array([(9, 5)]))
+    assert not good[0]
+
+
+# ------------------------------------------------------------------------------ readout
+
+
+def test_read_extent_centre_and_box_by_hand():
+    h, w = 10, 12
+    logits = torch.zeros(1, h, w)
+    logits[0, 3, 4] = 5.0  # the location map's peak, on the object's top-left part
+    mask = torch.full((1, h, w), -10.0)
+    mask[0, 3:6, 4:8] = 10.0  # the object: rows 3-5, cols 4-7
+    mask[0, 8, 0:3] = 10.0  # another blob, not at the peak
+    centre, box, found = ex.read_extent(logits, mask)
+    assert found[0]
+    # centroid at col 5.5, row 4 -> u = (2*5.5+1)/12 - 1, v = (2*4+1)/10 - 1
+    np.testing.assert_allclose(centre[0], [12 / 12 - 1, 9 / 10 - 1], atol=1e-6)
+    np.testing.assert_allclose(
+        box[0], [2 * 4 / 12 - 1, 2 * 3 / 10 - 1, 2 * 8 / 12 - 1, 2 * 6 / 10 - 1]
+    )
+    # in a 120x100 frame (10 px per cell) the box is pixels 40-79 x 30-59
+    np.testing.assert_allclose(box_to_pixels(box, (120, 100))[0], [40, 30, 79, 59])
+    np.testing.assert_allclose(z_to_pixels(centre, (120, 100))[0], [59.5, 44.5])
+
+
+def test_read_extent_searches_near_the_peak_and_reports_misses():
+    logits = torch.zeros(2, 10, 12)
+    logits[:, 2, 2] = 5.0
+    mask = torch.full((2, 10, 12), -10.0)
+    mask[0, 3:5, 3:5] = 10.0  # one cell diagonal from the peak: found
+    mask[1, 8:10, 9:12] = 10.0  # far from the peak: not found
+    centre, box, found = ex.read_extent(logits, mask)
+    assert found.tolist() == [True, False]
+    assert np.isnan(centre[1]).all() and np.isnan(box[1]).all()
+    empty = ex.read_extent(torch.zeros(0, 10, 12), torch.zeros(0, 10, 12))
+    assert [a.shape for a in empty] == [(0, 2), (0, 4), (0,)]
+
+
+def test_default_box_has_the_typical_size():
+    box = ex.default_box(np.array([[0.0, 0.0]]), (4.0, 6.0), 20, 24)  # 4 rows x 6 cols
+    np.testing.assert_allclose(box_to_pixels(box, (24, 20))[0], [9, 8, 14, 11])
+
+
+# ------------------------------------------------------------------------------ the head
+
+
+def test_head_cells_match_the_convolution():
+    head = ex.ExtentHead(4)
+    f = torch.randn(2, 4, 5, 6)
+    cells = head.cells(f.permute(0, 2, 3, 1).reshape(-1, 4)).reshape(2, 5, 6)
+    torch.testing.assert_close(cells, head(f), rtol=1e-5, atol=1e-5)
+
+
+def test_fit_gives_up_without_usable_masks():
+    model = SpatialEncoder(depth=1, channels=4).eval()
+    still = torch.from_numpy(_scene(n=20))  # nothing moves: no foreground at all
+    head, fit = ex.fit_extent_head(model, still, [still.clone()], np.ones(20, bool), "fp32")
+    assert head is None and fit is None
