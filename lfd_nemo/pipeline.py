@@ -140,7 +140,6 @@ class _Detectors:
     detectors: dict[str, Any]
     trained: list[str]
     cached: list[str]
-    losses: dict[str, dict[str, list[float]]]
 
 
 def _train_all(
@@ -162,7 +161,7 @@ def _train_all(
             digests[p] = file_digest(p)
         return digests[p]
 
-    result = _Detectors({}, [], [], {})
+    result = _Detectors({}, [], [])
     failures: list[str] = []
     names = list(task.objects)
     for i, name in enumerate(names):
@@ -213,11 +212,6 @@ def _train_all(
             _copy_atomic(cached_pt, dst)
             _copy_atomic(cached_pt.with_suffix(".json"), dst.with_suffix(".json"))
             result.detectors[name] = det
-            result.losses[name] = {
-                k: list(v)
-                for k, v in (det.metadata.get("losses") or {}).items()
-                if isinstance(v, list)
-            }
             progress.object_done(name, status, time.perf_counter() - t0)
         except InputError as err:
             logger.error("detector of '%s' failed: %s", name, err)
@@ -231,6 +225,20 @@ def _train_all(
             f"and run again"
         )
     return result
+
+
+def _detector_records(detectors: dict[str, Any], demos: list[DemoEnds]) -> dict[str, Any]:
+    """What the recording shows of each detector: its end-frame detections and heatmaps."""
+    import numpy as np
+
+    from lfd_nemo.viz import DetectorRecord
+
+    # every demo's first frame, then every demo's last frame (DetectorRecord's row order)
+    ends = np.concatenate([d.first_frames[:1] for d in demos] + [d.last_frames[:1] for d in demos])
+    return {
+        n: DetectorRecord(det.threshold, det.metadata, det.detect(ends), det.heatmaps(ends))
+        for n, det in detectors.items()
+    }
 
 
 def read_demo_ends(
@@ -400,8 +408,10 @@ def extract(
     if recording:
         from lfd_nemo.viz import write_recording
 
+        progress.stage("writing the recording")
+        records = _detector_records(dets.detectors, demos)
         write_recording(
-            paths["recording"], goal, demos, reward=reward, losses=dets.losses, summary=summary
+            paths["recording"], goal, demos, reward=reward, detectors=records, summary=summary
         )
     else:
         paths.pop("recording")

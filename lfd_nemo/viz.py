@@ -1,17 +1,31 @@
 """Rerun recording of an extract run (``recording.rrd``), written with the Rerun SDK.
 
-Entities (all 2-D locations in original-frame pixels, so they overlay the frames):
+The file carries its own layout (a blueprint, made active on open), so the answer is on screen
+at once, whatever timeline the viewer starts on: the goal view and the summary on the left,
+every demonstration's first and last frame in a grid, one training panel per object on the
+right. Frames are static data, so frames and loss curves show together.
 
-- ``summary``: the summary table (markdown text document, static).
-- ``demos/<demo>/image`` and ``demos/<demo>/detections``: each demonstration's first and
-  last frame (the frames actually used) with every object's detection, on the ``frame``
-  timeline (frame index in that demo) and the ``demo`` timeline (demo number).
-- ``goal/image``: the last frame of the first demonstration, as a backdrop (static).
-- ``goal/<object>/mean``, ``goal/<object>/three_sigma``: goal mean and 3-sigma ellipse of
-  the demos' final locations; ``goal/<object>/success``: the success ellipse of the reward
-  (3 sigma with the floor); ``goal/<object>/motion``: arrow from start mean to goal mean.
-  Labels say whether the object is relevant; relevant objects are drawn bright and thick.
-- ``training/<object>/<loss>``: training loss curves on the ``step`` timeline.
+Entities (2-D locations in original-frame pixels; Rerun draws pixel ``(i, j)`` over
+``[i, i+1) x [j, j+1)``, so a pixel-centre location ``xy`` is logged at ``xy + 0.5``):
+
+- ``/``: an `AnnotationContext`, one class per object (id = task order + 1), in its colour
+  (`lfd_nemo.viz_colors`), used in every view.
+- ``summary``: the summary table (markdown).
+- ``goal/image``: the last frame of the first demonstration (JPEG). Under it, per relevant
+  object, ``goal/image/<object>/three_sigma`` (3-sigma ellipse of the demos' last locations),
+  ``.../success`` (the reward's success ellipse, where its floor makes it larger),
+  ``.../demos`` (arrows from each demo's first to its last location) and ``.../mean`` (goal
+  mean, labelled with the motion and the relevance threshold); per not-relevant object,
+  ``goal/image/<object>/where`` (a small marker where it is in that frame, a grey label).
+- ``demos/<demo>/first/image`` and ``demos/<demo>/last/image``: the end frames (JPEG). Under
+  each, ``<object>``: the detection there, labelled with the object's name when present
+  (confidence >= the detector's calibrated threshold) and ``<name> absent`` in grey when not;
+  confidence, threshold and the spec's entry on hover; ``<object>/box`` when the detection has
+  a box; ``<object>/used`` a ring where the spec found it instead (the fallback frame).
+  ``heatmaps/<object>``: the detector's spatial-softmax map (PNG with alpha, at network size,
+  scaled onto the frame), a semi-transparent layer one can hide.
+- ``training/<object>/<term>``: every loss term (weighted, so they add up to ``total``), the
+  validation loss and the kept checkpoint, on the ``step`` timeline of the kept restart.
 """
 
 from __future__ import annotations
@@ -20,30 +34,64 @@ import logging
 import subprocess
 import sys
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+import cv2
 import numpy as np
 import rerun as rr
+import rerun.blueprint as rrb
 
 from lfd_nemo.fileio import atomic_target
 from lfd_nemo.goals import DemoEnds
-from lfd_nemo.spec import GoalSpec, RewardSpec
+from lfd_nemo.spec import EndDetection, GoalSpec, RewardSpec
+from lfd_nemo.viz_colors import ABSENT, RGB, object_colors, patch_pixels
+
+if TYPE_CHECKING:
+    from lfd_nemo.detector import Detections
 
 logger = logging.getLogger(__name__)
 
 APP_ID = "lfd-nemo"
-# One colour per object (RGB), cycled; chosen to read on a light table.
-PALETTE = [
-    (46, 160, 67),
-    (148, 103, 189),
-    (31, 119, 180),
-    (214, 39, 40),
-    (255, 127, 14),
-    (23, 190, 207),
-    (188, 189, 34),
-    (227, 119, 194),
-]
+ENDS = ("first", "last")
+JPEG_QUALITY = 85  # a 320x240 frame is ~15 kB
+HEATMAP_NATS = 12.0  # a heatmap shows log p over its top this many nats (softmax maps are peaky)
+HEATMAP_ALPHA = 0.7  # opacity of a heatmap's peak
+# Loss terms: one colour each, the same in every object's panel.
+TERM_COLORS: dict[str, RGB] = {
+    "variation": (86, 180, 233),
+    "slowness": (0, 158, 115),
+    "presence": (204, 121, 167),
+    "total": (190, 190, 190),
+    "validation": (240, 228, 66),
+    "kept": (230, 60, 0),
+}
+OTHER_TERM_COLORS: list[RGB] = [(230, 159, 0), (0, 114, 178), (255, 255, 255)]
+
+
+@dataclass(frozen=True)
+class DetectorRecord:
+    """What the recording shows of one object's detector (plain data: viz never runs a network).
+
+    Attributes:
+        threshold: The calibrated presence threshold on `Detections.confidence`.
+        metadata: The detector's metadata; the recording reads ``losses`` (term -> per-step
+            values of the kept restart), ``val_losses`` (``[[step, value], ...]``),
+            ``best_step``, ``best_restart``, ``restarts`` and ``config`` (the ``w_<term>``
+            weights), each when present.
+        ends: `Detections` of every demo's first frame, then every demo's last frame
+            (``2 D`` rows, demos in order), in original pixels; a ``box`` attribute
+            (``(2 D, 4)`` ``[x0, y0, x1, y1]`` px) is drawn when it is not None. None: no
+            detections to draw.
+        heatmaps: ``(2 D, h, w)`` float32 spatial-softmax probabilities at the network's input
+            size, same rows as `ends`; None: no heatmaps.
+    """
+
+    threshold: float
+    metadata: Mapping[str, Any]
+    ends: Detections | None = None
+    heatmaps: np.ndarray | None = None
 
 
 def ellipse_points(
@@ -69,12 +117,22 @@ def ellipse_points(
     return pts.T
 
 
-def _color(i: int) -> tuple[int, int, int]:
-    return PALETTE[i % len(PALETTE)]
-
-
 def _entity(name: str) -> str:
     return rr.escape_entity_path_part(name)
+
+
+def _px(xy: Sequence[float] | np.ndarray) -> np.ndarray:
+    """Pixel-centre locations -> Rerun's 2-D space (pixel ``(i, j)`` spans ``[i, i+1)``)."""
+    return np.asarray(xy, dtype=np.float64) + 0.5
+
+
+def _jpeg(frame: np.ndarray) -> rr.EncodedImage:
+    return rr.Image(np.ascontiguousarray(frame), color_model="RGB").compress(JPEG_QUALITY)
+
+
+def demo_name(video: str) -> str:
+    """The entity name of a demonstration: its file's stem."""
+    return _entity(Path(video).stem)
 
 
 def write_recording(
@@ -83,151 +141,406 @@ def write_recording(
     demos: Sequence[DemoEnds],
     *,
     reward: RewardSpec | None = None,
-    losses: Mapping[str, Mapping[str, Sequence[float]]] | None = None,
+    detectors: Mapping[str, DetectorRecord] | None = None,
     summary: str | None = None,
 ) -> Path:
-    """Write the run's Rerun recording atomically.
+    """Write the run's Rerun recording, with its blueprint, atomically.
 
     Args:
         path: Output ``.rrd`` file.
         goal: The goal spec (detections, statistics, relevance).
         demos: The demo end frames, in the order of each object's ``demos`` list.
         reward: The reward spec, for the success ellipses.
-        losses: Object -> loss name -> per-step values (the detectors' training curves).
+        detectors: Object -> what to show of its detector (end-frame detections, heatmaps,
+            training curves); objects missing here get their goal and an empty panel.
         summary: Markdown summary shown as a text document.
 
     Returns:
         The path written.
     """
     out = Path(path)
+    detectors = detectors or {}
+    names = list(goal.objects)
+    colors = object_colors(names, _object_pixels(goal, demos))
+    blueprint = layout(goal, demos, detectors)
     with atomic_target(out) as tmp:
         rec = rr.RecordingStream(APP_ID, recording_id=f"{APP_ID}-{goal.task}")
         rec.save(tmp)
-        _log_all(rec, goal, demos, reward, losses or {}, summary)
+        # In the file, active as well as default: a viewer that remembers another layout for
+        # this app id still opens on this one (`--spawn` and the web viewer alike).
+        rec.send_blueprint(blueprint, make_active=True, make_default=True)
+        context = [(i + 1, n, colors[n]) for i, n in enumerate(names)]
+        rec.log("/", rr.AnnotationContext(context), static=True)
+        if summary:
+            rec.log(
+                "summary", rr.TextDocument(summary, media_type=rr.MediaType.MARKDOWN), static=True
+            )
+        _log_demos(rec, goal, demos, detectors, colors)
+        _log_goal(rec, goal, demos, reward, colors)
+        for n in names:
+            if n in detectors:
+                _log_training(rec, n, detectors[n].metadata)
         rec.flush()
         rec.disconnect()
-    logger.debug("wrote %s", out)
+    logger.debug("wrote %s (%.1f MB)", out, out.stat().st_size / 1e6)
     return out
 
 
-def _log_all(
+def _object_pixels(goal: GoalSpec, demos: Sequence[DemoEnds]) -> dict[str, np.ndarray]:
+    """Object -> pixels around its first-frame detections, for `object_colors`."""
+    pixels = {}
+    for n, o in goal.objects.items():
+        patches = [
+            patch_pixels(d.first_frames[0], e.first.xy)
+            for d, e in zip(demos, o.demos, strict=False)
+            if e.first.xy is not None and e.first.frame == d.first_indices[0]
+        ]
+        pixels[n] = np.concatenate(patches) if patches else np.zeros((0, 3), np.uint8)
+    return pixels
+
+
+# --------------------------------------------------------------------------------------------
+# demonstrations
+
+
+def _log_demos(
+    rec: rr.RecordingStream,
+    goal: GoalSpec,
+    demos: Sequence[DemoEnds],
+    detectors: Mapping[str, DetectorRecord],
+    colors: Mapping[str, RGB],
+) -> None:
+    names = list(goal.objects)
+    for i, d in enumerate(demos):
+        for k, end in enumerate(ENDS):
+            frames = d.first_frames if end == "first" else d.last_frames
+            indices = d.first_indices if end == "first" else d.last_indices
+            base = f"demos/{demo_name(d.video)}/{end}/image"
+            rec.log(base, _jpeg(frames[0]), static=True)
+            row = k * len(demos) + i  # DetectorRecord rows: every first frame, then every last
+            for c, n in enumerate(names):
+                det = detectors.get(n)
+                o = goal.objects[n]
+                entry = getattr(o.demos[i], end) if i < len(o.demos) else None
+                ent = f"{base}/{_entity(n)}"
+                if det is not None and det.ends is not None:
+                    _log_detection(rec, ent, n, c + 1, det, row, entry, colors[n])
+                if entry is not None and entry.xy is not None and entry.frame != indices[0]:
+                    # the spec found it in a fallback frame near the end: where, as a ring
+                    rec.log(
+                        f"{ent}/used",
+                        rr.Ellipses2D(
+                            centers=[_px(entry.xy)],
+                            half_sizes=[(7.0, 7.0)],
+                            line_radii=1.0,
+                            class_ids=[c + 1],
+                            show_labels=False,
+                        ),
+                        rr.AnyValues(used_frame=[int(entry.frame)], note=[entry.note or ""]),
+                        static=True,
+                    )
+                if det is not None and det.heatmaps is not None:
+                    hm = det.heatmaps[row]
+                    _log_heatmap(rec, f"{base}/heatmaps/{_entity(n)}", hm, frames[0], colors[n])
+
+
+def _log_detection(
+    rec: rr.RecordingStream,
+    ent: str,
+    name: str,
+    class_id: int,
+    det: DetectorRecord,
+    row: int,
+    entry: EndDetection | None,
+    color: RGB,
+) -> None:
+    """One object's detection in one end frame: name when present, grey ``absent`` when not."""
+    ends = det.ends
+    assert ends is not None
+    xy, conf = np.asarray(ends.xy[row], float), float(ends.confidence[row])
+    present = bool(ends.present[row])
+    hover = rr.AnyValues(
+        confidence=[conf],
+        threshold=[float(det.threshold)],
+        present=[present],
+        spec_frame=[-1 if entry is None or entry.frame is None else int(entry.frame)],
+    )
+    rec.log(
+        ent,
+        rr.Points2D(
+            [_px(xy)],
+            radii=4.0 if present else 2.5,
+            colors=[color if present else ABSENT],
+            labels=[name if present else f"{name} absent"],
+            class_ids=[class_id],
+            show_labels=True,
+        ),
+        hover,
+        static=True,
+    )
+    box = getattr(ends, "box", None)
+    if box is not None and present:
+        x0, y0, x1, y1 = (float(v) for v in np.asarray(box)[row])
+        rec.log(
+            f"{ent}/box",
+            rr.Boxes2D(
+                array=[x0, y0, x1 + 1.0, y1 + 1.0],  # pixel centres -> the pixels' outer edges
+                array_format=rr.Box2DFormat.XYXY,
+                class_ids=[class_id],
+                radii=0.8,
+                show_labels=False,
+            ),
+            static=True,
+        )
+
+
+def _log_heatmap(
+    rec: rr.RecordingStream, ent: str, heatmap: np.ndarray, frame: np.ndarray, color: RGB
+) -> None:
+    """A heatmap as an RGBA PNG in the object's colour, alpha from log p, scaled onto the frame."""
+    h, w = heatmap.shape
+    logp = np.log(np.maximum(np.asarray(heatmap, np.float64), 1e-30))
+    level = np.clip((logp - logp.max() + HEATMAP_NATS) / HEATMAP_NATS, 0.0, 1.0)  # (h, w)
+    rgba = np.empty((h, w, 4), np.uint8)
+    rgba[..., :3] = color
+    rgba[..., 3] = np.round(255 * HEATMAP_ALPHA * level**2).astype(np.uint8)
+    ok, png = cv2.imencode(".png", cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGRA))
+    assert ok
+    # The network's cell (j, i) covers frame pixels [j W/w, (j+1) W/w) (area resize), so a
+    # plain scale maps the map onto the frame.
+    H, W = frame.shape[:2]
+    rec.log(ent, rr.Transform3D(scale=[W / w, H / h, 1.0]), static=True)
+    rec.log(
+        ent,
+        rr.EncodedImage(
+            contents=png.tobytes(),
+            media_type="image/png",
+            draw_order=-5.0,  # over the frame (-10), under every marker
+            magnification_filter="Linear",
+        ),
+        static=True,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# goal view
+
+
+def _log_goal(
     rec: rr.RecordingStream,
     goal: GoalSpec,
     demos: Sequence[DemoEnds],
     reward: RewardSpec | None,
-    losses: Mapping[str, Mapping[str, Sequence[float]]],
-    summary: str | None,
+    colors: Mapping[str, RGB],
 ) -> None:
-    names = list(goal.objects)
-    colors = {n: _color(i) for i, n in enumerate(names)}
-    if summary:
-        rec.log("summary", rr.TextDocument(summary, media_type=rr.MediaType.MARKDOWN), static=True)
-
-    # Demonstrations: first/last frame with every object's detection, on a frame timeline.
-    for i, d in enumerate(demos):
-        stem = _entity(Path(d.video).stem)
-        for end, frames, indices in (
-            ("first", d.first_frames, d.first_indices),
-            ("last", d.last_frames, d.last_indices),
-        ):
-            used = {}
-            for n in names:
-                e = (
-                    getattr(goal.objects[n].demos[i], end)
-                    if i < len(goal.objects[n].demos)
-                    else None
-                )
-                if e is not None and e.frame is not None:
-                    used[n] = e
-            # Log each distinct frame that was used (the end frame, plus any fallback frames).
-            frame_ids = sorted(
-                {e.frame for e in used.values() if e.frame in indices} | {indices[0]}
-            )
-            for f in frame_ids:
-                rec.set_time("demo", sequence=i)
-                rec.set_time("frame", sequence=int(f))
-                k = list(indices).index(f)
-                rec.log(f"demos/{stem}/image", rr.Image(frames[k]))
-                here = [n for n, e in used.items() if e.frame == f]
-                if here:
-                    rec.log(
-                        f"demos/{stem}/detections",
-                        rr.Points2D(
-                            [used[n].xy for n in here],
-                            radii=4.0,
-                            colors=[colors[n] for n in here],
-                            labels=[f"{n} ({end}, {used[n].confidence:.2f})" for n in here],
-                        ),
-                    )
-                else:
-                    rec.log(f"demos/{stem}/detections", rr.Clear(recursive=False))
-    rec.reset_time()
-
-    # Goal view: backdrop, per object goal mean, 3-sigma ellipse, success ellipse, motion.
     if demos:
-        rec.log("goal/image", rr.Image(demos[0].last_frames[0]), static=True)
+        rec.log("goal/image", _jpeg(demos[0].last_frames[0]), static=True)
     terms = {t.object: t for t in reward.terms} if reward is not None else {}
-    for n in names:
-        o = goal.objects[n]
-        ent = f"goal/{_entity(n)}"
-        state = "relevant" if o.relevant else "not relevant"
-        motion = "?" if o.motion_px is None else f"{o.motion_px:.1f} px"
-        label = f"{n}: {state}, motion {motion}"
-        radius = 2.0 if o.relevant else 0.8
-        if o.goal is None:
-            logger.debug("no goal for %s: nothing to draw", n)
+    for c, (n, o) in enumerate(goal.objects.items()):
+        ent = f"goal/image/{_entity(n)}"
+        motion = "?" if o.motion_px is None else f"{o.motion_px:.0f} px"
+        if not o.relevant or o.goal is None:
+            # Where it is in the backdrop (the first demo's last frame), small and grey: its
+            # spread of placements is not a goal, so no ellipse.
+            where = o.demos[0].last.xy if o.demos else None
+            if where is None:
+                continue
+            rec.log(
+                f"{ent}/where",
+                rr.Points2D(
+                    [_px(where)],
+                    radii=2.5,
+                    colors=[ABSENT],
+                    labels=[f"{n}: {motion}"],
+                    class_ids=[c + 1],
+                    show_labels=True,
+                ),
+                static=True,
+            )
             continue
-        rec.log(
-            f"{ent}/mean",
-            rr.Points2D(
-                [o.goal.mean], radii=5.0 if o.relevant else 3.0, colors=[colors[n]], labels=[label]
-            ),
-            static=True,
-        )
+        g = o.goal
+        label = f"{n}: moved {motion} \u2265 {goal.relevance_px:g} px"
         rec.log(
             f"{ent}/three_sigma",
             rr.LineStrips2D(
-                [ellipse_points(o.goal.mean, np.array(o.goal.cov))],
-                radii=radius,
-                colors=[colors[n]],
+                [_px(ellipse_points(g.mean, np.array(g.cov)))],
+                radii=1.5,
+                class_ids=[c + 1],
+                show_labels=False,
             ),
             static=True,
         )
-        if n in terms:
+        if n in terms and reward is not None:
             t = terms[n]
+            if not np.allclose(np.array(t.cov), np.array(g.cov), rtol=0.05, atol=1.0):
+                rec.log(
+                    f"{ent}/success",
+                    rr.LineStrips2D(
+                        [_px(ellipse_points(t.mean, np.array(t.cov), k=reward.sigma))],
+                        radii=0.6,
+                        class_ids=[c + 1],
+                        show_labels=False,
+                    ),
+                    static=True,
+                )
+        pairs = [(e.first.xy, e.last.xy) for e in o.demos if not e.outlier]
+        pairs = [(a, b) for a, b in pairs if a is not None and b is not None]
+        if pairs:
+            starts = np.array([a for a, _ in pairs])
             rec.log(
-                f"{ent}/success",
-                rr.LineStrips2D(
-                    [ellipse_points(t.mean, np.array(t.cov), k=reward.sigma if reward else 3.0)],
-                    radii=0.6,
-                    colors=[(255, 255, 255)],
-                    labels=[f"{n}: success region"],
-                ),
-                static=True,
-            )
-        if o.start is not None:
-            rec.log(
-                f"{ent}/motion",
+                f"{ent}/demos",
                 rr.Arrows2D(
-                    origins=[o.start.mean],
-                    vectors=[np.subtract(o.goal.mean, o.start.mean)],
-                    radii=radius,
-                    colors=[colors[n]],
+                    origins=_px(starts),
+                    vectors=np.array([b for _, b in pairs]) - starts,
+                    radii=0.7,
+                    class_ids=[c + 1] * len(pairs),
+                    show_labels=False,
                 ),
                 static=True,
             )
+        rec.log(
+            f"{ent}/mean",
+            rr.Points2D(
+                [_px(g.mean)], radii=4.0, labels=[label], class_ids=[c + 1], show_labels=True
+            ),
+            static=True,
+        )
 
-    # Training curves, one column per loss term.
-    for n, curves in losses.items():
-        for loss_name, values in curves.items():
-            vals = np.asarray(values, dtype=np.float64)
-            if vals.size == 0:
-                continue
-            rec.send_columns(
-                f"training/{_entity(n)}/{_entity(loss_name)}",
-                indexes=[rr.TimeColumn("step", sequence=np.arange(1, vals.size + 1))],
-                columns=rr.Scalars.columns(scalars=vals),
+
+# --------------------------------------------------------------------------------------------
+# training panels
+
+
+def _curves(metadata: Mapping[str, Any]) -> dict[str, tuple[str, np.ndarray, np.ndarray]]:
+    """Term -> (series name, steps, values) of the kept restart; terms weighted as trained."""
+    weights = metadata.get("config") or {}
+    out: dict[str, tuple[str, np.ndarray, np.ndarray]] = {}
+    for term, values in (metadata.get("losses") or {}).items():
+        vals = np.asarray(values, dtype=np.float64)
+        if vals.ndim != 1 or vals.size == 0:
+            continue
+        w = weights.get(f"w_{term}")
+        label = term if not isinstance(w, (int, float)) else f"{w:g} x {term}"
+        out[term] = (label, np.arange(1, vals.size + 1), vals * (w if label != term else 1.0))
+    val = np.asarray(metadata.get("val_losses") or [], dtype=np.float64).reshape(-1, 2)
+    val = val[np.isfinite(val[:, 1])]
+    if len(val):
+        out["validation"] = ("validation (total)", val[:, 0].astype(np.int64), val[:, 1])
+        best = metadata.get("best_step")
+        at = val[val[:, 0] == best] if best is not None else val[:0]
+        if len(at):
+            restart = metadata.get("best_restart")
+            label = f"kept: step {int(best)}"
+            label += f", restart {restart}" if restart is not None else ""
+            out["kept"] = (label, at[:1, 0].astype(np.int64), at[:1, 1])
+    return out
+
+
+def _log_training(rec: rr.RecordingStream, name: str, metadata: Mapping[str, Any]) -> None:
+    others = iter(OTHER_TERM_COLORS * 4)
+    for term, (label, steps, values) in _curves(metadata).items():
+        ent = f"training/{_entity(name)}/{_entity(term)}"
+        color = TERM_COLORS.get(term) or next(others)
+        series_name = f"{name}: {label}"
+        if term == "kept":
+            style: Any = rr.SeriesPoints(
+                colors=[color], names=[series_name], markers=["circle"], marker_sizes=[6.0]
             )
+        elif term == "validation":
+            rec.log(
+                f"{ent}/points",
+                rr.SeriesPoints(colors=[color], names=[series_name], marker_sizes=[2.5]),
+                static=True,
+            )
+            rec.send_columns(
+                f"{ent}/points",
+                indexes=[rr.TimeColumn("step", sequence=steps)],
+                columns=rr.Scalars.columns(scalars=values),
+            )
+            style = rr.SeriesLines(colors=[color], names=[series_name], widths=[2.0])
+        else:
+            style = rr.SeriesLines(colors=[color], names=[series_name], widths=[1.0])
+        rec.log(ent, style, static=True)
+        rec.send_columns(
+            ent,
+            indexes=[rr.TimeColumn("step", sequence=steps)],
+            columns=rr.Scalars.columns(scalars=values),
+        )
+
+
+def training_title(name: str, metadata: Mapping[str, Any]) -> str:
+    """A training panel's title: the object, and which restart and step were kept."""
+    restarts = metadata.get("restarts")
+    best, step = metadata.get("best_restart"), metadata.get("best_step")
+    if best is None or step is None:
+        return f"{name}: training"
+    of = f" of {len(restarts)}" if isinstance(restarts, Mapping) else ""
+    return f"{name}: kept restart {best}{of} at step {step}"
+
+
+def _y_range(metadata: Mapping[str, Any]) -> tuple[float, float] | None:
+    """0 to a little over the 98th percentile: a few early spikes do not flatten the curves."""
+    values = [v for _, _, v in _curves(metadata).values()]
+    if not values:
+        return None
+    top = float(np.percentile(np.concatenate(values), 98))
+    return (0.0, 1.15 * top) if np.isfinite(top) and top > 0 else None
+
+
+# --------------------------------------------------------------------------------------------
+# layout
+
+
+def layout(
+    goal: GoalSpec, demos: Sequence[DemoEnds], detectors: Mapping[str, DetectorRecord]
+) -> rrb.Blueprint:
+    """The recording's blueprint: goal + summary | demo grid | one training panel per object."""
+    w, h = goal.frame_size.width, goal.frame_size.height
+    bounds = rrb.VisualBounds2D(x_range=[0.0, float(w)], y_range=[0.0, float(h)])
+    relevant = goal.relevant_objects
+    goal_view = rrb.Spatial2DView(
+        origin="goal",
+        name=f"goal of {goal.task}: {', '.join(relevant) if relevant else 'no relevant object'}",
+        visual_bounds=bounds,
+    )
+    views = []
+    for d in demos:
+        stem = demo_name(d.video)
+        for end, idx in (("first", d.first_indices[0]), ("last", d.last_indices[0])):
+            views.append(
+                rrb.Spatial2DView(
+                    origin=f"demos/{stem}/{end}",
+                    name=f"{stem} {end} (frame {idx})",
+                    visual_bounds=bounds,
+                )
+            )
+    grid = rrb.Grid(*views, grid_columns=4 if len(demos) > 2 else 2, name="demonstrations")
+    panels: list[rrb.View] = []
+    for n in goal.objects:
+        meta = detectors[n].metadata if n in detectors else {}
+        y = _y_range(meta)
+        panels.append(
+            rrb.TimeSeriesView(
+                origin=f"training/{_entity(n)}",
+                name=training_title(n, meta),
+                axis_y=rrb.ScalarAxis(range=y) if y else None,
+                plot_legend=rrb.PlotLegend(corner="RightTop"),
+            )
+        )
+    panels.append(rrb.TextDocumentView(origin="summary", name="summary"))
+    training = rrb.Grid(*panels, grid_columns=2, name="training")
+    left = rrb.Vertical(goal_view, training, row_shares=[1, 1.15])
+    return rrb.Blueprint(
+        rrb.Horizontal(left, grid, column_shares=[1, 1.95]),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline="step"),
+        auto_views=False,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# reading back, opening
 
 
 def recorded_entities(path: str | Path) -> set[str]:
@@ -237,7 +550,32 @@ def recorded_entities(path: str | Path) -> set[str]:
     return {c.entity_path for c in RrdReader(str(path)).stream().to_chunks()}
 
 
+def recorded_views(path: str | Path) -> list[dict[str, str]]:
+    """The views of an ``.rrd`` file's blueprint: ``kind`` (``2D``, ``TimeSeries``, ...),
+    ``name`` and ``origin`` of each, read back with the Rerun SDK (for tests and checks)."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(path))
+    views = []
+    for store in reader.blueprints():
+        for c in reader.stream(store=store).to_chunks():
+            batch = c.to_record_batch()
+            cols = {
+                f.name: batch.column(f.name).to_pylist()
+                for f in batch.schema
+                if f.name.startswith("ViewBlueprint:")
+            }
+            kinds = cols.get("ViewBlueprint:class_identifier")
+            if not kinds:
+                continue
+            names = cols.get("ViewBlueprint:display_name") or [[""]] * len(kinds)
+            origins = cols.get("ViewBlueprint:space_origin") or [["/"]] * len(kinds)
+            for k, n, o in zip(kinds, names, origins, strict=True):
+                views.append({"kind": k[0], "name": n[0] if n else "", "origin": o[0] or "/"})
+    return views
+
+
 def open_viewer(path: str | Path) -> subprocess.Popen[Any]:
-    """Open the Rerun viewer on a recording (``--spawn``); returns the viewer process."""
+    """Open the Rerun viewer on a recording (``--spawn``); the layout comes with the file."""
     logger.info("opening the Rerun viewer on %s", path)
     return subprocess.Popen([sys.executable, "-m", "rerun", str(path)])

@@ -29,7 +29,7 @@ from lfd_nemo.pipeline import (
     summary_table,
 )
 from lfd_nemo.spec import GoalSpec, RewardSpec
-from lfd_nemo.viz import recorded_entities
+from lfd_nemo.viz import recorded_entities, recorded_views
 
 H, W = 48, 64
 TINY = {
@@ -162,7 +162,13 @@ def test_extract_outputs_cache_and_retrain(tmp_path):
     reward = RewardSpec.load(out / "reward.json")
     assert [t.object for t in reward.terms] == goal.relevant_objects
     assert all((out / reward.detectors[t.object]).is_file() for t in reward.terms)
-    assert "/goal/red/mean" in recorded_entities(out / "recording.rrd")
+    entities = recorded_entities(out / "recording.rrd")
+    red = "/goal/image/red/mean" if goal.objects["red"].relevant else "/goal/image/red/where"
+    assert red in entities and "/demos/demo_01/last/image/heatmaps/red" in entities
+    panels = {
+        v["origin"] for v in recorded_views(out / "recording.rrd") if v["kind"] == "TimeSeries"
+    }
+    assert panels == {"training/red", "training/blue"}
     summary = (out / "summary.md").read_text()
     assert "| red " in summary and "| blue " in summary
     assert summary_table(goal) in summary

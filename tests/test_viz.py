@@ -1,9 +1,12 @@
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from lfd_nemo.detector import Detections
 from lfd_nemo.goals import DemoEnds
 from lfd_nemo.reward import build_reward_spec
 from lfd_nemo.spec import (
@@ -15,7 +18,16 @@ from lfd_nemo.spec import (
     ObjectGoal,
     StartStats,
 )
-from lfd_nemo.viz import ellipse_points, recorded_entities, write_recording
+from lfd_nemo.viz import (
+    DetectorRecord,
+    ellipse_points,
+    layout,
+    recorded_entities,
+    recorded_views,
+    training_title,
+    write_recording,
+)
+from lfd_nemo.viz_colors import PALETTE, clash, object_colors
 
 
 @pytest.mark.parametrize(
@@ -35,6 +47,41 @@ def test_ellipse_points_axis_aligned(cov, k, radii):
     # every point is exactly k standard deviations away
     m = np.sqrt(np.einsum("ni,ij,nj->n", d, np.linalg.inv(cov), d))
     np.testing.assert_allclose(m, k, rtol=1e-9)
+
+
+# ------------------------------------------------------------------------------ colours
+
+
+def test_clash_hue_not_grey():
+    red = np.full((10, 3), (220, 30, 30), np.uint8)
+    grey = np.full((10, 3), (128, 128, 128), np.uint8)
+    assert clash(red, (255, 40, 40)) > 0.5
+    assert clash(red, (0, 220, 255)) == 0.0  # cyan is opposite red
+    assert clash(grey, (255, 40, 40)) == 0.0  # grey, black and white clash with nothing
+    assert clash(np.zeros((0, 3), np.uint8), (255, 40, 40)) == 0.0
+
+
+def test_object_colors_avoid_the_objects_own_colours():
+    red = np.full((50, 3), (220, 30, 30), np.uint8)
+    magenta = np.full((50, 3), (250, 40, 220), np.uint8)
+    white = np.full((50, 3), (245, 245, 240), np.uint8)
+    colors = object_colors(["cube", "cup", "cow"], {"cube": red, "cup": magenta, "cow": white})
+    assert len(set(colors.values())) == 3
+    assert clash(red, colors["cube"]) == 0.0
+    assert clash(magenta, colors["cup"]) == 0.0
+    assert colors["cow"] == PALETTE[0]  # nothing clashes with white: the first free colour
+    # deterministic, and an object without pixels still gets a colour
+    assert object_colors(["a", "b"], {}) == {"a": PALETTE[0], "b": PALETTE[1]}
+
+
+def test_object_colors_reuse_the_palette_beyond_its_length():
+    names = [f"o{i}" for i in range(len(PALETTE) + 2)]
+    colors = object_colors(names, {})
+    assert list(colors) == names
+    assert len(set(colors.values())) == len(PALETTE)
+
+
+# ------------------------------------------------------------------------------ recording
 
 
 def make_run():
@@ -71,38 +118,172 @@ def make_run():
     return goal, demos
 
 
-def test_recording_written_and_read_back(tmp_path):
+META = {
+    "losses": {"variation": [0.5, 0.4, 0.3], "presence": [1.0, 0.5, 0.2], "total": [3.0, 2.0, 1.5]},
+    "val_losses": [[2, 1.8], [3, 1.6]],
+    "best_step": 3,
+    "best_restart": 1,
+    "restarts": {"0": {"steps": 2}, "1": {"steps": 3}},
+    "config": {"w_variation": 2.0, "w_presence": 5.0},
+}
+
+
+def records(box: bool = False):
+    # rows: d_01 first, d_02 first, d_01 last, d_02 last
+    xy = np.array([[6.0, 6.0], [6.0, 6.0], [20.0, 4.0], [20.0, 4.0]])
+    conf = np.array([9.0, 9.0, 1.0, 9.0], np.float32)
+    if box:
+        ends = SimpleNamespace(
+            xy=xy, confidence=conf, present=conf >= 5.0, box=np.tile([4.0, 4.0, 8.0, 8.0], (4, 1))
+        )
+    else:
+        ends = Detections(xy, conf, conf >= 5.0)
+    heat = np.full((4, 6, 8), 1 / 48, np.float32)
+    return {
+        "cow": DetectorRecord(5.0, META, ends, heat),
+        "cube": DetectorRecord(5.0, {}, ends, None),  # no training curves: still a panel
+    }
+
+
+def chunks_of(path):
+    return RrdReader(str(path)).stream().to_chunks()
+
+
+def column(chunks, entity, name):
+    out = []
+    for c in chunks:
+        if c.entity_path == entity:
+            batch = c.to_record_batch()
+            if name in batch.schema.names:
+                out += batch.column(name).to_pylist()
+    return out
+
+
+@pytest.fixture
+def recording(tmp_path):
     goal, demos = make_run()
     reward = build_reward_spec(goal, {"cow": "detectors/cow.pt", "cube": "detectors/cube.pt"})
-    losses = {"cow": {"total": [3.0, 2.0, 1.5], "presence": [1.0, 0.5, 0.2]}}
     path = write_recording(
-        tmp_path / "out" / "recording.rrd", goal, demos, reward=reward, losses=losses, summary="# t"
+        tmp_path / "out" / "recording.rrd",
+        goal,
+        demos,
+        reward=reward,
+        detectors=records(),
+        summary="# t",
     )
-    assert path.is_file()
-    assert [p.name for p in path.parent.iterdir()] == ["recording.rrd"]  # no temp file left
-    entities = recorded_entities(path)
-    for e in [
-        "/summary",
-        "/demos/d_01/image",
-        "/demos/d_01/detections",
-        "/demos/d_02/image",
-        "/goal/image",
-        "/goal/cow/mean",
-        "/goal/cow/three_sigma",
-        "/goal/cow/success",
-        "/goal/cow/motion",
-        "/goal/cube/mean",
-        "/goal/cube/three_sigma",
-        "/training/cow/total",
-        "/training/cow/presence",
-    ]:
-        assert e in entities, e
-    assert "/goal/cube/success" not in entities  # not relevant: no reward term
+    return path
 
-    chunks = RrdReader(str(path)).stream().to_chunks()
-    loss = [c for c in chunks if c.entity_path == "/training/cow/total"]
-    assert sum(c.num_rows for c in loss) == 3 and "step" in loss[0].timeline_names
-    images = [c for c in chunks if c.entity_path == "/demos/d_01/image"]
-    # first frame 0, last frame 19 and the fallback frame 18 on the frame timeline
-    assert sum(c.num_rows for c in images) == 3
-    assert "frame" in images[0].timeline_names and "demo" in images[0].timeline_names
+
+def test_recording_written_atomically(recording):
+    assert recording.is_file()
+    assert [p.name for p in recording.parent.iterdir()] == ["recording.rrd"]  # no temp file
+    assert recording.stat().st_size < 2_000_000
+
+
+def test_blueprint_in_the_file(recording):
+    views = recorded_views(recording)
+    by_origin = {v["origin"]: v for v in views}
+    assert by_origin["goal"]["kind"] == "2D"
+    assert by_origin["summary"]["kind"] == "TextDocument"
+    for demo in ("d_01", "d_02"):
+        for end in ("first", "last"):
+            assert by_origin[f"demos/{demo}/{end}"]["kind"] == "2D"
+    # every object gets its training panel, named with the kept restart when known
+    assert by_origin["training/cow"]["kind"] == "TimeSeries"
+    assert by_origin["training/cow"]["name"] == "cow: kept restart 1 of 2 at step 3"
+    assert by_origin["training/cube"]["kind"] == "TimeSeries"
+    assert len(views) == 1 + 1 + 4 + 2
+
+
+def test_overlays_live_under_their_image(recording):
+    entities = recorded_entities(recording)
+    for demo in ("d_01", "d_02"):
+        for end in ("first", "last"):
+            image = f"/demos/{demo}/{end}/image"
+            assert image in entities
+            assert f"{image}/cow" in entities and f"{image}/cube" in entities
+            assert f"{image}/heatmaps/cow" in entities
+            assert f"{image}/heatmaps/cube" not in entities  # no heatmaps given for it
+    # every demo entity is an image or lies under one, so any 2-D view shows the overlays
+    for e in entities:
+        if e.startswith("/demos/"):
+            assert e.split("/")[4] == "image", e
+    # the spec used fallback frame 18 for the cow's last location: a ring where it found it
+    assert "/demos/d_01/last/image/cow/used" in entities
+    assert "/demos/d_01/first/image/cow/used" not in entities
+    for e in ["/goal/image", "/goal/image/cow/three_sigma", "/goal/image/cow/mean"]:
+        assert e in entities, e
+    assert "/goal/image/cow/demos" in entities  # arrows from each demo's start
+    # not relevant: a marker, no ellipse, no success region
+    assert "/goal/image/cube/where" in entities
+    cube = {e for e in entities if e.startswith("/goal/image/cube/")}
+    assert cube == {"/goal/image/cube/where"}
+
+
+def test_frames_static_and_compressed(recording):
+    chunks = chunks_of(recording)
+    for c in chunks:
+        if c.entity_path.startswith(("/demos/", "/goal/")):
+            assert c.is_static, c.entity_path
+    media = column(chunks, "/demos/d_01/first/image", "EncodedImage:media_type")
+    assert media == [["image/jpeg"]]
+    assert column(chunks, "/demos/d_01/first/image/heatmaps/cow", "EncodedImage:media_type") == [
+        ["image/png"]
+    ]
+    # the heatmap (8x6 network cells) is scaled onto the 32x24 frame
+    assert column(chunks, "/demos/d_01/first/image/heatmaps/cow", "Transform3D:scale") == [
+        [[4.0, 4.0, 1.0]]
+    ]
+
+
+def test_detection_labels_say_present_or_absent(recording):
+    chunks = chunks_of(recording)
+    assert column(chunks, "/demos/d_01/first/image/cow", "Points2D:labels") == [["cow"]]
+    # confidence 1 under the threshold 5 in d_01's last frame
+    assert column(chunks, "/demos/d_01/last/image/cow", "Points2D:labels") == [["cow absent"]]
+    assert column(chunks, "/demos/d_01/last/image/cow", "confidence") == [[1.0]]
+    assert column(chunks, "/demos/d_01/last/image/cow", "threshold") == [[5.0]]
+    # pixel centre (6, 6) -> Rerun's pixel-area coordinates
+    assert column(chunks, "/demos/d_01/first/image/cow", "Points2D:positions") == [[[6.5, 6.5]]]
+    # one class per object, in task order
+    (context,) = column(chunks, "/", "AnnotationContext:context")[0]
+    labels = [(c["class_id"], c["class_description"]["info"]["label"]) for c in context]
+    assert labels == [(1, "cow"), (2, "cube")]
+    mean = column(chunks, "/goal/image/cow/mean", "Points2D:labels")
+    assert mean == [["cow: moved 14 px \u2265 10 px"]]
+    assert column(chunks, "/goal/image/cube/where", "Points2D:labels") == [["cube: 0 px"]]
+
+
+def test_boxes_drawn_when_detections_have_them(tmp_path):
+    goal, demos = make_run()
+    path = write_recording(tmp_path / "r.rrd", goal, demos, detectors=records(box=True))
+    entities = recorded_entities(path)
+    assert "/demos/d_01/first/image/cow/box" in entities
+    assert "/demos/d_01/last/image/cow/box" not in entities  # absent there: no box
+
+
+def test_training_panels(recording):
+    chunks = chunks_of(recording)
+    entities = recorded_entities(recording)
+    for term in ("variation", "presence", "total", "validation", "kept"):
+        assert f"/training/cow/{term}" in entities, term
+    rows = [c for c in chunks if c.entity_path == "/training/cow/total" and not c.is_static]
+    assert sum(c.num_rows for c in rows) == 3 and "step" in rows[0].timeline_names
+    # weighted as trained, so the terms add up to the total
+    assert column(chunks, "/training/cow/variation", "Scalars:scalars") == [[1.0], [0.8], [0.6]]
+    names = column(chunks, "/training/cow/variation", "SeriesLines:names")
+    assert names == [["cow: 2 x variation"]]
+    assert column(chunks, "/training/cow/kept", "Scalars:scalars") == [[1.6]]
+    assert column(chunks, "/training/cow/kept", "SeriesPoints:names") == [
+        ["cow: kept: step 3, restart 1"]
+    ]
+    assert not any(e.startswith("/training/cube") for e in entities)
+
+
+def test_training_title_without_metadata():
+    assert training_title("cube", {}) == "cube: training"
+
+
+def test_layout_without_demos_or_detectors():
+    goal, _ = make_run()
+    assert layout(goal, [], {}) is not None
