@@ -393,12 +393,16 @@ def contact_sheet(
     clip: str | Path = REAL_CLIP,
     count: int = 12,
     detections: np.ndarray | None = None,
+    present: np.ndarray | None = None,
 ) -> Path:
     """A JPEG/PNG grid of evenly spaced frames with their labels, to check the rule by eye.
 
     Green box + red dot: the label's box and position; grey title: empty or ambiguous;
     a blue dot: ``detections[t]`` when given ((N, 2) original pixels, e.g. NEMO's; NaN
-    where there is none): then the frames are picked among those with a detection.
+    where there is none): then the frames are picked among those with a detection. With
+    ``present`` ((N,) bool, the detector's own presence call), the dot is drawn only where
+    the detector says the object is there; elsewhere the title says ``NEMO: absent``, as
+    an estimate the detector itself rejects is no location.
     """
     if detections is None:
         pool = np.arange(labels.num_frames)
@@ -421,7 +425,10 @@ def contact_sheet(
             else:
                 tag = "empty" if labels.empty[t] else "ambiguous"
             if detections is not None and np.isfinite(detections[t]).all():
-                cv2.circle(frame, tuple(int(v) for v in detections[t]), 9, (255, 0, 0), -1)
+                if present is None or bool(present[t]):
+                    cv2.circle(frame, tuple(int(v) for v in detections[t]), 9, (255, 0, 0), -1)
+                else:
+                    tag += ", NEMO: absent"
             cv2.putText(
                 frame, f"{t}: {tag}", (12, 44), cv2.FONT_HERSHEY_SIMPLEX, 1.4, (40, 40, 40), 3
             )

@@ -261,9 +261,12 @@ def run(opts: Options) -> dict:
         plot = acc.plot_setting(res, plots_dir / f"bench_{j.key}.png")
         res["_plot"] = plot.name if plot else None
         if j.labels is not None:
-            xy = nemo[j.key]["objects"]["person"]["xy"]
-            det = np.array([[np.nan, np.nan] if p is None else p for p in xy], float)
-            sheet = rc.contact_sheet(j.labels, plots_dir / "bench_real_labels.png", detections=det)
+            person = nemo[j.key]["objects"]["person"]
+            det = np.array([[np.nan, np.nan] if p is None else p for p in person["xy"]], float)
+            present = np.asarray(person["present"], dtype=bool)
+            sheet = rc.contact_sheet(
+                j.labels, plots_dir / "bench_real_labels.png", detections=det, present=present
+            )
             res["_sheet"] = sheet.name
         results[j.key] = res
     _write_docs(opts, results, cfg)
@@ -482,7 +485,8 @@ def _accuracy_markdown(results: dict, cfg: Any, opts: Options) -> str:
         if r.get("_sheet"):
             lines += [
                 "Test frames of the real clip: green box and red dot = the label, blue dot = "
-                "NEMO's estimate.",
+                'NEMO\'s estimate where NEMO says the person is present ("NEMO: absent" in '
+                "the title where it says not).",
                 "",
                 f"![real clip labels and NEMO]({r['_sheet']})",
                 "",

@@ -161,7 +161,7 @@ def write_recording(
     out = Path(path)
     detectors = detectors or {}
     names = list(goal.objects)
-    colors = object_colors(names, _object_pixels(goal, demos))
+    colors = goal_colors(goal, [d.first_frames[0] for d in demos])
     blueprint = layout(goal, demos, detectors)
     with atomic_target(out) as tmp:
         rec = rr.RecordingStream(APP_ID, recording_id=f"{APP_ID}-{goal.task}")
@@ -186,17 +186,26 @@ def write_recording(
     return out
 
 
-def _object_pixels(goal: GoalSpec, demos: Sequence[DemoEnds]) -> dict[str, np.ndarray]:
-    """Object -> pixels around its first-frame detections, for `object_colors`."""
+def goal_colors(goal: GoalSpec, first_frames: Sequence[np.ndarray]) -> dict[str, RGB]:
+    """Object -> its colour in the recording (and in any figure that wants the same).
+
+    Args:
+        goal: The goal spec; its first-frame detections say where each object is.
+        first_frames: ``(H, W, 3) uint8`` RGB first frame of each demo, in the spec's order.
+
+    Returns:
+        `lfd_nemo.viz_colors.object_colors` of the pixels around every detection made in a
+        demo's very first frame (not a fallback frame: that is the frame given).
+    """
     pixels = {}
     for n, o in goal.objects.items():
         patches = [
-            patch_pixels(d.first_frames[0], e.first.xy)
-            for d, e in zip(demos, o.demos, strict=False)
-            if e.first.xy is not None and e.first.frame == d.first_indices[0]
+            patch_pixels(f, e.first.xy)
+            for f, e in zip(first_frames, o.demos, strict=False)
+            if e.first.xy is not None and e.first.frame == 0
         ]
         pixels[n] = np.concatenate(patches) if patches else np.zeros((0, 3), np.uint8)
-    return pixels
+    return object_colors(list(goal.objects), pixels)
 
 
 # --------------------------------------------------------------------------------------------
@@ -218,13 +227,15 @@ def _log_demos(
             base = f"demos/{demo_name(d.video)}/{end}/image"
             rec.log(base, _jpeg(frames[0]), static=True)
             row = k * len(demos) + i  # DetectorRecord rows: every first frame, then every last
+            labels = []  # (entity, class id, anchor, text, colour)
             for c, n in enumerate(names):
                 det = detectors.get(n)
                 o = goal.objects[n]
                 entry = getattr(o.demos[i], end) if i < len(o.demos) else None
                 ent = f"{base}/{_entity(n)}"
                 if det is not None and det.ends is not None:
-                    _log_detection(rec, ent, n, c + 1, det, row, entry, colors[n])
+                    xy, text, color = _log_detection(rec, ent, n, c + 1, det, row, entry, colors[n])
+                    labels.append((f"{ent}/label", c + 1, xy, text, color))
                 if entry is not None and entry.xy is not None and entry.frame != indices[0]:
                     # the spec found it in a fallback frame near the end: where, as a ring
                     rec.log(
@@ -242,6 +253,15 @@ def _log_demos(
                 if det is not None and det.heatmaps is not None:
                     hm = det.heatmaps[row]
                     _log_heatmap(rec, f"{base}/heatmaps/{_entity(n)}", hm, frames[0], colors[n])
+            size = (frames.shape[2], frames.shape[1])
+            spots = place_labels(
+                [a for _, _, a, _, _ in labels],
+                [t for *_, t, _ in labels],
+                size,
+                DEMO_VIEW_PX / size[0],
+            )
+            for (ent, cls, anchor, text, color), spot in zip(labels, spots, strict=True):
+                _log_label(rec, ent, anchor, spot, text, cls, color)
 
 
 def _log_detection(
@@ -253,8 +273,9 @@ def _log_detection(
     row: int,
     entry: EndDetection | None,
     color: RGB,
-) -> None:
-    """One object's detection in one end frame: name when present, grey ``absent`` when not."""
+) -> tuple[tuple[float, float], str, RGB]:
+    """One object's detection in one end frame; returns where its label goes, the label
+    (the name when present, ``<name> absent`` when not) and its colour (grey when absent)."""
     ends = det.ends
     assert ends is not None
     xy, conf = np.asarray(ends.xy[row], float), float(ends.confidence[row])
@@ -271,9 +292,8 @@ def _log_detection(
             [_px(xy)],
             radii=4.0 if present else 2.5,
             colors=[color if present else ABSENT],
-            labels=[name if present else f"{name} absent"],
             class_ids=[class_id],
-            show_labels=True,
+            show_labels=False,
         ),
         hover,
         static=True,
@@ -292,6 +312,8 @@ def _log_detection(
             ),
             static=True,
         )
+    anchor = (float(xy[0]), float(xy[1]))
+    return anchor, (name if present else f"{name} absent"), (color if present else ABSENT)
 
 
 def _log_heatmap(
@@ -326,6 +348,69 @@ def _log_heatmap(
 # goal view
 
 
+def place_labels(
+    anchors: Sequence[Sequence[float]],
+    texts: Sequence[str],
+    frame_size: tuple[int, int],
+    scale: float,
+    char_px: float = 6.5,
+    line_px: float = 20.0,
+) -> list[tuple[float, float]]:
+    """Where to put labels so that none covers another (Rerun does not move labels itself).
+
+    Rerun draws a point's label to the right of it, centred on it vertically, at a fixed
+    size in screen pixels; in the default layout one frame pixel is `scale` screen pixels.
+    Each label tries, in turn, the spots right of, left of, below and above its anchor (the
+    side away from the other anchors first), then rows further out, and takes the first whose
+    box overlaps no label placed so far and stays in the frame; failing all, the first spot.
+
+    Args:
+        anchors: ``(K, 2)`` px, what each label names.
+        texts: The K labels.
+        frame_size: ``(width, height)`` px.
+        scale: Screen pixels per frame pixel.
+        char_px: Screen width of one character (the label box's padding included).
+        line_px: Screen height of a label box.
+
+    Returns:
+        K points (px) at which a point carrying the label puts it there.
+    """
+    pts = np.asarray(anchors, dtype=np.float64).reshape(-1, 2)
+    centre = pts.mean(axis=0) if len(pts) else np.zeros(2)
+    W, H = frame_size
+    placed: list[tuple[float, float, float, float]] = []
+    out = []
+    for (x, y), text in zip(pts, texts, strict=True):
+        w, h, d = (len(text) * char_px + 10) / scale, line_px / scale, 8 / scale
+        right, left = [(x, y)], [(x - 2 * d - w, y)]
+        rows = [(x - w / 2 - d, y + k * h) for k in (1, -1, 2, -2, 3, -3)]
+        sides = right + left if x >= centre[0] else left + right
+        candidates = sides + rows + [(px, py + k * h) for k in (1, -1, 2, -2) for px, py in sides]
+        boxes = [(px + d, py - h / 2, px + d + w, py + h / 2) for px, py in candidates]
+        free = [
+            k
+            for k, b in enumerate(boxes)
+            if b[0] >= 0
+            and b[2] <= W
+            and b[1] >= 0
+            and b[3] <= H
+            and not any(_overlap(b, q) for q in placed)
+        ]
+        k = free[0] if free else 0
+        placed.append(boxes[k])
+        out.append(candidates[k])
+    return out
+
+
+def _overlap(a: Sequence[float], b: Sequence[float]) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+# Screen widths of the views in the default layout at 1600 px (labels are placed for them).
+GOAL_VIEW_PX = 540
+DEMO_VIEW_PX = 264
+
+
 def _log_goal(
     rec: rr.RecordingStream,
     goal: GoalSpec,
@@ -336,6 +421,7 @@ def _log_goal(
     if demos:
         rec.log("goal/image", _jpeg(demos[0].last_frames[0]), static=True)
     terms = {t.object: t for t in reward.terms} if reward is not None else {}
+    labels: list[tuple[str, int, tuple[float, float], str, RGB]] = []  # ent, class, at, text, rgb
     for c, (n, o) in enumerate(goal.objects.items()):
         ent = f"goal/image/{_entity(n)}"
         motion = "?" if o.motion_px is None else f"{o.motion_px:.0f} px"
@@ -347,19 +433,12 @@ def _log_goal(
                 continue
             rec.log(
                 f"{ent}/where",
-                rr.Points2D(
-                    [_px(where)],
-                    radii=2.5,
-                    colors=[ABSENT],
-                    labels=[f"{n}: {motion}"],
-                    class_ids=[c + 1],
-                    show_labels=True,
-                ),
+                rr.Points2D([_px(where)], radii=2.0, class_ids=[c + 1], show_labels=False),
                 static=True,
             )
+            labels.append((ent, c + 1, where, f"{n}: {motion}", ABSENT))
             continue
         g = o.goal
-        label = f"{n}: moved {motion} \u2265 {goal.relevance_px:g} px"
         rec.log(
             f"{ent}/three_sigma",
             rr.LineStrips2D(
@@ -392,7 +471,8 @@ def _log_goal(
                 rr.Arrows2D(
                     origins=_px(starts),
                     vectors=np.array([b for _, b in pairs]) - starts,
-                    radii=0.7,
+                    radii=0.6,
+                    colors=[(*colors[n], 150)] * len(pairs),  # see-through: many overlap
                     class_ids=[c + 1] * len(pairs),
                     show_labels=False,
                 ),
@@ -400,11 +480,42 @@ def _log_goal(
             )
         rec.log(
             f"{ent}/mean",
-            rr.Points2D(
-                [_px(g.mean)], radii=4.0, labels=[label], class_ids=[c + 1], show_labels=True
-            ),
+            rr.Points2D([_px(g.mean)], radii=3.5, class_ids=[c + 1], show_labels=False),
             static=True,
         )
+        text = f"{n}: moved {motion} \u2265 {goal.relevance_px:g}"
+        labels.append((ent, c + 1, g.mean, text, colors[n]))
+    size = (goal.frame_size.width, goal.frame_size.height)
+    spots = place_labels(
+        [a for _, _, a, _, _ in labels], [t for *_, t, _ in labels], size, GOAL_VIEW_PX / size[0]
+    )
+    for (ent, cls, anchor, text, color), spot in zip(labels, spots, strict=True):
+        _log_label(rec, f"{ent}/label", anchor, spot, text, cls, color)
+
+
+def _log_label(
+    rec: rr.RecordingStream,
+    ent: str,
+    anchor: Sequence[float],
+    spot: Sequence[float],
+    text: str,
+    class_id: int,
+    color: RGB,
+) -> None:
+    """A label at `spot` (from `place_labels`), with a thin line to its anchor if moved."""
+    parts: list[Any] = [
+        rr.Points2D(
+            [_px(spot)],
+            radii=0.01,
+            colors=[color],
+            labels=[text],
+            class_ids=[class_id],
+            show_labels=True,
+        )
+    ]
+    if np.hypot(*np.subtract(anchor, spot)) > 0.5:
+        parts.append(rr.LineStrips2D([_px([anchor, spot])], radii=0.4, colors=[(*color, 160)]))
+    rec.log(ent, *parts, static=True)
 
 
 # --------------------------------------------------------------------------------------------
@@ -479,12 +590,17 @@ def training_title(name: str, metadata: Mapping[str, Any]) -> str:
 
 
 def _y_range(metadata: Mapping[str, Any]) -> tuple[float, float] | None:
-    """0 to a little over the 98th percentile: a few early spikes do not flatten the curves."""
+    """0 to 1.5 times the 90th percentile: a few spikes (early steps, a bad minibatch) do not
+    flatten the curves; zooming out shows them."""
     values = [v for _, _, v in _curves(metadata).values()]
     if not values:
         return None
-    top = float(np.percentile(np.concatenate(values), 98))
-    return (0.0, 1.15 * top) if np.isfinite(top) and top > 0 else None
+    v = np.concatenate(values)
+    v = v[np.isfinite(v)]
+    if not len(v):
+        return None
+    top = min(float(v.max()), 1.5 * float(np.percentile(v, 90)))
+    return (0.0, 1.1 * top) if top > 0 else None
 
 
 # --------------------------------------------------------------------------------------------
@@ -506,25 +622,27 @@ def layout(
     views = []
     for d in demos:
         stem = demo_name(d.video)
-        for end, idx in (("first", d.first_indices[0]), ("last", d.last_indices[0])):
+        for end in ENDS:
             views.append(
                 rrb.Spatial2DView(
                     origin=f"demos/{stem}/{end}",
-                    name=f"{stem} {end} (frame {idx})",
+                    name=f"{stem} {end}",
                     visual_bounds=bounds,
                 )
             )
     grid = rrb.Grid(*views, grid_columns=4 if len(demos) > 2 else 2, name="demonstrations")
     panels: list[rrb.View] = []
-    for n in goal.objects:
+    for k, n in enumerate(goal.objects):
         meta = detectors[n].metadata if n in detectors else {}
         y = _y_range(meta)
         panels.append(
             rrb.TimeSeriesView(
                 origin=f"training/{_entity(n)}",
                 name=training_title(n, meta),
-                axis_y=rrb.ScalarAxis(range=y) if y else None,
-                plot_legend=rrb.PlotLegend(corner="RightTop"),
+                axis_y=rrb.ScalarAxis(range=y, zoom_lock=False) if y else None,
+                # Every panel colours the terms alike, so one legend says it for all; in
+                # each panel a legend would cover the curves (hovering names every series).
+                plot_legend=rrb.PlotLegend(corner="RightTop", visible=k == 0),
             )
         )
     panels.append(rrb.TextDocumentView(origin="summary", name="summary"))

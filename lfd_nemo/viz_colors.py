@@ -17,25 +17,26 @@ from scipy.optimize import linear_sum_assignment
 
 RGB = tuple[int, int, int]
 
-# Saturated colours that read on a wooden table and on the viewer's dark background; the
-# first ones are preferred when nothing clashes.
+# Saturated, fairly dark colours: they stand out on a wooden table and, as label text, on the
+# viewer's light label boxes (cyan, yellow and lime do not). The first ones are preferred when
+# nothing clashes.
 PALETTE: list[RGB] = [
-    (255, 40, 220),  # magenta
-    (0, 220, 255),  # cyan
-    (120, 255, 40),  # lime
-    (255, 225, 0),  # yellow
-    (60, 110, 255),  # blue
-    (255, 120, 0),  # orange
-    (170, 80, 255),  # violet
-    (255, 40, 40),  # red
-    (0, 170, 110),  # green
+    (225, 0, 200),  # magenta
+    (0, 90, 255),  # blue
+    (0, 150, 60),  # green
+    (140, 40, 230),  # violet
+    (215, 20, 40),  # red
+    (0, 135, 150),  # teal
+    (210, 95, 0),  # orange
+    (255, 0, 110),  # rose
+    (90, 110, 0),  # olive
 ]
-ABSENT: RGB = (150, 150, 150)  # grey: a detection under the threshold, a not-relevant label
+ABSENT: RGB = (115, 115, 115)  # grey: a detection under the threshold, a not-relevant label
 HUE_WIDTH_DEG = 40.0  # hues closer than this clash, linearly more the closer they are
 
 
 def _hue_deg(rgb: np.ndarray) -> np.ndarray:
-    """``(K, 3) uint8`` RGB -> ``(K,)`` hue in degrees, ``(K,)`` saturation * value in [0, 1]."""
+    """``(K, 3) uint8`` RGB -> hue ``(K,)`` in degrees and saturation * value ``(K,)`` in [0, 1]."""
     hsv = cv2.cvtColor(np.asarray(rgb, np.uint8).reshape(-1, 1, 3), cv2.COLOR_RGB2HSV)[:, 0]
     hue = hsv[:, 0].astype(np.float64) * 2.0  # OpenCV stores hue / 2 in uint8
     return hue, hsv[:, 1] / 255.0 * (hsv[:, 2] / 255.0)

@@ -124,3 +124,18 @@ def test_label_clip_from_a_video_file_and_contact_sheet(tmp_path: Path) -> None:
     sheet = rc.contact_sheet(labels, tmp_path / "sheet.png", clip=video, count=8, detections=det)
     image = cv2.imread(str(sheet))
     assert image.shape == (2 * 162, 4 * 288, 3)  # 8 tiles of 288 x 162
+
+    def blue(img):  # NEMO's dots: pure blue (BGR)
+        return int(((img[..., 0] > 200) & (img[..., 1] < 60) & (img[..., 2] < 60)).sum())
+
+    assert blue(image) > 0
+    # where the detector says absent, its estimate is not drawn
+    absent = rc.contact_sheet(
+        labels,
+        tmp_path / "absent.png",
+        clip=video,
+        count=8,
+        detections=det,
+        present=np.zeros(60, bool),
+    )
+    assert blue(cv2.imread(str(absent))) == 0

@@ -22,6 +22,7 @@ from lfd_nemo.viz import (
     DetectorRecord,
     ellipse_points,
     layout,
+    place_labels,
     recorded_entities,
     recorded_views,
     training_title,
@@ -57,6 +58,7 @@ def test_clash_hue_not_grey():
     grey = np.full((10, 3), (128, 128, 128), np.uint8)
     assert clash(red, (255, 40, 40)) > 0.5
     assert clash(red, (0, 220, 255)) == 0.0  # cyan is opposite red
+    assert 0.0 < clash(red, (210, 95, 0)) < clash(red, (255, 40, 40))  # orange: partly
     assert clash(grey, (255, 40, 40)) == 0.0  # grey, black and white clash with nothing
     assert clash(np.zeros((0, 3), np.uint8), (255, 40, 40)) == 0.0
 
@@ -69,7 +71,7 @@ def test_object_colors_avoid_the_objects_own_colours():
     assert len(set(colors.values())) == 3
     assert clash(red, colors["cube"]) == 0.0
     assert clash(magenta, colors["cup"]) == 0.0
-    assert colors["cow"] == PALETTE[0]  # nothing clashes with white: the first free colour
+    assert set(colors.values()) == set(PALETTE[:3])  # no clash left: the palette's first colours
     # deterministic, and an object without pixels still gets a colour
     assert object_colors(["a", "b"], {}) == {"a": PALETTE[0], "b": PALETTE[1]}
 
@@ -217,7 +219,7 @@ def test_overlays_live_under_their_image(recording):
     # not relevant: a marker, no ellipse, no success region
     assert "/goal/image/cube/where" in entities
     cube = {e for e in entities if e.startswith("/goal/image/cube/")}
-    assert cube == {"/goal/image/cube/where"}
+    assert cube == {"/goal/image/cube/where", "/goal/image/cube/label"}
 
 
 def test_frames_static_and_compressed(recording):
@@ -238,9 +240,10 @@ def test_frames_static_and_compressed(recording):
 
 def test_detection_labels_say_present_or_absent(recording):
     chunks = chunks_of(recording)
-    assert column(chunks, "/demos/d_01/first/image/cow", "Points2D:labels") == [["cow"]]
+    assert column(chunks, "/demos/d_01/first/image/cow/label", "Points2D:labels") == [["cow"]]
     # confidence 1 under the threshold 5 in d_01's last frame
-    assert column(chunks, "/demos/d_01/last/image/cow", "Points2D:labels") == [["cow absent"]]
+    labels = column(chunks, "/demos/d_01/last/image/cow/label", "Points2D:labels")
+    assert labels == [["cow absent"]]
     assert column(chunks, "/demos/d_01/last/image/cow", "confidence") == [[1.0]]
     assert column(chunks, "/demos/d_01/last/image/cow", "threshold") == [[5.0]]
     # pixel centre (6, 6) -> Rerun's pixel-area coordinates
@@ -249,9 +252,9 @@ def test_detection_labels_say_present_or_absent(recording):
     (context,) = column(chunks, "/", "AnnotationContext:context")[0]
     labels = [(c["class_id"], c["class_description"]["info"]["label"]) for c in context]
     assert labels == [(1, "cow"), (2, "cube")]
-    mean = column(chunks, "/goal/image/cow/mean", "Points2D:labels")
-    assert mean == [["cow: moved 14 px \u2265 10 px"]]
-    assert column(chunks, "/goal/image/cube/where", "Points2D:labels") == [["cube: 0 px"]]
+    mean = column(chunks, "/goal/image/cow/label", "Points2D:labels")
+    assert mean == [["cow: moved 14 px \u2265 10"]]
+    assert column(chunks, "/goal/image/cube/label", "Points2D:labels") == [["cube: 0 px"]]
 
 
 def test_boxes_drawn_when_detections_have_them(tmp_path):
@@ -278,6 +281,29 @@ def test_training_panels(recording):
         ["cow: kept: step 3, restart 1"]
     ]
     assert not any(e.startswith("/training/cube") for e in entities)
+
+
+@pytest.mark.parametrize(
+    ("anchors", "texts"),
+    [
+        ([(50.0, 50.0), (52.0, 50.0), (54.0, 51.0)], ["cow", "cube", "phone"]),  # a cluster
+        ([(300.0, 10.0), (300.0, 12.0)], ["a long label near the edge", "another one"]),
+    ],
+)
+def test_place_labels_keeps_labels_apart_and_in_the_frame(anchors, texts):
+    from lfd_nemo.viz import _overlap
+
+    scale, char_px, line_px = 1.0, 6.5, 20.0
+    spots = place_labels(anchors, texts, (320, 240), scale, char_px, line_px)
+    boxes = []
+    for (x, y), t in zip(spots, texts, strict=True):  # Rerun: the label right of its point
+        w = len(t) * char_px + 10
+        boxes.append((x + 8, y - line_px / 2, x + 8 + w, y + line_px / 2))
+    for i, a in enumerate(boxes):
+        assert a[0] >= 0 and a[2] <= 320 and a[1] >= 0 and a[3] <= 240
+        assert not any(_overlap(a, b) for b in boxes[i + 1 :])
+    # a label with room next to its anchor stays on it
+    assert place_labels([(10.0, 100.0)], ["cow"], (320, 240), scale) == [(10.0, 100.0)]
 
 
 def test_training_title_without_metadata():
