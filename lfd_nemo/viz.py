@@ -41,12 +41,20 @@ from typing import TYPE_CHECKING, Any
 import cv2
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 
 from lfd_nemo.fileio import atomic_target
 from lfd_nemo.goals import DemoEnds
 from lfd_nemo.spec import EndDetection, GoalSpec, RewardSpec
 from lfd_nemo.viz_colors import ABSENT, RGB, object_colors, patch_pixels
+from lfd_nemo.viz_layout import (
+    DEMO_VIEW_PX,
+    ENDS,
+    GOAL_VIEW_PX,
+    demo_name,
+    layout,
+    place_labels,
+    training_curves,
+)
 
 if TYPE_CHECKING:
     from lfd_nemo.detector import Detections
@@ -54,7 +62,6 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 APP_ID = "lfd-nemo"
-ENDS = ("first", "last")
 JPEG_QUALITY = 85  # a 320x240 frame is ~15 kB
 HEATMAP_NATS = 12.0  # a heatmap shows log p over its top this many nats (softmax maps are peaky)
 HEATMAP_ALPHA = 0.7  # opacity of a heatmap's peak
@@ -130,11 +137,6 @@ def _jpeg(frame: np.ndarray) -> rr.EncodedImage:
     return rr.Image(np.ascontiguousarray(frame), color_model="RGB").compress(JPEG_QUALITY)
 
 
-def demo_name(video: str) -> str:
-    """The entity name of a demonstration: its file's stem."""
-    return _entity(Path(video).stem)
-
-
 def write_recording(
     path: str | Path,
     goal: GoalSpec,
@@ -162,7 +164,7 @@ def write_recording(
     detectors = detectors or {}
     names = list(goal.objects)
     colors = goal_colors(goal, [d.first_frames[0] for d in demos])
-    blueprint = layout(goal, demos, detectors)
+    blueprint = layout(goal, demos, {n: d.metadata for n, d in detectors.items()})
     with atomic_target(out) as tmp:
         rec = rr.RecordingStream(APP_ID, recording_id=f"{APP_ID}-{goal.task}")
         rec.save(tmp)
@@ -348,69 +350,6 @@ def _log_heatmap(
 # goal view
 
 
-def place_labels(
-    anchors: Sequence[Sequence[float]],
-    texts: Sequence[str],
-    frame_size: tuple[int, int],
-    scale: float,
-    char_px: float = 6.5,
-    line_px: float = 20.0,
-) -> list[tuple[float, float]]:
-    """Where to put labels so that none covers another (Rerun does not move labels itself).
-
-    Rerun draws a point's label to the right of it, centred on it vertically, at a fixed
-    size in screen pixels; in the default layout one frame pixel is `scale` screen pixels.
-    Each label tries, in turn, the spots right of, left of, below and above its anchor (the
-    side away from the other anchors first), then rows further out, and takes the first whose
-    box overlaps no label placed so far and stays in the frame; failing all, the first spot.
-
-    Args:
-        anchors: ``(K, 2)`` px, what each label names.
-        texts: The K labels.
-        frame_size: ``(width, height)`` px.
-        scale: Screen pixels per frame pixel.
-        char_px: Screen width of one character (the label box's padding included).
-        line_px: Screen height of a label box.
-
-    Returns:
-        K points (px) at which a point carrying the label puts it there.
-    """
-    pts = np.asarray(anchors, dtype=np.float64).reshape(-1, 2)
-    centre = pts.mean(axis=0) if len(pts) else np.zeros(2)
-    W, H = frame_size
-    placed: list[tuple[float, float, float, float]] = []
-    out = []
-    for (x, y), text in zip(pts, texts, strict=True):
-        w, h, d = (len(text) * char_px + 10) / scale, line_px / scale, 8 / scale
-        right, left = [(x, y)], [(x - 2 * d - w, y)]
-        rows = [(x - w / 2 - d, y + k * h) for k in (1, -1, 2, -2, 3, -3)]
-        sides = right + left if x >= centre[0] else left + right
-        candidates = sides + rows + [(px, py + k * h) for k in (1, -1, 2, -2) for px, py in sides]
-        boxes = [(px + d, py - h / 2, px + d + w, py + h / 2) for px, py in candidates]
-        free = [
-            k
-            for k, b in enumerate(boxes)
-            if b[0] >= 0
-            and b[2] <= W
-            and b[1] >= 0
-            and b[3] <= H
-            and not any(_overlap(b, q) for q in placed)
-        ]
-        k = free[0] if free else 0
-        placed.append(boxes[k])
-        out.append(candidates[k])
-    return out
-
-
-def _overlap(a: Sequence[float], b: Sequence[float]) -> bool:
-    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
-
-
-# Screen widths of the views in the default layout at 1600 px (labels are placed for them).
-GOAL_VIEW_PX = 540
-DEMO_VIEW_PX = 264
-
-
 def _log_goal(
     rec: rr.RecordingStream,
     goal: GoalSpec,
@@ -522,34 +461,9 @@ def _log_label(
 # training panels
 
 
-def _curves(metadata: Mapping[str, Any]) -> dict[str, tuple[str, np.ndarray, np.ndarray]]:
-    """Term -> (series name, steps, values) of the kept restart; terms weighted as trained."""
-    weights = metadata.get("config") or {}
-    out: dict[str, tuple[str, np.ndarray, np.ndarray]] = {}
-    for term, values in (metadata.get("losses") or {}).items():
-        vals = np.asarray(values, dtype=np.float64)
-        if vals.ndim != 1 or vals.size == 0:
-            continue
-        w = weights.get(f"w_{term}")
-        label = term if not isinstance(w, (int, float)) else f"{w:g} x {term}"
-        out[term] = (label, np.arange(1, vals.size + 1), vals * (w if label != term else 1.0))
-    val = np.asarray(metadata.get("val_losses") or [], dtype=np.float64).reshape(-1, 2)
-    val = val[np.isfinite(val[:, 1])]
-    if len(val):
-        out["validation"] = ("validation (total)", val[:, 0].astype(np.int64), val[:, 1])
-        best = metadata.get("best_step")
-        at = val[val[:, 0] == best] if best is not None else val[:0]
-        if len(at):
-            restart = metadata.get("best_restart")
-            label = f"kept: step {int(best)}"
-            label += f", restart {restart}" if restart is not None else ""
-            out["kept"] = (label, at[:1, 0].astype(np.int64), at[:1, 1])
-    return out
-
-
 def _log_training(rec: rr.RecordingStream, name: str, metadata: Mapping[str, Any]) -> None:
     others = iter(OTHER_TERM_COLORS * 4)
-    for term, (label, steps, values) in _curves(metadata).items():
+    for term, (label, steps, values) in training_curves(metadata).items():
         ent = f"training/{_entity(name)}/{_entity(term)}"
         color = TERM_COLORS.get(term) or next(others)
         series_name = f"{name}: {label}"
@@ -577,84 +491,6 @@ def _log_training(rec: rr.RecordingStream, name: str, metadata: Mapping[str, Any
             indexes=[rr.TimeColumn("step", sequence=steps)],
             columns=rr.Scalars.columns(scalars=values),
         )
-
-
-def training_title(name: str, metadata: Mapping[str, Any]) -> str:
-    """A training panel's title: the object, and which restart and step were kept."""
-    restarts = metadata.get("restarts")
-    best, step = metadata.get("best_restart"), metadata.get("best_step")
-    if best is None or step is None:
-        return f"{name}: training"
-    of = f" of {len(restarts)}" if isinstance(restarts, Mapping) else ""
-    return f"{name}: kept restart {best}{of} at step {step}"
-
-
-def _y_range(metadata: Mapping[str, Any]) -> tuple[float, float] | None:
-    """0 to 1.5 times the 90th percentile: a few spikes (early steps, a bad minibatch) do not
-    flatten the curves; zooming out shows them."""
-    values = [v for _, _, v in _curves(metadata).values()]
-    if not values:
-        return None
-    v = np.concatenate(values)
-    v = v[np.isfinite(v)]
-    if not len(v):
-        return None
-    top = min(float(v.max()), 1.5 * float(np.percentile(v, 90)))
-    return (0.0, 1.1 * top) if top > 0 else None
-
-
-# --------------------------------------------------------------------------------------------
-# layout
-
-
-def layout(
-    goal: GoalSpec, demos: Sequence[DemoEnds], detectors: Mapping[str, DetectorRecord]
-) -> rrb.Blueprint:
-    """The recording's blueprint: goal + summary | demo grid | one training panel per object."""
-    w, h = goal.frame_size.width, goal.frame_size.height
-    bounds = rrb.VisualBounds2D(x_range=[0.0, float(w)], y_range=[0.0, float(h)])
-    relevant = goal.relevant_objects
-    goal_view = rrb.Spatial2DView(
-        origin="goal",
-        name=f"goal of {goal.task}: {', '.join(relevant) if relevant else 'no relevant object'}",
-        visual_bounds=bounds,
-    )
-    views = []
-    for d in demos:
-        stem = demo_name(d.video)
-        for end in ENDS:
-            views.append(
-                rrb.Spatial2DView(
-                    origin=f"demos/{stem}/{end}",
-                    name=f"{stem} {end}",
-                    visual_bounds=bounds,
-                )
-            )
-    grid = rrb.Grid(*views, grid_columns=4 if len(demos) > 2 else 2, name="demonstrations")
-    panels: list[rrb.View] = []
-    for k, n in enumerate(goal.objects):
-        meta = detectors[n].metadata if n in detectors else {}
-        y = _y_range(meta)
-        panels.append(
-            rrb.TimeSeriesView(
-                origin=f"training/{_entity(n)}",
-                name=training_title(n, meta),
-                axis_y=rrb.ScalarAxis(range=y, zoom_lock=False) if y else None,
-                # Every panel colours the terms alike, so one legend says it for all; in
-                # each panel a legend would cover the curves (hovering names every series).
-                plot_legend=rrb.PlotLegend(corner="RightTop", visible=k == 0),
-            )
-        )
-    panels.append(rrb.TextDocumentView(origin="summary", name="summary"))
-    training = rrb.Grid(*panels, grid_columns=2, name="training")
-    left = rrb.Vertical(goal_view, training, row_shares=[1, 1.15])
-    return rrb.Blueprint(
-        rrb.Horizontal(left, grid, column_shares=[1, 1.95]),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed", timeline="step"),
-        auto_views=False,
-    )
 
 
 # --------------------------------------------------------------------------------------------

@@ -21,14 +21,12 @@ from lfd_nemo.spec import (
 from lfd_nemo.viz import (
     DetectorRecord,
     ellipse_points,
-    layout,
-    place_labels,
     recorded_entities,
     recorded_views,
-    training_title,
     write_recording,
 )
 from lfd_nemo.viz_colors import PALETTE, clash, object_colors
+from lfd_nemo.viz_layout import _overlap, layout, place_labels, training_title
 
 
 @pytest.mark.parametrize(
@@ -291,8 +289,6 @@ def test_training_panels(recording):
     ],
 )
 def test_place_labels_keeps_labels_apart_and_in_the_frame(anchors, texts):
-    from lfd_nemo.viz import _overlap
-
     scale, char_px, line_px = 1.0, 6.5, 20.0
     spots = place_labels(anchors, texts, (320, 240), scale, char_px, line_px)
     boxes = []
