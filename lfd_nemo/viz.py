@@ -1,9 +1,10 @@
 """Rerun recording of an extract run (``recording.rrd``), written with the Rerun SDK.
 
 The file carries its own layout (a blueprint, made active on open), so the answer is on screen
-at once, whatever timeline the viewer starts on: the goal view and the summary on the left,
-every demonstration's first and last frame in a grid, one training panel per object on the
-right. Frames are static data, so frames and loss curves show together.
+at once, whatever timeline the viewer starts on (`lfd_nemo.viz_layout`): the goal view over one
+training panel per object and the summary on the left, every demonstration's first and last
+frame in a grid on the right. Frames are static data, so frames and loss curves show together.
+Labels are logged on their own points (``.../label``), placed so that none covers another.
 
 Entities (2-D locations in original-frame pixels; Rerun draws pixel ``(i, j)`` over
 ``[i, i+1) x [j, j+1)``, so a pixel-centre location ``xy`` is logged at ``xy + 0.5``):
@@ -14,11 +15,11 @@ Entities (2-D locations in original-frame pixels; Rerun draws pixel ``(i, j)`` o
 - ``goal/image``: the last frame of the first demonstration (JPEG). Under it, per relevant
   object, ``goal/image/<object>/three_sigma`` (3-sigma ellipse of the demos' last locations),
   ``.../success`` (the reward's success ellipse, where its floor makes it larger),
-  ``.../demos`` (arrows from each demo's first to its last location) and ``.../mean`` (goal
-  mean, labelled with the motion and the relevance threshold); per not-relevant object,
-  ``goal/image/<object>/where`` (a small marker where it is in that frame, a grey label).
+  ``.../demos`` (arrows from each demo's first to its last location), ``.../mean`` (goal
+  mean) and ``.../label`` (the motion and the relevance threshold); per not-relevant object,
+  ``goal/image/<object>/where`` (a small marker where it is in that frame) and a grey label.
 - ``demos/<demo>/first/image`` and ``demos/<demo>/last/image``: the end frames (JPEG). Under
-  each, ``<object>``: the detection there, labelled with the object's name when present
+  each, ``<object>``: the detection there, its ``label`` the object's name when present
   (confidence >= the detector's calibrated threshold) and ``<name> absent`` in grey when not;
   confidence, threshold and the spec's entry on hover; ``<object>/box`` when the detection has
   a box; ``<object>/used`` a ring where the spec found it instead (the fallback frame).
