@@ -49,11 +49,11 @@ CHROMIUM_FLAGS = [
     "--hide-scrollbars",
 ]
 # Crops of the 1600x1000 page (x, y, width, height) in CSS px, for the blueprint of
-# lfd_nemo.viz.layout (column shares 3:5:3, goal over summary 3:2), drawn at twice the size.
+# lfd_nemo.viz_layout.layout (goal view over training panels | demo grid), at twice the size.
 CROPS = {
-    "recording_goal.png": (0, 30, 440, 560),
-    "recording_demo.png": (436, 30, 730, 240),
-    "recording_training.png": (1164, 30, 436, 380),
+    "recording_goal.png": (0, 36, 542, 430),
+    "recording_demo.png": (542, 36, 530, 235),
+    "recording_training.png": (0, 466, 542, 340),
 }
 
 

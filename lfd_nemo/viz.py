@@ -65,7 +65,7 @@ logger = logging.getLogger(__name__)
 APP_ID = "lfd-nemo"
 JPEG_QUALITY = 85  # a 320x240 frame is ~15 kB
 HEATMAP_NATS = 12.0  # a heatmap shows log p over its top this many nats (softmax maps are peaky)
-HEATMAP_ALPHA = 0.7  # opacity of a heatmap's peak
+HEATMAP_ALPHA = 0.45  # opacity of a heatmap's peak
 # Loss terms: one colour each, the same in every object's panel.
 TERM_COLORS: dict[str, RGB] = {
     "variation": (86, 180, 233),

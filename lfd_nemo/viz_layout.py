@@ -34,32 +34,41 @@ def demo_name(video: str) -> str:
     return _entity(Path(video).stem)
 
 
+LABEL_CHAR_PX = 7.0  # screen width of one character of a Rerun label
+LABEL_PAD_PX = 12.0  # the label box's padding, screen px
+LABEL_LINE_PX = 22.0  # screen height of a label box
+LABEL_GAP_PX = 3.0  # from a point to the top of its label box, screen px
+
+
+def label_box(point: Sequence[float], text: str, scale: float) -> tuple[float, float, float, float]:
+    """The box ``(x0, y0, x1, y1)`` (frame px) that Rerun draws a point's label in: centred
+    under the point, at a fixed size in screen pixels (`scale` screen px per frame px)."""
+    w = (len(text) * LABEL_CHAR_PX + LABEL_PAD_PX) / scale
+    top = point[1] + LABEL_GAP_PX / scale
+    return (point[0] - w / 2, top, point[0] + w / 2, top + LABEL_LINE_PX / scale)
+
+
 def place_labels(
     anchors: Sequence[Sequence[float]],
     texts: Sequence[str],
     frame_size: tuple[int, int],
     scale: float,
-    char_px: float = 6.5,
-    line_px: float = 20.0,
 ) -> list[tuple[float, float]]:
     """Where to put labels so that none covers another (Rerun does not move labels itself).
 
-    Rerun draws a point's label to the right of it, centred on it vertically, at a fixed
-    size in screen pixels; in the default layout one frame pixel is `scale` screen pixels.
-    Each label tries, in turn, the spots right of, left of, below and above its anchor (the
-    side away from the other anchors first), then rows further out, and takes the first whose
-    box overlaps no label placed so far and stays in the frame; failing all, the first spot.
+    Each label tries, in turn, the spot under its anchor (where Rerun puts it), beside it
+    (the side away from the other anchors first), above it, then rows further out, and takes
+    the first whose `label_box` overlaps no label placed so far and stays in the frame;
+    failing all, the spot under its anchor.
 
     Args:
         anchors: ``(K, 2)`` px, what each label names.
         texts: The K labels.
         frame_size: ``(width, height)`` px.
-        scale: Screen pixels per frame pixel.
-        char_px: Screen width of one character (the label box's padding included).
-        line_px: Screen height of a label box.
+        scale: Screen pixels per frame pixel in the view the labels are for.
 
     Returns:
-        K points (px) at which a point carrying the label puts it there.
+        K points (px): a point there carrying the label shows it in that spot.
     """
     pts = np.asarray(anchors, dtype=np.float64).reshape(-1, 2)
     centre = pts.mean(axis=0) if len(pts) else np.zeros(2)
@@ -67,24 +76,25 @@ def place_labels(
     placed: list[tuple[float, float, float, float]] = []
     out = []
     for (x, y), text in zip(pts, texts, strict=True):
-        w, h, d = (len(text) * char_px + 10) / scale, line_px / scale, 8 / scale
-        right, left = [(x, y)], [(x - 2 * d - w, y)]
-        rows = [(x - w / 2 - d, y + k * h) for k in (1, -1, 2, -2, 3, -3)]
-        sides = right + left if x >= centre[0] else left + right
-        candidates = sides + rows + [(px, py + k * h) for k in (1, -1, 2, -2) for px, py in sides]
-        boxes = [(px + d, py - h / 2, px + d + w, py + h / 2) for px, py in candidates]
-        free = [
-            k
-            for k, b in enumerate(boxes)
-            if b[0] >= 0
-            and b[2] <= W
-            and b[1] >= 0
-            and b[3] <= H
-            and not any(_overlap(b, q) for q in placed)
-        ]
-        k = free[0] if free else 0
-        placed.append(boxes[k])
-        out.append(candidates[k])
+        b = label_box((0.0, 0.0), text, scale)
+        w, h, g = b[2] - b[0], b[3] - b[1], b[1]
+        d = 6 / scale  # clearance from the anchor's dot
+        side = [(x + d + w / 2, y - g - h / 2), (x - d - w / 2, y - g - h / 2)]
+        if x < centre[0]:
+            side.reverse()
+        candidates = [(x, y), side[0], (x, y - 2 * g - h - d), side[1]]
+        candidates += [(x, y + k * (h + g)) for k in (1, -2, 2, -3, 3)]
+        candidates += [(px, py + k * (h + g)) for k in (1, -1, 2, -2) for px, py in side]
+        free = []
+        for c in candidates:
+            box = label_box(c, text, scale)
+            inside = box[0] >= 0 and box[2] <= W and box[1] >= 0 and box[3] <= H
+            if inside and not any(_overlap(box, q) for q in placed):
+                free.append(c)
+                break
+        spot = free[0] if free else candidates[0]
+        placed.append(label_box(spot, text, scale))
+        out.append((float(spot[0]), float(spot[1])))
     return out
 
 

@@ -26,7 +26,7 @@ from lfd_nemo.viz import (
     write_recording,
 )
 from lfd_nemo.viz_colors import PALETTE, clash, object_colors
-from lfd_nemo.viz_layout import _overlap, layout, place_labels, training_title
+from lfd_nemo.viz_layout import _overlap, label_box, layout, place_labels, training_title
 
 
 @pytest.mark.parametrize(
@@ -289,17 +289,13 @@ def test_training_panels(recording):
     ],
 )
 def test_place_labels_keeps_labels_apart_and_in_the_frame(anchors, texts):
-    scale, char_px, line_px = 1.0, 6.5, 20.0
-    spots = place_labels(anchors, texts, (320, 240), scale, char_px, line_px)
-    boxes = []
-    for (x, y), t in zip(spots, texts, strict=True):  # Rerun: the label right of its point
-        w = len(t) * char_px + 10
-        boxes.append((x + 8, y - line_px / 2, x + 8 + w, y + line_px / 2))
+    spots = place_labels(anchors, texts, (320, 240), 1.0)
+    boxes = [label_box(p, t, 1.0) for p, t in zip(spots, texts, strict=True)]
     for i, a in enumerate(boxes):
         assert a[0] >= 0 and a[2] <= 320 and a[1] >= 0 and a[3] <= 240
         assert not any(_overlap(a, b) for b in boxes[i + 1 :])
-    # a label with room next to its anchor stays on it
-    assert place_labels([(10.0, 100.0)], ["cow"], (320, 240), scale) == [(10.0, 100.0)]
+    # a label with room under its anchor stays there (Rerun's own spot)
+    assert place_labels([(100.0, 100.0)], ["cow"], (320, 240), 1.0) == [(100.0, 100.0)]
 
 
 def test_training_title_without_metadata():
