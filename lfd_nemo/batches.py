@@ -155,6 +155,13 @@ class TrainingData:
             i if len(i) else np.arange(len(v)) for i, v in zip(valid.negatives, negs, strict=True)
         ]
         self.train, self.valid = train, valid
+        # (N, h, w) uint8 motion targets of the extent head (lfd_nemo.extent), when it trains
+        # with the network: batches then carry them as a fourth channel of the frames
+        self.targets: torch.Tensor | None = None
+        if cfg.extent and cfg.w_extent > 0:
+            from lfd_nemo.extent import motion_targets
+
+            self.targets = torch.from_numpy(motion_targets(pos.frames, [v.frames for v in negs]))
         self.pos_masks: torch.Tensor | None = None  # (N, h, w) foreground of each video
         self.neg_masks: list[torch.Tensor] = []
         self.neg_parts: list[torch.Tensor] = []  # ... its small parts, what gets pasted
@@ -208,7 +215,9 @@ class TrainingData:
             sample = int(frame_sample[i])
             for v, t in src[sample, : int(count[sample])]:
                 paste = self.neg_parts[v][t] & ~masks[i]
-                out[i][paste] = self.negs[v][t][paste]
+                out[i][paste, :3] = self.negs[v][t][paste]
+                if out.shape[-1] == 4:  # a pasted thing is not the object
+                    out[i][paste, 3] = 0
         return out
 
     def _negative_indices(self, split: Split, count: int, gen: torch.Generator) -> np.ndarray:
@@ -224,14 +233,30 @@ class TrainingData:
         return np.array(out, dtype=np.int64).reshape(-1, 2)
 
     def negatives(self, split: Split, count: int, gen: torch.Generator) -> torch.Tensor:
-        """``(count, h, w, 3) uint8`` negative frames, drawn as a batch draws its own."""
+        """``(count, h, w, 3 or 4) uint8`` negative frames, drawn as a batch draws its own
+        (with a zero fourth channel when batches carry extent targets)."""
         idx = self._negative_indices(split, count, gen)
-        return torch.stack([self.negs[v][t] for v, t in idx])
+        return self._with_targets(torch.stack([self.negs[v][t] for v, t in idx]), None)
+
+    def _with_targets(self, frames: torch.Tensor, pos_idx: torch.Tensor | None) -> torch.Tensor:
+        """Frames with their extent targets as a fourth channel (0 for negatives), or as
+        they are when the head does not train with the network."""
+        if self.targets is None:
+            return frames
+        if pos_idx is None:
+            target = torch.zeros(frames.shape[:3], dtype=torch.uint8)
+        else:
+            target = self.targets[pos_idx]
+        return torch.cat([frames, target[..., None]], dim=-1)
 
     def batch(
         self, split: Split, b: int, gen: torch.Generator, clutter: bool = False
     ) -> torch.Tensor:
         """``(5 b, h, w, 3) uint8``: b consecutive pairs, b distant pairs, b negatives.
+
+        When the extent head trains with the network, a fourth channel holds each frame's
+        motion target (`lfd_nemo.extent.motion_targets`; 0 for negatives), so turns and
+        mirrors move frames and targets alike.
 
         `clutter`: paste distractors into a share ``cfg.clutter`` of the samples (training
         batches only; a no-op when ``cfg.clutter`` is 0).
@@ -240,8 +265,8 @@ class TrainingData:
         d = split.distant[torch.randint(len(split.distant), (b,), generator=gen).numpy()]
         pos_idx = torch.from_numpy(np.concatenate([c[:, 0], c[:, 1], d[:, 0], d[:, 1]]))
         neg_idx = self._negative_indices(split, b, gen)
-        negs = torch.stack([self.negs[v][t] for v, t in neg_idx])
-        frames = torch.cat([self.pos[pos_idx], negs])
+        negs = self._with_targets(torch.stack([self.negs[v][t] for v, t in neg_idx]), None)
+        frames = torch.cat([self._with_targets(self.pos[pos_idx], pos_idx), negs])
         pool = split.clutter_pool
         if not clutter or self.pos_masks is None or len(pool) == 0:
             return frames

@@ -30,9 +30,10 @@ import torch
 
 from lfd_nemo import __version__
 from lfd_nemo.errors import InputError
-from lfd_nemo.extent import ExtentHead, default_box, read_extent
+from lfd_nemo.extent import read_extent
 from lfd_nemo.fileio import write_bytes_atomic
 from lfd_nemo.model import (
+    OUTPUTS,
     SpatialEncoder,
     autocast,
     box_to_pixels,
@@ -41,6 +42,7 @@ from lfd_nemo.model import (
     soft_argmax,
     spatial_softmax,
     to_input,
+    unmirror,
     z_to_pixels,
 )
 from lfd_nemo.video import Video, read_video, resize_frames
@@ -50,7 +52,6 @@ logger = logging.getLogger(__name__)
 SCHEMA = "lfd-nemo/detector/1"
 READOUTS = ("local", "global", "argmax")
 MIRRORS = ((), (3,), (2,), (2, 3))  # input dims flipped by each test-time view: none, x, y, both
-EXTENT_PREFIX = "extent."  # state_dict keys of the extent head in DET.pt
 
 
 @dataclass(frozen=True)
@@ -108,9 +109,6 @@ class Detector:
         metadata: JSON-able extra information (config, losses, seconds, fingerprint, ...).
         precision: ``"auto"``, ``"bf16"`` or ``"fp32"`` for inference.
         tta: Average the logits over the frame's four mirror images (see the module doc).
-        extent: The extent head (`lfd_nemo.extent`), or None: no centre or box.
-        box_cells: ``(rows, cols)`` of the box drawn around the location map's point where
-            the extent head finds no mask there (network cells).
     """
 
     def __init__(
@@ -125,8 +123,6 @@ class Detector:
         metadata: dict[str, Any] | None = None,
         precision: str = "auto",
         tta: bool = False,
-        extent: ExtentHead | None = None,
-        box_cells: tuple[float, float] = (4.0, 4.0),
     ) -> None:
         if readout not in READOUTS:
             raise ValueError(f"readout must be one of {READOUTS}, got {readout!r}")
@@ -139,8 +135,6 @@ class Detector:
         self.metadata: dict[str, Any] = dict(metadata or {})
         self.precision = resolve_precision(precision)
         self.tta = bool(tta)
-        self.extent = None if extent is None else extent.eval()
-        self.box_cells = (float(box_cells[0]), float(box_cells[1]))
         self.batch_size = 256
 
     # ------------------------------------------------------------------ inference
@@ -153,7 +147,7 @@ class Detector:
         self, frames: np.ndarray, with_extent: bool = True
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """``(N, H, W, 3) uint8`` frames -> location logits ``(N, h, w)`` float32 and, with
-        an extent head and `with_extent`, its mask logits ``(N, h, w)`` (else None).
+        an extent head and `with_extent`, its outputs ``(N, 7, h, w)`` (else None).
 
         With ``tta`` both are the means over the frame's mirror images, each mirrored back.
         """
@@ -161,28 +155,31 @@ class Detector:
             raise InputError(f"frames must be (N, H, W, 3) uint8 RGB, got shape {frames.shape}")
         if frames.dtype != np.uint8:
             raise InputError(f"frames must be uint8 RGB, got dtype {frames.dtype}")
-        extent = self.extent if with_extent else None
+        extent = self.model.extent if with_extent else None
         views = MIRRORS if self.tta else ((),)
-        logits, masks = [], []
+        logits: list[torch.Tensor] = []
+        outs: list[torch.Tensor] = []
         with torch.inference_mode(), autocast(self.precision):
             for i in range(0, frames.shape[0], self.batch_size):
                 chunk = resize_frames(frames[i : i + self.batch_size], self.input_size)
                 x = to_input(np.ascontiguousarray(chunk))  # (B, 3, h, w)
-                total = [torch.zeros((x.shape[0], *x.shape[2:])) for _ in range(2)]
+                lsum = esum = None
                 for dims in views:  # a mirror is its own inverse: flip in, flip the maps back
                     view = x.flip(dims).contiguous(memory_format=torch.channels_last) if dims else x
                     f = self.model.features(view)  # (B, C, h, w)
-                    maps = [self.model.head(f)[:, 0].float()]
+                    lg = self.model.head(f)[:, 0].float()  # (B, h, w)
+                    lg = lg.flip([d - 1 for d in dims]) if dims else lg
+                    lsum = lg if lsum is None else lsum + lg
                     if extent is not None:
-                        maps.append(extent(f))
-                    for k, m in enumerate(maps):
-                        total[k] += m.flip([d - 1 for d in dims]) if dims else m
-                logits.append(total[0] / len(views))
-                masks.append(total[1] / len(views))
+                        e = unmirror(extent(f), 3 in dims, 2 in dims)  # (B, 7, h, w)
+                        esum = e if esum is None else esum + e
+                logits.append(lsum / len(views))
+                if esum is not None:
+                    outs.append(esum / len(views))
         if not logits:
             empty = torch.zeros((0, *self.input_size))
-            return empty, (empty if extent is not None else None)
-        return torch.cat(logits), (torch.cat(masks) if extent is not None else None)
+            return empty, (torch.zeros((0, OUTPUTS, *self.input_size)) if extent else None)
+        return torch.cat(logits), (torch.cat(outs) if extent is not None else None)
 
     def readout_z(self, logits: torch.Tensor) -> torch.Tensor:
         """``(N, h, w)`` logits -> ``(N, 2)`` normalised locations with this detector's readout."""
@@ -206,18 +203,15 @@ class Detector:
             `Detections` in original pixels.
         """
         frames = np.asarray(frames)
-        logits, mask_logits = self._maps(frames)  # (N, h, w) each
+        logits, out = self._maps(frames)  # (N, h, w), (N, 7, h, w) or None
         n = logits.shape[0]
         size = original_size or (int(frames.shape[2]), int(frames.shape[1]))  # (width, height)
-        z = self.readout_z(logits).numpy().astype(np.float64) if n else np.zeros((0, 2))
         box = None
-        if mask_logits is not None:
-            centre, box_z, found = read_extent(logits, mask_logits)
-            z = np.where(found[:, None], centre, z)
-            box_z = np.where(
-                found[:, None], box_z, default_box(z, self.box_cells, *self.input_size)
-            )
+        if out is not None:  # the centre and box of the object (lfd_nemo.extent)
+            z, box_z, _ = read_extent(logits, out)
             box = box_to_pixels(box_z, size)
+        else:
+            z = self.readout_z(logits).numpy().astype(np.float64) if n else np.zeros((0, 2))
         confidence = logits.reshape(n, -1).amax(dim=1).numpy() if n else np.zeros(0)
         confidence = confidence.astype(np.float32)
         return Detections(
@@ -247,8 +241,8 @@ class Detector:
     def masks(self, frames: np.ndarray) -> np.ndarray | None:
         """The extent head's probability that a cell shows the object, ``(N, h, w)`` float32
         in [0, 1] at the network's input size; None without an extent head."""
-        _, mask_logits = self._maps(np.asarray(frames))
-        return None if mask_logits is None else torch.sigmoid(mask_logits).numpy()
+        _, out = self._maps(np.asarray(frames))
+        return None if out is None else torch.sigmoid(out[:, 0]).numpy()
 
     # ------------------------------------------------------------------ files
 
@@ -265,8 +259,7 @@ class Detector:
                 "readout": self.readout,
                 "readout_radius": self.readout_radius,
                 "tta": self.tta,
-                "extent": self.extent is not None,
-                "box_cells": list(self.box_cells),
+                "extent": self.model.extent is not None,
             },
         )
         meta.setdefault("version", __version__)
@@ -280,10 +273,6 @@ class Detector:
         """
         path = Path(path)
         state = {k: v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
-        if self.extent is not None:
-            state.update(
-                {EXTENT_PREFIX + k: v.detach().cpu() for k, v in self.extent.state_dict().items()}
-            )
         meta = json.dumps(self._full_metadata(), indent=1, allow_nan=False).encode()
         try:
             write_bytes_atomic(path, lambda fh: torch.save(state, fh))
@@ -309,17 +298,12 @@ class Detector:
             meta = json.loads(meta_file.read_text())
             m = meta["model"]
             state = torch.load(path, map_location="cpu", weights_only=True)
-            model = SpatialEncoder(depth=int(m["depth"]), channels=int(m["channels"]))
-            extent_state = {
-                k[len(EXTENT_PREFIX) :]: state.pop(k)
-                for k in list(state)
-                if k.startswith(EXTENT_PREFIX)
-            }
+            model = SpatialEncoder(
+                depth=int(m["depth"]),
+                channels=int(m["channels"]),
+                extent=bool(m.get("extent", False)),  # files from before issue 13 have none
+            )
             model.load_state_dict(state)
-            extent = None
-            if m.get("extent", False):  # files from before issue 13 have no extent head
-                extent = ExtentHead(int(m["channels"]))
-                extent.load_state_dict(extent_state)
         except (ValueError, KeyError, TypeError, RuntimeError, OSError) as err:
             raise InputError(
                 f"'{path}' is not a readable lfd-nemo detector ({type(err).__name__}): retrain it"
@@ -333,6 +317,4 @@ class Detector:
             name=meta.get("name"),
             metadata=meta,
             tta=bool(m.get("tta", False)),  # files from before tta: plain readout
-            extent=extent,
-            box_cells=tuple(m.get("box_cells", (4.0, 4.0))),
         )

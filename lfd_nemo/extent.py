@@ -35,6 +35,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from lfd_nemo.model import OUTPUTS, ExtentHead
+
 logger = logging.getLogger(__name__)
 
 FOREGROUND_LEVEL = 30  # foreground: differs from the background by more (0-255, any channel)
@@ -46,6 +48,7 @@ MAX_FOREGROUND = 0.5  # frames with more foreground are not used (a light change
 MAX_AREA = 0.25  # largest object mask, share of the frame
 MIN_CELLS = 4  # smallest object mask, cells
 MASK_LEVEL = 0.5  # the head's probability above which a cell belongs to the object
+WEAK_LEVEL = 0.5  # ... and above which it does when connected to such cells (hysteresis)
 SEARCH_RADIUS = 2  # cells around the location map's peak searched for the object's mask
 
 
@@ -151,6 +154,70 @@ def object_masks(fg: np.ndarray, peaks: np.ndarray) -> tuple[np.ndarray, np.ndar
     return masks, ok
 
 
+UNKNOWN = 2  # motion target of a cell that moves but may be the hand, not the object
+
+
+def motion_targets(positive: np.ndarray, negatives: list[np.ndarray]) -> np.ndarray:
+    """Per-cell targets of the extent head in every positive frame, from motion alone.
+
+    Used to train the head with the network (``w_extent > 0``), before any location map
+    exists to say which moving part is the object: so the object is the one part that is
+    whole and alone (not touching the border, `MIN_CELLS` to `MAX_AREA` of the frame, and at
+    least twice as large as any other such part).
+
+    Args:
+        positive: ``(N, h, w, 3) uint8`` positive frames.
+        negatives: Each negative video's frames (for the background, `background`).
+
+    Returns:
+        ``(N, h, w) uint8``: 1 on the object, 0 where nothing moves (not the object),
+        `UNKNOWN` on moving cells of frames where no part is the object for sure.
+    """
+    fg = foreground(positive, background(positive, negatives))
+    n, h, w = fg.shape
+    out = np.where(fg, UNKNOWN, 0).astype(np.uint8)
+    grow = np.ones((3, 3), np.uint8)
+    for i in range(n):
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(
+            cv2.dilate(fg[i].astype(np.uint8), grow), connectivity=8
+        )
+        sizes = []
+        for k in range(1, count):
+            part = (labels == k) & fg[i]
+            r0, c0, r1, c1 = _mask_box(part) if part.any() else (0, 0, 0, 0)
+            touches = r0 == 0 or c0 == 0 or r1 == h - 1 or c1 == w - 1
+            if not touches and MIN_CELLS <= part.sum() <= MAX_AREA * h * w:
+                sizes.append((int(part.sum()), k))
+        sizes.sort(reverse=True)
+        if sizes and (len(sizes) == 1 or sizes[0][0] >= 2 * sizes[1][0]):
+            obj = fill_holes((labels == sizes[0][1]) & fg[i])
+            out[i][obj] = 1
+            out[i][(labels == sizes[0][1]) & ~obj] = 0  # dilation cells: not moving
+    return out
+
+
+def extent_loss(out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """The head's loss on whole frames: balanced BCE of the mask where the target is known,
+    plus L1 of the box and centroid regression on the object's cells.
+
+    Args:
+        out: ``(B, 7, h, w)`` `ExtentHead` outputs.
+        target: ``(B, h, w)`` uint8 from `motion_targets` (0 for negative frames), turned and
+            mirrored with the frames.
+    """
+    known = target != UNKNOWN
+    obj = target == 1
+    loss = _balanced_bce(out[:, 0][known], obj[known].float())
+    frames = obj.flatten(1).any(dim=1)
+    if frames.any():
+        reg = _targets(obj[frames])  # (P, 6, h, w)
+        pred = out[frames][:, 1:]
+        cells = obj[frames]
+        diff = (pred - reg).abs().permute(0, 2, 3, 1)[cells]  # (K, 6)
+        loss = loss + diff[:, :4].mean() + REGRESS_OFFSET * diff[:, 4:].mean()
+    return loss
+
+
 def fill_holes(mask: np.ndarray) -> np.ndarray:
     """A ``(h, w) bool`` part with its holes filled: clothes or a label that match the
     background are still the object."""
@@ -166,38 +233,14 @@ def fill_holes(mask: np.ndarray) -> np.ndarray:
 # the segmentation head
 
 
-class ExtentHead(nn.Module):
-    """A per-cell MLP (1x1 convs C -> C -> 1): the logit that a cell shows the object.
-
-    Runs on `model.SpatialEncoder.features` (receptive field 19x19 cells at the default
-    depth), so the location map and the mask share one pass of the network, and the mask
-    costs two 1x1 convolutions more.
-    """
-
-    def __init__(self, channels: int) -> None:
-        super().__init__()
-        self.channels = channels
-        self.hidden = nn.Conv2d(channels, channels, 1)
-        self.out = nn.Conv2d(channels, 1, 1)
-
-    def forward(self, features: torch.Tensor) -> torch.Tensor:
-        """``(B, C, h, w)`` features -> ``(B, h, w)`` float32 mask logits."""
-        return self.out(F.relu(self.hidden(features)))[:, 0].float()
-
-    def cells(self, features: torch.Tensor) -> torch.Tensor:
-        """``(K, C)`` feature vectors of single cells -> ``(K,)`` logits (what is fitted)."""
-        w1, w2 = self.hidden.weight[:, :, 0, 0], self.out.weight[:, :, 0, 0]
-        return (F.relu(features @ w1.T + self.hidden.bias) @ w2.T + self.out.bias)[:, 0]
-
-
 @dataclass(frozen=True)
 class ExtentFit:
     """What fitting the head found (JSON-able through `to_dict`).
 
     Attributes:
         masks: Share of the sampled positive frames with a usable motion mask.
-        box_cells: Median ``(rows, cols)`` of those masks' boxes, cells (the box drawn
-            around the location map's point where the head finds nothing there).
+        box_cells: Median ``(rows, cols)`` of those masks' boxes, cells: the object's
+            typical size at the network's input size.
         val_iou: Mean IoU of the head's mask with the motion mask on held-out positive
             frames (None without any).
         loss: Last step's loss.
@@ -224,6 +267,7 @@ FIT_STEPS = 300  # Adam steps of the head
 FIT_BATCH = 4096  # cells per step
 FIT_LR = 1e-2
 MIN_MASKS = 8  # fewer usable motion masks than this: no head (the point readout only)
+REGRESS_OFFSET = 0.25  # weight of the centroid offset's L1 (cells) against the log distances
 
 
 def _mirror(frames: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
@@ -310,7 +354,7 @@ def fit_extent_head(
     loss = torch.zeros(())
     for _ in range(FIT_STEPS):
         i = torch.randint(len(x), (FIT_BATCH,), generator=gen)
-        loss = _balanced_bce(head.cells(x[i]), y[i])
+        loss = _loss(head.cells(x[i]), y[i])
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -319,7 +363,7 @@ def fit_extent_head(
     val_iou = None
     if len(held):
         with torch.no_grad():
-            pred = torch.sigmoid(head(feats[held].float())).numpy() > MASK_LEVEL
+            pred = torch.sigmoid(head(feats[held].float())[:, 0]).numpy() > MASK_LEVEL
         val_iou = float(np.mean(_iou(pred, masks[held])))
     boxes = np.array([_mask_box(m) for m in masks[ok]], dtype=np.float64)  # (K, 4) cells
     rows_cols = np.median(boxes[:, 2:] - boxes[:, :2] + 1, axis=0)
@@ -332,6 +376,29 @@ def fit_extent_head(
     return head, fit
 
 
+def _targets(masks: torch.Tensor) -> torch.Tensor:
+    """Regression targets of every cell of ``(P, h, w) bool`` object masks: ``(P, 6, h, w)``
+    log distances (l, t, r, b) to the mask's box edges and the centroid's offset (dx, dy),
+    cells; meaningful on the mask's cells only."""
+    p, h, w = masks.shape
+    rows = torch.arange(h, dtype=torch.float32).view(1, h, 1).expand(p, h, w)
+    cols = torch.arange(w, dtype=torch.float32).view(1, 1, w).expand(p, h, w)
+    m = masks.float()
+    count = m.sum(dim=(1, 2)).clamp(min=1).view(p, 1, 1)
+    cy, cx = (
+        (m * rows).sum(dim=(1, 2)).view(p, 1, 1) / count,
+        (m * cols).sum(dim=(1, 2)).view(p, 1, 1) / count,
+    )
+    big = torch.tensor(1e9)
+    r0 = torch.where(masks, rows, big).amin(dim=(1, 2)).view(p, 1, 1)
+    c0 = torch.where(masks, cols, big).amin(dim=(1, 2)).view(p, 1, 1)
+    r1 = torch.where(masks, rows, -big).amax(dim=(1, 2)).view(p, 1, 1)
+    c1 = torch.where(masks, cols, -big).amax(dim=(1, 2)).view(p, 1, 1)
+    # from the cell's centre (c + 0.5) to the outer edge of the box's edge cells
+    dist = [cols + 0.5 - c0, rows + 0.5 - r0, c1 + 0.5 - cols, r1 + 0.5 - rows]
+    return torch.stack([*(d.clamp(min=0.5).log() for d in dist), cx - cols, cy - rows], dim=1)
+
+
 def _sample_cells(
     pos_feats: torch.Tensor, masks: torch.Tensor, neg_feats: torch.Tensor, gen: torch.Generator
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -339,7 +406,8 @@ def _sample_cells(
     edges are decided), random other cells of the same frames, and random cells of negatives.
 
     Returns:
-        ``(features (K, C) float32, target (K,) float32 in {0, 1})``.
+        ``(features (K, C) float32, target (K, 7) float32)``: the mask target (0 or 1) and,
+        on object cells, the regression targets of `_targets` (NaN elsewhere).
     """
     ring = F.max_pool2d(masks[:, None].float(), 5, stride=1, padding=2)[:, 0].bool() & ~masks
     rand = torch.rand(masks.shape, generator=gen) < CELLS_PER_FRAME / masks[0].numel()
@@ -350,8 +418,22 @@ def _sample_cells(
     x = torch.cat(
         [pos_feats.permute(0, 2, 3, 1)[pick_pos], neg_feats.permute(0, 2, 3, 1)[pick_neg]]
     ).float()
-    y = torch.cat([masks[pick_pos].float(), torch.zeros(int(pick_neg.sum()))])
-    return x, y
+    reg = _targets(masks).permute(0, 2, 3, 1)  # (P, h, w, 6)
+    reg = torch.where(masks[..., None], reg, torch.tensor(float("nan")))
+    pos_y = torch.cat([masks[..., None].float(), reg], dim=-1)[pick_pos]  # (K_pos, 7)
+    neg_y = torch.full((int(pick_neg.sum()), OUTPUTS), float("nan"))
+    neg_y[:, 0] = 0.0
+    return x, torch.cat([pos_y, neg_y])
+
+
+def _loss(out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Balanced BCE of the mask plus L1 of the regression on object cells."""
+    loss = _balanced_bce(out[:, 0], target[:, 0])
+    obj = target[:, 0] > 0.5
+    if obj.any():
+        loss = loss + F.l1_loss(out[obj, 1:5], target[obj, 1:5])
+        loss = loss + REGRESS_OFFSET * F.l1_loss(out[obj, 5:], target[obj, 5:])
+    return loss
 
 
 def _balanced_bce(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -385,57 +467,86 @@ def _mask_box(mask: np.ndarray) -> tuple[int, int, int, int]:
 # readout
 
 
-def read_extent(
-    logits: torch.Tensor, mask_logits: torch.Tensor
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Centre and box of the object: the head's mask at the location map's peak.
+def object_part(prob: np.ndarray, peak: tuple[int, int]) -> np.ndarray | None:
+    """The object's cells in the head's mask: hysteresis from the peak.
+
+    The part of ``prob > MASK_LEVEL`` at the peak (or the one with the most probability
+    within `SEARCH_RADIUS` cells of it) is the seed; the object is the connected part of
+    ``prob > WEAK_LEVEL`` that holds it, so clothes the head is less sure of (they match the
+    wall) still join the head and legs it is sure of.
 
     Args:
-        logits: ``(N, h, w)`` location logits (the peak says which part of the mask is the
-            object when the mask has several).
-        mask_logits: ``(N, h, w)`` `ExtentHead` logits.
+        prob: ``(h, w)`` the head's mask probabilities.
+        peak: ``(row, col)`` of the location map's strongest cell.
 
     Returns:
-        ``(centre (N, 2), box (N, 4), found (N,) bool)`` in z: the probability-weighted
-        centroid ``(u, v)`` of the connected part of ``sigmoid(mask) > MASK_LEVEL`` at the peak
-        (or with the most probability within `SEARCH_RADIUS` cells of it) and its edges
-        ``(u0, v0, u1, v1)``; NaN where no part is found.
+        ``(h, w) bool``, or None when no seed is found.
+    """
+    count, labels = cv2.connectedComponents((prob > MASK_LEVEL).astype(np.uint8), 8)
+    if count <= 1:
+        return None
+    r, c = peak
+    k = int(labels[r, c])
+    if k == 0:
+        win = np.s_[
+            max(0, r - SEARCH_RADIUS) : r + SEARCH_RADIUS + 1,
+            max(0, c - SEARCH_RADIUS) : c + SEARCH_RADIUS + 1,
+        ]
+        near, p = labels[win].ravel(), prob[win].ravel()
+        if not (near > 0).any():
+            return None
+        k = int(np.bincount(near, weights=p * (near > 0)).argmax())
+    seed = labels == k
+    if WEAK_LEVEL >= MASK_LEVEL:
+        return seed
+    _, weak = cv2.connectedComponents((prob > WEAK_LEVEL).astype(np.uint8), 8)
+    return weak == weak[seed][0]
+
+
+def read_extent(
+    logits: torch.Tensor, out: torch.Tensor
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centre and box of the object, as the cells of its mask at the location map's peak see it.
+
+    Every cell of the part (`object_part`) predicts the box's edges and the mask's centroid
+    (`ExtentHead`); the readout is their mean weighted by the mask probability. Where the
+    head finds no part, the 3x3 cells around the peak vote alike.
+
+    Args:
+        logits: ``(N, h, w)`` location logits.
+        out: ``(N, 7, h, w)`` `ExtentHead` outputs.
+
+    Returns:
+        ``(centre (N, 2), box (N, 4), found (N,) bool)`` in z: the centroid ``(u, v)``, the
+        box edges ``(u0, v0, u1, v1)``, and whether a mask part was found at the peak.
     """
     n, h, w = logits.shape
     if n == 0:
         return np.zeros((0, 2)), np.zeros((0, 4)), np.zeros(0, dtype=bool)
     peak = logits.reshape(n, -1).argmax(dim=1).numpy()
-    prob = torch.sigmoid(mask_logits.float()).numpy()  # (N, h, w)
-    centre = np.full((n, 2), np.nan)
-    box = np.full((n, 4), np.nan)
+    out = out.float().numpy()
+    prob = 1 / (1 + np.exp(-out[:, 0]))  # (N, h, w)
+    rows, cols = np.mgrid[0:h, 0:w] + 0.5  # cell centres, in cell units from the top-left edge
+    dist = np.exp(out[:, 1:5])  # (N, 4, h, w): left, top, right, bottom
+    edges = np.stack(
+        [cols - dist[:, 0], rows - dist[:, 1], cols + dist[:, 2], rows + dist[:, 3]], 1
+    )
+    centroid = np.stack([cols + out[:, 5], rows + out[:, 6]], axis=1)  # (N, 2, h, w)
+    scale = np.array([w, h, w, h], dtype=np.float64)
+    centre = np.empty((n, 2))
+    box = np.empty((n, 4))
     found = np.zeros(n, dtype=bool)
-    rows, cols = np.mgrid[0:h, 0:w]
     for i in range(n):
-        count, labels = cv2.connectedComponents((prob[i] > MASK_LEVEL).astype(np.uint8), 8)
-        if count <= 1:
-            continue
         r, c = divmod(int(peak[i]), w)
-        k = int(labels[r, c])
-        if k == 0:
-            win = np.s_[
-                max(0, r - SEARCH_RADIUS) : r + SEARCH_RADIUS + 1,
-                max(0, c - SEARCH_RADIUS) : c + SEARCH_RADIUS + 1,
-            ]
-            near, p = labels[win].ravel(), prob[i][win].ravel()
-            if not (near > 0).any():
-                continue
-            k = int(np.bincount(near, weights=p * (near > 0)).argmax())
-        part = labels == k
-        weight = prob[i] * part
-        cy, cx = (weight * rows).sum() / weight.sum(), (weight * cols).sum() / weight.sum()
-        centre[i] = [(2 * cx + 1) / w - 1, (2 * cy + 1) / h - 1]
-        r0, c0, r1, c1 = _mask_box(part)
-        box[i] = [2 * c0 / w - 1, 2 * r0 / h - 1, 2 * (c1 + 1) / w - 1, 2 * (r1 + 1) / h - 1]
-        found[i] = True
+        part = object_part(prob[i], (r, c))
+        if part is not None:
+            weight = prob[i] * part
+            found[i] = True
+        else:
+            weight = np.zeros((h, w))
+            weight[max(0, r - 1) : r + 2, max(0, c - 1) : c + 2] = 1.0
+        cells = weight > 0
+        weight = weight[cells] / weight[cells].sum()  # (K,)
+        box[i] = (edges[i][:, cells] * weight).sum(axis=1) * 2 / scale - 1
+        centre[i] = (centroid[i][:, cells] * weight).sum(axis=1) * 2 / scale[:2] - 1
     return centre, box, found
-
-
-def default_box(centre: np.ndarray, box_cells: tuple[float, float], h: int, w: int) -> np.ndarray:
-    """``(N, 4)`` z edges of a box of the typical size ``(rows, cols)`` around ``(N, 2)`` z."""
-    half = np.array([box_cells[1] / w, box_cells[0] / h])  # half-size in z: cells * 2 / size / 2
-    return np.concatenate([centre - half, centre + half], axis=1)

@@ -57,6 +57,8 @@ def nemo_losses(
     w_variation: float = 2.0,
     w_slowness: float = 10.0,
     w_presence: float = 1.0,
+    extent: torch.Tensor | None = None,
+    w_extent: float = 0.0,
 ) -> dict[str, torch.Tensor]:
     """The three terms and their weighted sum (paper III-B, III-C).
 
@@ -70,9 +72,13 @@ def nemo_losses(
         w_variation: Weight of the variation term (paper 2).
         w_slowness: Weight of the slowness term (paper 10).
         w_presence: Weight of the presence term (paper 1).
+        extent: The extent head's loss on the minibatch (`lfd_nemo.extent.extent_loss`), when
+            the head trains with the network (not in the paper).
+        w_extent: Its weight.
 
     Returns:
-        ``{"variation", "slowness", "presence", "total"}`` scalar tensors.
+        ``{"variation", "slowness", "presence", "total"}`` scalar tensors, and ``"extent"``
+        when given.
 
     Raises:
         FloatingPointError: A term is not finite (the caller may restart or stop).
@@ -87,6 +93,9 @@ def nemo_losses(
         + w_slowness * terms["slowness"]
         + w_presence * terms["presence"]
     )
+    if extent is not None:
+        terms["extent"] = extent
+        terms["total"] = terms["total"] + w_extent * extent
     for name, value in terms.items():
         if not math.isfinite(float(value.detach())):
             raise FloatingPointError(f"loss term {name!r} is not finite: {float(value.detach())}")

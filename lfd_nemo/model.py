@@ -40,15 +40,65 @@ class ResidualBlock(nn.Module):
         return F.relu(x + y)
 
 
+OUTPUTS = 7  # per cell: mask logit; log distances to the box's left, top, right, bottom
+# edges (cells, from the cell's centre); the mask centroid's offset (dx, dy) from the cell (cells)
+
+
+class ExtentHead(nn.Module):
+    """A per-cell MLP (1x1 convs C -> C -> 7) on the trunk's features.
+
+    Per cell: the logit that it shows the object, and, as seen from there, where the object's
+    box edges and mask centroid are (FCOS-style regression). The box is read from the cells
+    the detector is sure of, so a part of the object that the mask misses (clothes that match
+    the wall) still lies inside the box that the rest of it predicts.
+
+    Runs on `model.SpatialEncoder.features` (receptive field 19x19 cells at the default
+    depth), so the location map and the extent share one pass of the network, and the extent
+    costs two 1x1 convolutions more.
+    """
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.channels = channels
+        self.hidden = nn.Conv2d(channels, channels, 1)
+        self.out = nn.Conv2d(channels, OUTPUTS, 1)
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        """``(B, C, h, w)`` features -> ``(B, 7, h, w)`` float32 (see `OUTPUTS`)."""
+        return self.out(F.relu(self.hidden(features))).float()
+
+    def cells(self, features: torch.Tensor) -> torch.Tensor:
+        """``(K, C)`` feature vectors of single cells -> ``(K, 7)`` (what is fitted)."""
+        w1, w2 = self.hidden.weight[:, :, 0, 0], self.out.weight[:, :, 0, 0]
+        return F.relu(features @ w1.T + self.hidden.bias) @ w2.T + self.out.bias
+
+
+def unmirror(out: torch.Tensor, flip_x: bool, flip_y: bool) -> torch.Tensor:
+    """Head outputs ``(B, 7, h, w)`` of a mirrored frame, as the unmirrored frame's.
+
+    The maps flip back, and mirroring swaps left with right (top with bottom) and negates the
+    centroid's offset along that axis.
+    """
+    if flip_x:
+        out = out.flip(-1)[:, [0, 3, 2, 1, 4, 5, 6]]
+        out[:, 5] = -out[:, 5]
+    if flip_y:
+        out = out.flip(-2)[:, [0, 1, 4, 3, 2, 5, 6]]
+        out[:, 6] = -out[:, 6]
+    return out
+
+
 class SpatialEncoder(nn.Module):
     """Residual conv stack without striding or pooling, one output channel.
 
     Args:
         depth: Number of residual blocks (paper: 8).
         channels: Channels of every block (paper: 32).
+        extent: Give it an `ExtentHead` (``self.extent``) from the start, to train with it;
+            a head fitted after training is attached to ``extent`` instead.
     """
 
-    def __init__(self, depth: int = 4, channels: int = 16) -> None:
+    def __init__(self, depth: int = 4, channels: int = 16, extent: bool = False) -> None:
         super().__init__()
         self.depth = depth
         self.channels = channels
@@ -59,6 +109,7 @@ class SpatialEncoder(nn.Module):
         )
         self.blocks = nn.Sequential(*[ResidualBlock(channels) for _ in range(depth)])
         self.head = nn.Conv2d(channels, 1, 1)
+        self.extent: ExtentHead | None = ExtentHead(channels) if extent else None
         # Images are uint8; centre and scale them here so callers never normalise.
         self.register_buffer("mean", torch.tensor([0.5, 0.5, 0.5]).view(1, 3, 1, 1) * 255)
         self.register_buffer("std", torch.tensor([0.25, 0.25, 0.25]).view(1, 3, 1, 1) * 255)

@@ -28,7 +28,7 @@ from lfd_nemo import __version__
 from lfd_nemo.batches import TrainingData
 from lfd_nemo.detector import Detector
 from lfd_nemo.errors import InputError
-from lfd_nemo.extent import fit_extent_head
+from lfd_nemo.extent import extent_loss, fit_extent_head
 from lfd_nemo.losses import nemo_losses
 from lfd_nemo.model import (
     SpatialEncoder,
@@ -95,7 +95,7 @@ def _losses(
     flip: bool = False,
     rotate: bool = False,
 ) -> dict[str, torch.Tensor]:
-    x = to_input(frames)  # (5b, 3, h, w) uint8
+    x = to_input(frames)  # (5b, 3, h, w) uint8, or (5b, 4, h, w) with extent targets
     if rotate and bool(torch.rand(1, generator=gen) < 0.5):
         # the whole minibatch turned by 90 degrees (a transpose; with the flips below, all
         # eight turns and mirrors): objects put down at any angle. The network has no
@@ -103,6 +103,10 @@ def _losses(
         x = x.transpose(-1, -2).contiguous(memory_format=torch.channels_last)
     if flip:
         x = _flip_pairs(x, b, gen)
+    target = None
+    if x.shape[1] == 4:  # the extent head's motion targets, turned and mirrored with the frames
+        target = x[:, 3]  # (5b, h, w)
+        x = x[:, :3].contiguous(memory_format=torch.channels_last)
     if augment > 0:
         # per-frame colour gain and brightness shift: the test scene's light is not the
         # training videos' light
@@ -111,7 +115,11 @@ def _losses(
         shift = 64 * augment * (2 * torch.rand(n, 1, 1, 1, generator=gen) - 1)
         x = (x.float() * gain + shift).clamp_(0, 255)
     with autocast(precision):
-        logits = model(x)  # (5b, h, w)
+        features = model.features(x)  # (5b, C, h, w)
+        logits = model.head(features)[:, 0].float()  # (5b, h, w)
+        extent = None
+        if target is not None and model.extent is not None:
+            extent = extent_loss(model.extent(features), target)
     z = soft_argmax(spatial_softmax(logits.float()))  # (5b, 2)
     if cfg.noise_std > 0:  # paper III-C: noise on z for a stable gradient of the norm
         z = z + cfg.noise_std * torch.randn(z.shape, generator=gen)
@@ -124,6 +132,8 @@ def _losses(
         w_variation=cfg.w_variation,
         w_slowness=cfg.w_slowness,
         w_presence=cfg.w_presence,
+        extent=extent,
+        w_extent=cfg.w_extent,
     )
 
 
@@ -153,7 +163,9 @@ class _Run:
     def __init__(self, index: int, cfg: TrainConfig, precision: str) -> None:
         torch.manual_seed(cfg.seed * 1000 + index)
         self.index = index
-        self.model = SpatialEncoder(cfg.depth, cfg.channels).to(memory_format=torch.channels_last)
+        self.model = SpatialEncoder(
+            cfg.depth, cfg.channels, extent=cfg.extent and cfg.w_extent > 0
+        ).to(memory_format=torch.channels_last)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         # Polyak/EMA weights: the raw weights wander from step to step (issue 2), their
         # average is what gets validated and kept.
@@ -168,6 +180,8 @@ class _Run:
             "presence": [],
             "total": [],
         }
+        if self.model.extent is not None:
+            self.history["extent"] = []
         self.val_history: list[tuple[int, float]] = []
         self.best_val = math.inf
         self.best_state: dict[str, torch.Tensor] | None = None
@@ -226,7 +240,7 @@ class _Run:
         candidates = torch.cat([frames[4 * b :], extra])
         self.model.eval()
         with autocast(self.precision):
-            logits = self.model(to_input(candidates)).float()
+            logits = self.model(to_input(candidates[..., :3])).float()
         self.model.train()
         hardest = torch.topk(torch.logsumexp(logits.flatten(1), dim=1), b).indices
         return torch.cat([frames[: 4 * b], candidates[hardest]])
@@ -470,7 +484,7 @@ def train_detector(
     if best.best_state is None:
         raise FloatingPointError("training diverged in every restart; lower lr or w_presence")
     train_seconds = time.perf_counter() - t0
-    model = SpatialEncoder(cfg.depth, cfg.channels)
+    model = SpatialEncoder(cfg.depth, cfg.channels, extent=best.model.extent is not None)
     model.load_state_dict(best.best_state)
     distill_loss = None
     if cfg.distill_steps and not (interrupted or out_of_time):
@@ -479,10 +493,10 @@ def train_detector(
         except KeyboardInterrupt:  # keep the trained network, as Ctrl-C does during training
             interrupted = True
             logger.warning("interrupted: keeping the trained network without distillation")
-    extent, extent_fit = None, None
-    if cfg.extent and not (interrupted or out_of_time):
+    extent_fit = None
+    if cfg.extent and model.extent is None and not (interrupted or out_of_time):
         try:
-            extent, extent_fit = fit_extent_head(
+            model.extent, extent_fit = fit_extent_head(
                 model.eval(), data.pos, data.negs, ~data.val, precision, cfg.seed
             )
         except KeyboardInterrupt:  # keep the trained network, as Ctrl-C does during training
@@ -496,8 +510,6 @@ def train_detector(
         readout_radius=cfg.readout_radius,
         precision=precision,
         tta=cfg.tta,  # before calibration: the threshold belongs to the readout it is used with
-        extent=extent,
-        box_cells=extent_fit.box_cells if extent_fit else (4.0, 4.0),
     )
 
     # Presence threshold from positive vs negative frames (evenly spaced, at most 300 each).

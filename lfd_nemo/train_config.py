@@ -54,6 +54,7 @@ class TrainConfig:
     distill_steps: int = 0  # then fit the network to its tta maps: one pass per frame (opt-in)
     hard_negatives: int = 3  # negatives scored per one kept (the most confident); 1: paper
     extent: bool = True  # fit the extent head: report the object's centre and box (issue 13)
+    w_extent: float = 0.0  # > 0: train the extent head with the network, this loss weight
     seed: int = 0  # seeds initialisation and minibatch sampling
 
     def __post_init__(self) -> None:
@@ -86,7 +87,15 @@ class TrainConfig:
             raise bad("d_min", "use a positive integer")
         if not isinstance(self.d_max, int) or self.d_max < self.d_min:
             raise bad("d_max", f"use an integer >= d_min ({self.d_min})")
-        for f in ("beta", "w_variation", "w_slowness", "w_presence", "noise_std", "grad_clip"):
+        for f in (
+            "beta",
+            "w_variation",
+            "w_slowness",
+            "w_presence",
+            "w_extent",
+            "noise_std",
+            "grad_clip",
+        ):
             v = getattr(self, f)
             if isinstance(v, bool) or not isinstance(v, int | float) or not v >= 0:
                 raise bad(f, "use a number >= 0")
@@ -161,6 +170,7 @@ class TrainConfig:
             "w_variation",
             "w_slowness",
             "w_presence",
+            "w_extent",
             "noise_std",
             "lr",
             "ema",

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from lfd_nemo import extent as ex
-from lfd_nemo.model import SpatialEncoder, box_to_pixels, z_to_pixels
+from lfd_nemo.model import ExtentHead, SpatialEncoder, box_to_pixels, unmirror, z_to_pixels
 
 TABLE = (150, 110, 80)
 
@@ -94,6 +94,26 @@ def test_object_next_to_the_arm_is_not_alone():
 # ------------------------------------------------------------------------------ readout
 
 
+def _head_out(mask: torch.Tensor, box_cells: tuple, centroid: tuple) -> torch.Tensor:
+    """``(N, 7, h, w)`` head outputs whose every cell predicts the same box and centroid.
+
+    ``box_cells`` is ``(col0, row0, col1, row1)`` in cell edges, ``centroid`` ``(x, y)`` in
+    cell units from the top-left edge (a cell's centre is at ``j + 0.5``).
+    """
+    n, h, w = mask.shape
+    rows, cols = torch.meshgrid(torch.arange(h) + 0.5, torch.arange(w) + 0.5, indexing="ij")
+    x0, y0, x1, y1 = box_cells
+    maps = [
+        (cols - x0).log(),
+        (rows - y0).log(),
+        (x1 - cols).log(),
+        (y1 - rows).log(),
+        centroid[0] - cols,
+        centroid[1] - rows,
+    ]
+    return torch.cat([mask[:, None], torch.stack(maps).expand(n, 6, h, w)], dim=1)
+
+
 def test_read_extent_centre_and_box_by_hand():
     h, w = 10, 12
     logits = torch.zeros(1, h, w)
@@ -101,43 +121,69 @@ def test_read_extent_centre_and_box_by_hand():
     mask = torch.full((1, h, w), -10.0)
     mask[0, 3:6, 4:8] = 10.0  # the object: rows 3-5, cols 4-7
     mask[0, 8, 0:3] = 10.0  # another blob, not at the peak
-    centre, box, found = ex.read_extent(logits, mask)
+    out = _head_out(mask, (-1.0, -2.0, 13.0, 12.0), (6.0, 4.5))  # every cell: a box beyond
+    centre, box, found = ex.read_extent(logits, out)
     assert found[0]
-    # centroid at col 5.5, row 4 -> u = (2*5.5+1)/12 - 1, v = (2*4+1)/10 - 1
-    np.testing.assert_allclose(centre[0], [12 / 12 - 1, 9 / 10 - 1], atol=1e-6)
+    # the box every object cell predicts, edges in z: u = 2 x / w - 1
     np.testing.assert_allclose(
-        box[0], [2 * 4 / 12 - 1, 2 * 3 / 10 - 1, 2 * 8 / 12 - 1, 2 * 6 / 10 - 1]
+        box[0], [-1 - 2 / 12, -1 - 4 / 10, 1 + 2 / 12, 1 + 4 / 10], atol=1e-5
     )
-    # in a 120x100 frame (10 px per cell) the box is pixels 40-79 x 30-59
-    np.testing.assert_allclose(box_to_pixels(box, (120, 100))[0], [40, 30, 79, 59])
-    np.testing.assert_allclose(z_to_pixels(centre, (120, 100))[0], [59.5, 44.5])
+    np.testing.assert_allclose(centre[0], [2 * 6 / 12 - 1, 2 * 4.5 / 10 - 1], atol=1e-5)
+    # in a 120x100 frame (10 px per cell) the centroid's pixel is (59.5, 44.5)
+    np.testing.assert_allclose(z_to_pixels(centre, (120, 100))[0], [59.5, 44.5], atol=1e-4)
 
 
-def test_read_extent_searches_near_the_peak_and_reports_misses():
+def test_read_extent_weights_the_cells_of_the_part_at_the_peak():
+    h, w = 10, 12
+    logits = torch.zeros(1, h, w)
+    logits[0, 8, 1] = 5.0  # peak on the small blob
+    mask = torch.full((1, h, w), -10.0)
+    mask[0, 3:6, 4:8] = 10.0
+    mask[0, 8, 0:3] = 10.0
+    out = _head_out(mask, (0.0, 7.0, 3.0, 9.0), (1.5, 8.5))
+    out[:, 1:, 3:6, 4:8] = 0.0  # the big blob's cells predict something else: not read
+    centre, box, _ = ex.read_extent(logits, out)
+    np.testing.assert_allclose(
+        box[0], [-1, 2 * 7 / 10 - 1, 2 * 3 / 12 - 1, 2 * 9 / 10 - 1], atol=1e-5
+    )
+
+
+def test_read_extent_without_a_part_reads_the_cells_at_the_peak():
     logits = torch.zeros(2, 10, 12)
     logits[:, 2, 2] = 5.0
     mask = torch.full((2, 10, 12), -10.0)
     mask[0, 3:5, 3:5] = 10.0  # one cell diagonal from the peak: found
-    mask[1, 8:10, 9:12] = 10.0  # far from the peak: not found
-    centre, box, found = ex.read_extent(logits, mask)
+    mask[1, 8:10, 9:12] = 10.0  # far from the peak: not found, the 3x3 cells vote
+    out = _head_out(mask, (1.0, 1.0, 4.0, 4.0), (2.5, 2.5))
+    centre, box, found = ex.read_extent(logits, out)
     assert found.tolist() == [True, False]
-    assert np.isnan(centre[1]).all() and np.isnan(box[1]).all()
-    empty = ex.read_extent(torch.zeros(0, 10, 12), torch.zeros(0, 10, 12))
+    np.testing.assert_allclose(centre[1], [2 * 2.5 / 12 - 1, 2 * 2.5 / 10 - 1], atol=1e-5)
+    empty = ex.read_extent(torch.zeros(0, 10, 12), torch.zeros(0, 7, 10, 12))
     assert [a.shape for a in empty] == [(0, 2), (0, 4), (0,)]
 
 
-def test_default_box_has_the_typical_size():
-    box = ex.default_box(np.array([[0.0, 0.0]]), (4.0, 6.0), 20, 24)  # 4 rows x 6 cols
-    np.testing.assert_allclose(box_to_pixels(box, (24, 20))[0], [9, 8, 14, 11])
+def test_box_to_pixels_of_whole_cells():
+    # cells 4-7 x 3-5 of a 12x10 map in a 120x100 frame are pixels 40-79 x 30-59
+    box = np.array([[2 * 4 / 12 - 1, 2 * 3 / 10 - 1, 2 * 8 / 12 - 1, 2 * 6 / 10 - 1]])
+    np.testing.assert_allclose(box_to_pixels(box, (120, 100))[0], [40, 30, 79, 59])
+
+
+def test_unmirror_swaps_sides_and_offsets():
+    out = torch.randn(1, 7, 4, 5)
+    mirrored = unmirror(unmirror(out, True, True), True, True)
+    torch.testing.assert_close(mirrored, out)
+    lr = unmirror(out, True, False)
+    torch.testing.assert_close(lr[:, 1], out[:, 3].flip(-1))  # left <- right, mirrored
+    torch.testing.assert_close(lr[:, 5], -out[:, 5].flip(-1))
 
 
 # ------------------------------------------------------------------------------ the head
 
 
 def test_head_cells_match_the_convolution():
-    head = ex.ExtentHead(4)
+    head = ExtentHead(4)
     f = torch.randn(2, 4, 5, 6)
-    cells = head.cells(f.permute(0, 2, 3, 1).reshape(-1, 4)).reshape(2, 5, 6)
+    cells = head.cells(f.permute(0, 2, 3, 1).reshape(-1, 4)).reshape(2, 5, 6, 7).permute(0, 3, 1, 2)
     torch.testing.assert_close(cells, head(f), rtol=1e-5, atol=1e-5)
 
 
