@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 import subprocess
 import sys
+import threading
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,7 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
-from lfd_nemo.fileio import atomic_target
+from lfd_nemo.fileio import write_bytes_atomic
 from lfd_nemo.goals import DemoEnds
 from lfd_nemo.spec import GoalSpec, RewardSpec
 
@@ -100,14 +101,37 @@ def write_recording(
         The path written.
     """
     out = Path(path)
-    with atomic_target(out) as tmp:
-        rec = rr.RecordingStream(APP_ID, recording_id=f"{APP_ID}-{goal.task}")
-        rec.save(tmp)
-        _log_all(rec, goal, demos, reward, losses or {}, summary)
-        rec.flush()
-        rec.disconnect()
+    rec = rr.RecordingStream(APP_ID, recording_id=f"{APP_ID}-{goal.task}")
+    memory = rec.memory_recording()
+    _log_all(rec, goal, demos, reward, losses or {}, summary)
+    save_recording(memory, rec, out)
     logger.debug("wrote %s", out)
     return out
+
+
+def save_recording(
+    memory: rr.MemoryRecording, rec: rr.RecordingStream, path: str | Path, *, timeout: float = 60.0
+) -> None:
+    """Write what `rec` logged into its memory sink to `path`, atomically.
+
+    The Rerun SDK's own file sink writes from a background thread that can block forever on
+    a full disk; here the SDK only encodes into memory (within `timeout` seconds), and the
+    bytes are written like every other output (`fileio.write_bytes_atomic`): a full disk or
+    a read-only folder is a one-line `OutputError`, and no temporary file stays behind.
+
+    Raises:
+        OutputError: `path` cannot be written.
+        InputError: `path` exists and is not a regular file.
+        TimeoutError: The SDK did not finish encoding within `timeout` seconds.
+    """
+    done: list[bytes] = []
+    worker = threading.Thread(target=lambda: done.append(memory.drain_as_bytes()), daemon=True)
+    worker.start()
+    worker.join(timeout)
+    rec.disconnect()
+    if not done:
+        raise TimeoutError(f"the Rerun SDK did not encode '{path}' within {timeout:g} s")
+    write_bytes_atomic(path, lambda fh: fh.write(done[0]), "recording")
 
 
 def _log_all(
