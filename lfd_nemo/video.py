@@ -1,9 +1,13 @@
 """Frames in: video files and image-frame folders as RGB uint8 arrays, resized and cached.
 
 A *video* is a file OpenCV can decode (``.mp4``, ``.avi``, ...) or a folder of ``.jpg`` /
-``.png`` frames sorted by name. Every reader returns RGB. A video is decoded once per process:
-`read_video` keeps the decoded (and resized) frames in a small in-memory cache keyed by the
-resolved path, its modification time and byte size, and the requested size.
+``.png`` frames sorted by name. Every reader returns RGB.
+
+- `read_video`: a whole video as one array (training needs every frame, at network size).
+  Decoded once per process: a small in-memory cache keyed by the resolved path, its
+  modification time and byte size, and the requested size.
+- `iter_video` and `read_ends`: streaming readers whose memory does not grow with the
+  video's length (detection and reward over long videos; the ends of demonstrations).
 """
 
 from __future__ import annotations
@@ -11,7 +15,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import threading
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -248,6 +252,104 @@ def read_frames(path: str | Path, indices: Sequence[int]) -> np.ndarray:
         if j >= last:
             break
     return np.stack([found[j] for j in wanted])
+
+
+def iter_video(
+    path: str | Path, size: tuple[int, int] | None = None, chunk: int = 64
+) -> Iterator[np.ndarray]:
+    """Stream a video in chunks of frames, resized as they are decoded (bounded memory).
+
+    For long videos where a whole decoded video is not needed (detection, reward): at most
+    `chunk` frames (and one decoded frame at the original size) are in memory at a time,
+    whatever the video's length. Nothing is cached.
+
+    Args:
+        path: A video file or a folder of image frames.
+        size: ``(height, width)`` to resize every frame to (``cv2.INTER_AREA``, as
+            `read_video`), or None for the original size.
+        chunk: Frames per yielded array (>= 1).
+
+    Yields:
+        ``(K, H, W, 3) uint8`` RGB, ``1 <= K <= chunk``, in video order.
+
+    Raises:
+        InputError: The path is missing, cannot be decoded, has no frames, or its frames
+            differ in size.
+    """
+    p = _check_path(path)
+    size = None if size is None else (int(size[0]), int(size[1]))
+    chunk = max(1, int(chunk))
+    buf: list[np.ndarray] = []
+    original: tuple[int, int] | None = None
+    for f in _iter_frames(p):
+        if original is None:
+            original = (int(f.shape[1]), int(f.shape[0]))
+        elif (f.shape[1], f.shape[0]) != original:
+            raise InputError(
+                f"video '{p}' has frames of different sizes: resize all frames to one size"
+            )
+        if size is not None and f.shape[:2] != size:
+            f = cv2.resize(f, (size[1], size[0]), interpolation=cv2.INTER_AREA)
+        buf.append(f)
+        if len(buf) == chunk:
+            yield np.stack(buf)
+            buf = []
+    if buf:
+        yield np.stack(buf)
+    if original is None:
+        raise InputError(f"video '{p}' has no frames that can be decoded: check the file")
+
+
+@dataclass(frozen=True, eq=False)
+class VideoEnds:
+    """The frames at both ends of a video, read in one pass with bounded memory.
+
+    Attributes:
+        first: ``(K, H, W, 3) uint8`` frames ``0, 1, ..., K-1`` at the original size.
+        last: ``(K, H, W, 3) uint8`` frames ``n-1, n-2, ..., n-K`` (nearest the end first).
+        num_frames: ``n``, the number of decodable frames.
+        original_size: ``(width, height)`` of the frames.
+    """
+
+    first: np.ndarray
+    last: np.ndarray
+    num_frames: int
+    original_size: tuple[int, int]
+
+
+def read_ends(path: str | Path, window: int) -> VideoEnds:
+    """The first and last `window` frames of a video (fewer when it is shorter).
+
+    Decodes the video once and keeps only ``2 * window`` frames, so memory does not grow with
+    the video's length (a frame folder reads just those files).
+
+    Raises:
+        InputError: Missing or undecodable video, no frames, frames of different sizes.
+    """
+    p = _check_path(path)
+    window = max(1, int(window))
+    if p.is_dir():
+        files = _frame_files(p)
+        n = len(files)
+        k = min(window, n)
+        first = [_read_image(f) for f in files[:k]]
+        last = [_read_image(files[n - 1 - i]) for i in range(k)]
+    else:
+        first, tail, n = [], deque(maxlen=window), 0
+        for f in _iter_file_frames(p):
+            if len(first) < window:
+                first.append(f)
+            tail.append(f)
+            n += 1
+        last = list(reversed(tail))
+    if n == 0 or not first:
+        raise InputError(f"video '{p}' has no frames that can be decoded: check the file")
+    original = (int(first[0].shape[1]), int(first[0].shape[0]))
+    if any((f.shape[1], f.shape[0]) != original for f in first + last):
+        raise InputError(
+            f"video '{p}' has frames of different sizes: resize all frames to one size"
+        )
+    return VideoEnds(np.stack(first), np.stack(last), n, original)
 
 
 def video_size(path: str | Path) -> tuple[int, int]:
