@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import logging
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,7 +26,7 @@ import torch
 
 from lfd_nemo import __version__
 from lfd_nemo.errors import InputError
-from lfd_nemo.fileio import write_bytes_atomic
+from lfd_nemo.fileio import StagedFiles, output_error
 from lfd_nemo.model import (
     SpatialEncoder,
     autocast,
@@ -69,6 +70,56 @@ class Detections:
 
     def __len__(self) -> int:
         return int(self.xy.shape[0])
+
+
+def validate_metadata(meta: Any, path: str | Path) -> None:
+    """Check a detector's metadata (``DET.json``) before anything is built from it.
+
+    Only the keys that `Detector.load` uses are checked; other keys may be anything.
+
+    Raises:
+        InputError: One line naming the file and the first bad field.
+    """
+
+    def bad(field: str, expected: str, got: Any) -> InputError:
+        return InputError(
+            f"detector metadata '{path}': field '{field}' must be {expected}, got {got!r}: "
+            f"retrain the detector"
+        )
+
+    def positive_int(v: Any) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool) and v >= 1
+
+    if not isinstance(meta, dict):
+        raise bad("<top level>", "a JSON object", type(meta).__name__)
+    if meta.get("schema") != SCHEMA:
+        raise bad("schema", f"'{SCHEMA}' (a detector written by lfd-nemo)", meta.get("schema"))
+    threshold = meta.get("threshold")
+    if (
+        isinstance(threshold, bool)
+        or not isinstance(threshold, int | float)
+        or not np.isfinite(threshold)
+    ):
+        raise bad("threshold", "a finite number", threshold)
+    m = meta.get("model")
+    if not isinstance(m, dict):
+        raise bad("model", "an object", m)
+    for key in ("depth", "channels"):
+        if not positive_int(m.get(key)):
+            raise bad(f"model.{key}", "a positive integer", m.get(key))
+    size = m.get("input_size")
+    if not isinstance(size, list) or len(size) != 2 or not all(positive_int(v) for v in size):
+        raise bad("model.input_size", "a list [height, width] of 2 positive integers", size)
+    if m.get("readout", "global") not in READOUTS:
+        raise bad("model.readout", f"one of {', '.join(READOUTS)}", m.get("readout"))
+    radius = m.get("readout_radius", 2)
+    if isinstance(radius, bool) or not isinstance(radius, int) or radius < 0:
+        raise bad("model.readout_radius", "an integer >= 0", radius)
+    if not isinstance(m.get("tta", False), bool):
+        raise bad("model.tta", "true or false", m.get("tta"))
+    name = meta.get("name")
+    if name is not None and not isinstance(name, str):
+        raise bad("name", "a string or null", name)
 
 
 def metadata_path(path: str | Path) -> Path:
@@ -225,13 +276,14 @@ class Detector:
         path = Path(path)
         state = {k: v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
         meta = json.dumps(self._full_metadata(), indent=1, allow_nan=False).encode()
+        # Both files or neither: a Ctrl-C between two separate writes would pair new weights
+        # with old metadata.
         try:
-            write_bytes_atomic(path, lambda fh: torch.save(state, fh))
-            write_bytes_atomic(metadata_path(path), lambda fh: fh.write(meta))
+            with StagedFiles("detector") as stage:
+                torch.save(state, stage.path(path))
+                stage.path(metadata_path(path)).write_bytes(meta)
         except OSError as err:
-            raise InputError(
-                f"cannot write detector '{path}': {err.strerror or err}; choose a writable path"
-            ) from err
+            raise output_error(path, err, "detector") from None
 
     @classmethod
     def load(cls, path: str | Path) -> Detector:
@@ -246,15 +298,24 @@ class Detector:
             if not f.is_file():
                 raise InputError(f"detector file '{f}' not found: train one with 'lfd-nemo train'")
         try:
-            meta = json.loads(meta_file.read_text())
-            m = meta["model"]
-            state = torch.load(path, map_location="cpu", weights_only=True)
+            meta = json.loads(meta_file.read_text(encoding="utf-8"))
+        except (ValueError, OSError) as err:
+            raise InputError(
+                f"'{path}' is not a readable lfd-nemo detector: '{meta_file}' is not JSON "
+                f"({type(err).__name__}): retrain it"
+            ) from None
+        validate_metadata(meta, meta_file)
+        m = meta["model"]
+        try:
+            with warnings.catch_warnings():  # a foreign pickle warns before it fails
+                warnings.simplefilter("ignore")
+                state = torch.load(path, map_location="cpu", weights_only=True)
             model = SpatialEncoder(depth=int(m["depth"]), channels=int(m["channels"]))
             model.load_state_dict(state)
-        except (ValueError, KeyError, TypeError, RuntimeError, OSError) as err:
+        except Exception as err:  # random bytes, empty, a foreign pickle, other shapes, ...
             raise InputError(
                 f"'{path}' is not a readable lfd-nemo detector ({type(err).__name__}): retrain it"
-            ) from err
+            ) from None
         return cls(
             model,
             tuple(m["input_size"]),

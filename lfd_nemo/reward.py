@@ -190,7 +190,16 @@ class RewardFunction:
                     f"reward spec '{p}': detector '{det_path}' of object '{t.object}' not found: "
                     f"run 'lfd-nemo extract' again or fix 'detectors.{t.object}'"
                 )
-            detectors[t.object] = Detector.load(det_path)
+            det = Detector.load(det_path)
+            want = spec.detector_fingerprints.get(t.object)
+            have = det.metadata.get("fingerprint")
+            if want is not None and have != want:
+                raise InputError(
+                    f"reward spec '{p}' was made with detector {str(want)[:12]} of object "
+                    f"'{t.object}' but '{det_path}' is detector {str(have)[:12]}: the folder "
+                    f"mixes two runs; run 'lfd-nemo extract' again"
+                )
+            detectors[t.object] = det
         return cls(spec, detectors)
 
     @property
@@ -239,10 +248,20 @@ class RewardFunction:
             imgs = imgs[None]
         if imgs.ndim != 4 or imgs.shape[-1] != 3:
             raise InputError(f"reward needs RGB images (N, H, W, 3), got shape {imgs.shape}")
-        if not self.objects:
-            n = len(imgs)
-            return RewardResult(np.zeros(n), {}, np.zeros(n, dtype=bool), {}, {}, {})
         h, w = imgs.shape[1:3]
+        if h == 0 or w == 0:
+            raise InputError(f"reward needs images of at least 1x1 pixels, got shape {imgs.shape}")
+        n = len(imgs)
+        if not self.objects or n == 0:
+            empty = {k: np.zeros(n) for k in self.objects}
+            return RewardResult(
+                np.zeros(n),
+                dict(empty),
+                np.zeros(n, dtype=bool),
+                {k: np.zeros((n, 2)) for k in self.objects},
+                {k: np.zeros(n, dtype=bool) for k in self.objects},
+                dict(empty),
+            )
         sx = self.spec.frame_size.width / w
         sy = self.spec.frame_size.height / h
         xy, present = {}, {}
@@ -255,18 +274,29 @@ class RewardFunction:
             present[name] = np.concatenate([d.present for d in parts]).astype(bool)
         return self.from_locations(xy, present)
 
+    def _one(self, image: np.ndarray, batched: str) -> RewardResult:
+        """`evaluate` of exactly one ``(H, W, 3)`` image; a batch is an error, not frame 0."""
+        img = np.asarray(image)
+        if img.ndim != 3:
+            raise InputError(
+                f"this takes one (H, W, 3) RGB image, got shape {img.shape}: for a batch "
+                f"(N, H, W, 3) use rf.{batched}(frames) or rf.evaluate(frames)"
+            )
+        return self.evaluate(img)
+
     def __call__(self, image: np.ndarray) -> float:
-        """Reward of one ``(H, W, 3) uint8`` RGB image, in [0, 1]."""
-        return float(self.evaluate(image).reward[0])
+        """Reward of one ``(H, W, 3) uint8`` RGB image, in [0, 1] (batches: `rewards`)."""
+        return float(self._one(image, "rewards").reward[0])
 
     def terms(self, image: np.ndarray) -> dict[str, float]:
-        """Per relevant object, its term ``r_i`` in [0, 1] for one image."""
-        res = self.evaluate(image)
+        """Per relevant object, its term ``r_i`` in [0, 1] for one image (`terms_batch`)."""
+        res = self._one(image, "terms_batch")
         return {k: float(v[0]) for k, v in res.terms.items()}
 
     def success(self, image: np.ndarray) -> bool:
-        """Every relevant object detected and inside its 3-sigma goal ellipse (one image)."""
-        return bool(self.evaluate(image).success[0])
+        """Every relevant object detected and inside its 3-sigma goal ellipse (one image;
+        batches: `success_batch`)."""
+        return bool(self._one(image, "success_batch").success[0])
 
     def rewards(self, images: np.ndarray) -> np.ndarray:
         """``(N,) float64`` rewards of ``(N, H, W, 3) uint8`` images."""

@@ -76,6 +76,29 @@ class _Reader:
             raise self.fail(key, "a string", v)
         return v
 
+    def std2(self, v: Any, key: str) -> Vec2:
+        """A pair of standard deviations: finite and >= 0."""
+        out = self.vec2(v, key)
+        if out[0] < 0 or out[1] < 0:
+            raise self.fail(key, "standard deviations >= 0", list(out))
+        return out
+
+    def cov2(self, v: Any, key: str) -> Mat2:
+        """A 2x2 covariance: symmetric and positive semi-definite (up to rounding)."""
+        c = self.mat2(v, key)
+        scale = abs(c[0][0]) + abs(c[1][1]) + 1.0
+        det = c[0][0] * c[1][1] - c[0][1] * c[1][0]
+        if (
+            c[0][0] < 0
+            or c[1][1] < 0
+            or abs(c[0][1] - c[1][0]) > 1e-9 * scale
+            or det < -1e-9 * scale * scale
+        ):
+            raise self.fail(
+                key, "a symmetric positive semi-definite 2x2 matrix", [list(x) for x in c]
+            )
+        return c
+
 
 def _check_schema(r: _Reader, d: Mapping[str, Any], schema: str) -> None:
     got = d.get("schema")
@@ -206,7 +229,7 @@ class StartStats:
         d = r.mapping(d, key)
         return cls(
             mean=r.vec2(r.get(d, "mean", f"{key}."), f"{key}.mean"),
-            std=r.vec2(r.get(d, "std", f"{key}."), f"{key}.std"),
+            std=r.std2(r.get(d, "std", f"{key}."), f"{key}.std"),
         )
 
 
@@ -232,9 +255,9 @@ class GoalStats:
         d = r.mapping(d, key)
         return cls(
             mean=r.vec2(r.get(d, "mean", f"{key}."), f"{key}.mean"),
-            std=r.vec2(r.get(d, "std", f"{key}."), f"{key}.std"),
-            cov=r.mat2(r.get(d, "cov", f"{key}."), f"{key}.cov"),
-            three_sigma=r.vec2(r.get(d, "three_sigma", f"{key}."), f"{key}.three_sigma"),
+            std=r.std2(r.get(d, "std", f"{key}."), f"{key}.std"),
+            cov=r.cov2(r.get(d, "cov", f"{key}."), f"{key}.cov"),
+            three_sigma=r.std2(r.get(d, "three_sigma", f"{key}."), f"{key}.three_sigma"),
         )
 
 
@@ -284,9 +307,19 @@ class ObjectGoal:
         notes = d.get("notes", [])
         if not isinstance(notes, list):
             raise r.fail(f"{key}.notes", "a list of strings", notes)
+        motion = r.opt_number(r.get(d, "motion_px", f"{key}."), f"{key}.motion_px")
+        if motion is not None and motion < 0:
+            raise r.fail(f"{key}.motion_px", "a distance >= 0 or null", motion)
+        if relevant and (goal is None or motion is None):
+            missing = "goal" if goal is None else "motion_px"
+            raise InputError(
+                f"{r.what}: field '{key}.relevant' is true but '{key}.{missing}' is null: a "
+                f"relevant object needs a goal and a motion; regenerate the spec with "
+                f"'lfd-nemo extract'"
+            )
         return cls(
             relevant=relevant,
-            motion_px=r.opt_number(r.get(d, "motion_px", f"{key}."), f"{key}.motion_px"),
+            motion_px=motion,
             start=None if start is None else StartStats.from_dict(start, r, f"{key}.start"),
             goal=None if goal is None else GoalStats.from_dict(goal, r, f"{key}.goal"),
             demos=[DemoEntry.from_dict(e, r, f"{key}.demos[{i}]") for i, e in enumerate(demos)],
@@ -309,6 +342,9 @@ class GoalSpec:
     frame_size: FrameSize
     relevance_px: float
     objects: dict[str, ObjectGoal]
+    # extension: object -> fingerprint of the detector the spec was made with (written only
+    # when known), so specs and detectors of two different runs are never mixed unnoticed
+    detector_fingerprints: dict[str, str] = field(default_factory=dict)
 
     @property
     def relevant_objects(self) -> list[str]:
@@ -322,6 +358,7 @@ class GoalSpec:
             "frame_size": self.frame_size.to_dict(),
             "relevance_px": self.relevance_px,
             "objects": {k: o.to_dict() for k, o in self.objects.items()},
+            **_fingerprints_dict(self.detector_fingerprints),
         }
 
     @classmethod
@@ -338,6 +375,7 @@ class GoalSpec:
                 r.string(k, "objects"): ObjectGoal.from_dict(v, r, f"objects.{k}")
                 for k, v in objects.items()
             },
+            detector_fingerprints=_read_fingerprints(d, r),
         )
 
     def to_json(self) -> str:
@@ -442,6 +480,8 @@ class RewardSpec:
     sigma: float = 3.0
     formula: str = REWARD_FORMULA
     success_rule: str = SUCCESS_RULE
+    # extension: object -> fingerprint of its detector when the spec was made (see GoalSpec)
+    detector_fingerprints: dict[str, str] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -453,6 +493,7 @@ class RewardSpec:
             "min_std_px": self.min_std_px,
             "reward": self.formula,
             "success": {"rule": self.success_rule, "sigma": self.sigma},
+            **_fingerprints_dict(self.detector_fingerprints),
         }
 
     @classmethod
@@ -465,12 +506,23 @@ class RewardSpec:
         if not isinstance(terms_raw, list):
             raise r.fail("terms", "a list", terms_raw)
         terms = [RewardTerm.from_dict(t, r, f"terms[{i}]") for i, t in enumerate(terms_raw)]
+        seen: dict[str, int] = {}
         for i, t in enumerate(terms):
             if t.object not in detectors:
                 raise InputError(
                     f"{what}: terms[{i}] is for object '{t.object}' but 'detectors' has no entry "
                     f"for it: add its detector path"
                 )
+            if t.object in seen:
+                raise InputError(
+                    f"{what}: terms[{i}] repeats object '{t.object}' of terms[{seen[t.object]}] "
+                    f"(the reward would count it twice): keep one term per object"
+                )
+            seen[t.object] = i
+        for k, v in detectors.items():
+            r.string(k, "detectors")
+            if not isinstance(v, str) or not v.strip() or Path(v).suffix != ".pt":
+                raise r.fail(f"detectors.{k}", "the path of a detector's .pt file", v)
         success = r.mapping(d.get("success", {}), "success")
         sigma = r.number(success.get("sigma", 3.0), "success.sigma")
         min_std = r.number(r.get(d, "min_std_px", ""), "min_std_px")
@@ -490,6 +542,7 @@ class RewardSpec:
             sigma=sigma,
             formula=r.string(d.get("reward", REWARD_FORMULA), "reward"),
             success_rule=r.string(success.get("rule", SUCCESS_RULE), "success.rule"),
+            detector_fingerprints=_read_fingerprints(d, r),
         )
 
     def to_json(self) -> str:
@@ -513,16 +566,56 @@ class RewardSpec:
         return cls.from_json(_read(path, "reward spec"), f"reward spec '{path}'")
 
 
+def _fingerprints_dict(fps: Mapping[str, str]) -> dict[str, Any]:
+    return {"detector_fingerprints": dict(fps)} if fps else {}
+
+
+def _read_fingerprints(d: Mapping[str, Any], r: _Reader) -> dict[str, str]:
+    raw = r.mapping(d.get("detector_fingerprints", {}), "detector_fingerprints")
+    return {
+        r.string(k, "detector_fingerprints"): r.string(v, f"detector_fingerprints.{k}")
+        for k, v in raw.items()
+    }
+
+
 def _read(path: str | Path, what: str) -> str:
     p = Path(path)
     if not p.is_file():
         raise InputError(f"{what} '{p}' not found: run 'lfd-nemo extract TASK.yaml' first")
-    return p.read_text(encoding="utf-8")
+    try:
+        data = p.read_bytes()
+    except OSError as err:
+        raise InputError(f"{what} '{p}' cannot be read: {err.strerror or err}") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError(
+            f"{what} '{p}' is not UTF-8 text (binary, or saved as UTF-16?): regenerate it with "
+            f"'lfd-nemo extract' or save it as UTF-8"
+        ) from None
+
+
+def _no_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise _DuplicateKey(k)
+        out[k] = v
+    return out
+
+
+class _DuplicateKey(ValueError):
+    pass
 
 
 def _parse_json(text: str, what: str) -> Any:
+    """Parse a spec's JSON; a key given twice in one object is an error, not a silent pick."""
     try:
-        return json.loads(text)
+        return json.loads(text, object_pairs_hook=_no_duplicate_keys)
+    except _DuplicateKey as err:
+        raise InputError(
+            f"{what}: key '{err}' appears twice in one JSON object: keep one"
+        ) from None
     except json.JSONDecodeError as err:
         raise InputError(
             f"{what} is not valid JSON ({err}): regenerate it with 'lfd-nemo extract'"
