@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import glob
 import logging
+import math
 import os
 import re
 from dataclasses import dataclass, field
@@ -44,6 +45,59 @@ _KEYS = (
     "detector",
 )
 _REQUIRED = ("name", "objects", "demonstrations")
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, stricter where its YAML 1.1 rules surprise people.
+
+    - A key given twice in one mapping is an error naming both lines (PyYAML silently keeps
+      the last one: ``cow`` trained on the marker's video).
+    - ``1e-3`` is a number, as in YAML 1.2 and JSON (YAML 1.1 needs a dot: ``1.0e-3``).
+    """
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        seen: dict[Any, int] = {}
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            key = self.construct_object(key_node, deep=True)
+            try:
+                first = seen.get(key)
+            except TypeError:  # an unhashable key: the base class reports it
+                continue
+            if first is not None:
+                raise yaml.constructor.ConstructorError(
+                    None,
+                    None,
+                    f"key {key!r} appears twice in one mapping (first on line {first}): keep one",
+                    key_node.start_mark,
+                )
+            seen[key] = key_node.start_mark.line + 1
+        return super().construct_mapping(node, deep=deep)
+
+
+_StrictLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?[0-9][0-9_]*(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def load_yaml(text: str) -> Any:
+    """Parse YAML with `_StrictLoader` (duplicate keys are errors; ``1e-3`` is a number).
+
+    Raises:
+        yaml.YAMLError: Invalid YAML; `yaml_error_line` formats it with its line number.
+    """
+    return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+
+
+def yaml_error_line(err: yaml.YAMLError) -> str:
+    """``"line 3, column 7: mapping values are not allowed here"`` for a YAML error."""
+    mark = getattr(err, "problem_mark", None) or getattr(err, "context_mark", None)
+    problem = getattr(err, "problem", None) or str(err).strip().splitlines()[0]
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    return f"{where}{problem}"
 
 
 @dataclass(frozen=True)
@@ -89,11 +143,18 @@ class TaskConfig:
         if not p.is_file():
             raise InputError(f"task file '{p}' not found: check the path")
         try:
-            data = yaml.safe_load(p.read_text(encoding="utf-8"))
-        except (yaml.YAMLError, UnicodeDecodeError) as err:
-            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            text = p.read_bytes().decode("utf-8")
+        except OSError as err:
+            raise InputError(f"task file '{p}' cannot be read: {err.strerror or err}") from None
+        except UnicodeDecodeError:
             raise InputError(
-                f"task file '{p}' is not valid YAML ({first}): fix its syntax"
+                f"task file '{p}' is not UTF-8 text (binary, or saved as UTF-16?): save it as UTF-8"
+            ) from None
+        try:
+            data = load_yaml(text)
+        except yaml.YAMLError as err:
+            raise InputError(
+                f"task file '{p}' is not valid YAML ({yaml_error_line(err)}): fix its syntax"
             ) from None
         return cls.from_dict(data, base_dir=p.resolve().parent, source=p, check_videos=check_videos)
 
@@ -160,15 +221,20 @@ class TaskConfig:
             raise InputError(
                 f"{where}: 'relevance_px' must be a number of pixels, got {_kind(relevance)}"
             )
+        if not math.isfinite(relevance):
+            raise InputError(f"{where}: 'relevance_px' must be a finite number, got {relevance}")
         if not relevance >= 0:
             raise InputError(f"{where}: 'relevance_px' must be >= 0, got {relevance}")
 
-        detector = data.get("detector") or {}
+        detector = data.get("detector")
+        if detector is None:  # `detector:` with nothing after it
+            detector = {}
         if not isinstance(detector, dict):
             raise InputError(
-                f"{where}: 'detector' must be a mapping of training-config overrides, got "
-                f"{_kind(detector)}"
+                f"{where}: 'detector' must be a mapping of training-config overrides (or {{}}), "
+                f"got {_kind(detector)}"
             )
+        _check_distinct(objects, negatives, where)
         task = cls(
             name=name,
             objects=objects,
@@ -224,11 +290,40 @@ class TaskConfig:
         """
         from lfd_nemo.video import video_size
 
+        demo_size: tuple[tuple[int, int], Path] | None = None
         for key, path in self.videos():
             try:
-                video_size(path)  # decodes the first frame only
+                size = video_size(path)  # decodes the first frame only
             except InputError as err:
                 raise InputError(f"'{key}': {err}") from None
+            if key != "demonstrations":
+                continue
+            if demo_size is None:
+                demo_size = (size, path)
+            elif size != demo_size[0]:
+                (w0, h0), first = demo_size
+                raise InputError(
+                    f"'demonstrations': '{path}' is {size[0]}x{size[1]} but '{first}' is "
+                    f"{w0}x{h0}: record every demonstration at one size"
+                )
+
+
+def _check_distinct(objects: dict[str, Path], negatives: list[Path], where: str) -> None:
+    """Each object's positive video is its own: not another object's, not a negative."""
+    owner: dict[Path, str] = {}
+    for name, p in objects.items():
+        if p in owner:
+            raise InputError(
+                f"{where}: objects '{owner[p]}' and '{name}' have the same video '{p}': give "
+                f"each object a video of it moving"
+            )
+        owner[p] = name
+    for i, p in enumerate(negatives):
+        if p in owner:
+            raise InputError(
+                f"{where}: 'negatives[{i}]' is the positive video of object '{owner[p]}': a "
+                f"negative video must not show the object"
+            )
 
 
 def _kind(value: Any) -> str:
@@ -277,9 +372,17 @@ def _path_list(value: Any, key: str, base: Path, where: str, *, required: bool) 
             raise InputError(
                 f"{where}: '{item_key}' must be a video path or glob, got {_kind(item)}"
             )
-        if _GLOB_CHARS.search(item):
+        literal = Path(item).expanduser()
+        literal = literal if literal.is_absolute() else base / literal
+        if _GLOB_CHARS.search(item) and not literal.exists():  # an existing path is literal
             pattern = item if Path(item).expanduser().is_absolute() else str(base / item)
-            found = glob.glob(str(Path(pattern).expanduser()))
+            # The task file's folder is a path, not a pattern, even if it contains '[' or '*'.
+            escaped = (
+                str(Path(item).expanduser())
+                if Path(item).expanduser().is_absolute()
+                else str(Path(glob.escape(str(base))) / item)
+            )
+            found = glob.glob(escaped)
             matches = sorted(Path(os.path.abspath(m)) for m in found)
             # A frame folder's own frames are not videos; a glob selects files or folders.
             matches = [m for m in matches if m.is_file() or m.is_dir()]

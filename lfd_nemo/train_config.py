@@ -7,11 +7,14 @@ the paper (section IV-B) except where `benchmarks/` measured better (noted per f
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
 from lfd_nemo.detector import READOUTS
 from lfd_nemo.errors import InputError
+
+MAX_SIZE = 2048  # px: the largest network input height or width (larger only exhausts memory)
 
 
 @dataclass
@@ -59,12 +62,22 @@ class TrainConfig:
         self.validate()
 
     def validate(self) -> None:
-        """Raise `InputError` naming the first field whose value is not allowed."""
+        """Raise `InputError` naming the first field whose value is not allowed.
+
+        Integers are integers (``true`` is not 1), numbers are finite, sizes are at most
+        `MAX_SIZE` pixels.
+        """
 
         def bad(field: str, allowed: str) -> InputError:
-            return InputError(
-                f"detector config '{field}' = {getattr(self, field)!r} is invalid: {allowed}"
-            )
+            v = getattr(self, field)
+            kind = f" (a {type(v).__name__})" if isinstance(v, str | bool | list | dict) else ""
+            return InputError(f"detector config '{field}' = {v!r}{kind} is invalid: {allowed}")
+
+        def is_int(v: Any) -> bool:
+            return isinstance(v, int) and not isinstance(v, bool)
+
+        def is_number(v: Any) -> bool:
+            return is_int(v) or (isinstance(v, float) and math.isfinite(v))
 
         for f in (
             "height",
@@ -77,54 +90,46 @@ class TrainConfig:
             "clutter_max",
             "hard_negatives",
         ):
-            if not isinstance(getattr(self, f), int) or getattr(self, f) < 1:
+            if not is_int(getattr(self, f)) or getattr(self, f) < 1:
                 raise bad(f, "use a positive integer")
-        if self.width is not None and (not isinstance(self.width, int) or self.width < 1):
+        if self.width is not None and (not is_int(self.width) or self.width < 1):
             raise bad("width", "use a positive integer or null")
-        if not isinstance(self.d_min, int) or self.d_min < 1:
+        for f in ("height", "width"):
+            v = getattr(self, f)
+            if v is not None and v > MAX_SIZE:
+                raise bad(f, f"use at most {MAX_SIZE} px (the network's input size)")
+        if not is_int(self.d_min) or self.d_min < 1:
             raise bad("d_min", "use a positive integer")
-        if not isinstance(self.d_max, int) or self.d_max < self.d_min:
+        if not is_int(self.d_max) or self.d_max < self.d_min:
             raise bad("d_max", f"use an integer >= d_min ({self.d_min})")
         for f in ("beta", "w_variation", "w_slowness", "w_presence", "noise_std", "grad_clip"):
             v = getattr(self, f)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not v >= 0:
-                raise bad(f, "use a number >= 0")
-        if isinstance(self.lr, bool) or not isinstance(self.lr, int | float) or not self.lr > 0:
-            raise bad("lr", "use a number > 0")
-        if not isinstance(self.val_fraction, int | float) or not 0 <= self.val_fraction < 0.5:
+            if not is_number(v) or not v >= 0:
+                raise bad(f, "use a finite number >= 0")
+        if not is_number(self.lr) or not self.lr > 0:
+            raise bad("lr", "use a finite number > 0, e.g. 1e-3")
+        if not is_number(self.val_fraction) or not 0 <= self.val_fraction < 0.5:
             raise bad("val_fraction", "use a number in [0, 0.5)")
         for f in ("val_every", "val_batches"):
-            if not isinstance(getattr(self, f), int) or getattr(self, f) < 1:
+            if not is_int(getattr(self, f)) or getattr(self, f) < 1:
                 raise bad(f, "use a positive integer")
         if self.time_budget is not None and (
-            not isinstance(self.time_budget, int | float) or not self.time_budget > 0
+            not is_number(self.time_budget) or not self.time_budget > 0
         ):
-            raise bad("time_budget", "use seconds > 0 or null")
+            raise bad("time_budget", "use a finite number of seconds > 0, or null for no cap")
         if self.lr_schedule not in ("constant", "cosine"):
             raise bad("lr_schedule", "use 'constant' or 'cosine'")
-        if (
-            isinstance(self.ema, bool)
-            or not isinstance(self.ema, int | float)
-            or not (0 <= self.ema < 1)
-        ):
+        if not is_number(self.ema) or not (0 <= self.ema < 1):
             raise bad("ema", "use a number in [0, 1)")
-        if (
-            isinstance(self.augment, bool)
-            or not isinstance(self.augment, int | float)
-            or not (0 <= self.augment < 1)
-        ):
+        if not is_number(self.augment) or not (0 <= self.augment < 1):
             raise bad("augment", "use a number in [0, 1)")
-        if (
-            isinstance(self.clutter, bool)
-            or not isinstance(self.clutter, int | float)
-            or not (0 <= self.clutter <= 1)
-        ):
+        if not is_number(self.clutter) or not (0 <= self.clutter <= 1):
             raise bad("clutter", "use a number in [0, 1]")
         for f in ("flip", "rotate", "tta"):
             if not isinstance(getattr(self, f), bool):
                 raise bad(f, "use true or false")
         steps = self.distill_steps
-        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+        if not is_int(steps) or steps < 0:
             raise bad("distill_steps", "use an integer >= 0")
         for f, off in (("tta", "false"), ("distill_steps", "0")):
             if getattr(self, f) and not self.flip:
@@ -137,17 +142,31 @@ class TrainConfig:
             raise bad("negative_sampling", "use 'video' or 'frame'")
         if self.readout not in READOUTS:
             raise bad("readout", f"use one of {', '.join(READOUTS)}")
-        if not isinstance(self.readout_radius, int) or self.readout_radius < 0:
+        if not is_int(self.readout_radius) or self.readout_radius < 0:
             raise bad("readout_radius", "use an integer >= 0")
         if self.precision not in ("auto", "bf16", "fp32"):
             raise bad("precision", "use 'auto', 'bf16' or 'fp32'")
-        if not isinstance(self.seed, int):
+        if not is_int(self.seed):
             raise bad("seed", "use an integer")
 
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> TrainConfig:
-        """Build from a mapping (the YAML ``detector:`` section); unknown keys are errors."""
-        d = dict(d or {})
+        """Build from a mapping (the YAML ``detector:`` section); unknown keys are errors.
+
+        Raises:
+            InputError: `d` is not a mapping, has an unknown key or an invalid value.
+        """
+        if d is None:
+            d = {}
+        if not isinstance(d, dict):
+            raise InputError(
+                f"the detector config must be a mapping of keys to values, got "
+                f"{type(d).__name__} {d!r}"
+            )
+        d = dict(d)
+        bad_keys = [k for k in d if not isinstance(k, str)]
+        if bad_keys:
+            raise InputError(f"detector config key {bad_keys[0]!r} is not a name")
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
