@@ -14,6 +14,7 @@ Ctrl-C) never loses it.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -26,7 +27,16 @@ from typing import Any
 
 from lfd_nemo.config import TaskConfig
 from lfd_nemo.errors import InputError
-from lfd_nemo.fileio import write_text_atomic
+from lfd_nemo.fileio import (
+    OutputError,
+    StagedFiles,
+    check_folder,
+    check_output,
+    file_lock,
+    output_error,
+    remove_stale_temps,
+    write_text_atomic,
+)
 from lfd_nemo.goals import FALLBACK_WINDOW, DemoEnds, end_indices, goal_spec, never_detected
 from lfd_nemo.reward import build_reward_spec
 from lfd_nemo.spec import FrameSize, GoalSpec, RewardSpec
@@ -116,17 +126,6 @@ def fingerprint(positive_digest: str, negative_digests: list[str], config: dict[
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
-def _copy_atomic(src: Path, dst: Path) -> None:
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(f".{dst.name}.{os.getpid()}.tmp")
-    try:
-        shutil.copyfile(src, tmp)
-        os.replace(tmp, dst)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def _display_path(p: Path) -> str:
     """A path as written in specs: relative to the working directory when inside it."""
     try:
@@ -136,22 +135,56 @@ def _display_path(p: Path) -> str:
 
 
 @dataclass
+class _Planned:
+    """One object's detector: where it lives in the cache and whether it is there already."""
+
+    name: str
+    positive: Path
+    negatives: list[Path]
+    fingerprint: str
+    cached_pt: Path  # <cache>/detectors/<fingerprint>.pt
+    detector: Any = None  # a readable cached Detector, None when it must be trained
+    error: str | None = None  # why it cannot be trained (no negatives)
+
+
+@dataclass
 class _Detectors:
     detectors: dict[str, Any]
     trained: list[str]
     cached: list[str]
     losses: dict[str, dict[str, list[float]]]
+    files: dict[str, Path]  # object -> its .pt in the cache
 
 
-def _train_all(
-    task: TaskConfig,
-    out_dir: Path,
-    cache: Path,
-    retrain: bool,
-    progress: ExtractProgress,
-) -> _Detectors:
+def load_cached(pt: Path, fp: str) -> Any:
+    """A cached detector, or None when it is missing or unreadable (then it is retrained).
+
+    Anything that is not a whole, valid detector of fingerprint `fp` counts as missing: a
+    ``.pt`` of random bytes or zero length, a foreign pickle, a ``.json`` without
+    ``input_size`` or ``threshold``, a pair written by two different runs. Each is logged as
+    a warning, and the retrained detector replaces it.
+    """
     from lfd_nemo.detector import Detector
-    from lfd_nemo.train import train_detector
+
+    if not pt.exists() and not pt.with_suffix(".json").exists():
+        return None
+    try:
+        det = Detector.load(pt)
+    except InputError as err:
+        logger.warning("cached detector %s is unreadable (%s): training it again", pt, err)
+        return None
+    if det.metadata.get("fingerprint") != fp:
+        logger.warning(
+            "cached detector %s records fingerprint %r, not its file name: training it again",
+            pt,
+            det.metadata.get("fingerprint"),
+        )
+        return None
+    return det
+
+
+def _plan(task: TaskConfig, cache: Path, retrain: bool) -> list[_Planned]:
+    """Fingerprint every object's detector and look it up in the cache (nothing is trained)."""
     from lfd_nemo.video import file_digest
 
     cfg = task.train_config()
@@ -162,63 +195,74 @@ def _train_all(
             digests[p] = file_digest(p)
         return digests[p]
 
-    result = _Detectors({}, [], [], {})
+    plans = []
+    for name in task.objects:
+        positive, negatives = task.objects[name], task.negatives_for(name)
+        fp = fingerprint(digest(positive), [digest(n) for n in negatives], cfg.to_dict())
+        plan = _Planned(name, positive, negatives, fp, cache / "detectors" / f"{fp}.pt")
+        if not negatives:
+            plan.error = (
+                f"object '{name}' has no negative videos: add another object or a "
+                f"'negatives' video showing the scene without it"
+            )
+        elif not retrain:
+            plan.detector = load_cached(plan.cached_pt, fp)
+        plans.append(plan)
+    return plans
+
+
+def _train_all(
+    task: TaskConfig,
+    plans: list[_Planned],
+    retrain: bool,
+    progress: ExtractProgress,
+) -> _Detectors:
+    """Train every planned detector that is not cached; each lands in the cache at once.
+
+    A lock file per cache entry (``<fingerprint>.lock``) makes concurrent runs on one cache
+    train each detector once: the second run waits, then loads what the first one trained.
+    """
+    from lfd_nemo.train import train_detector
+
+    cfg = task.train_config()
+    result = _Detectors({}, [], [], {}, {})
     failures: list[str] = []
-    names = list(task.objects)
-    for i, name in enumerate(names):
-        t0 = time.perf_counter()
+    cache_dir = plans[0].cached_pt.parent if plans else Path()
+    for i, plan in enumerate(plans):
+        name, t0 = plan.name, time.perf_counter()
         try:
-            positive, negatives = task.objects[name], task.negatives_for(name)
-            if not negatives:
-                raise InputError(
-                    f"object '{name}' has no negative videos: add another object or a "
-                    f"'negatives' video showing the scene without it"
-                )
-            fp = fingerprint(digest(positive), [digest(n) for n in negatives], cfg.to_dict())
-            cached_pt = cache / "detectors" / f"{fp}.pt"
-            det = None
-            if cached_pt.is_file() and cached_pt.with_suffix(".json").is_file() and not retrain:
-                try:
-                    det = Detector.load(cached_pt)
-                except InputError as err:
-                    logger.warning(
-                        "cached detector %s is unreadable (%s): training again", cached_pt, err
-                    )
-            progress.object_start(name, i, len(names), cached=det is not None)
+            if plan.error is not None:
+                raise InputError(plan.error)
+            det, status = plan.detector, "cached"
             if det is None:
+                lock = plan.cached_pt.with_suffix(".lock")
 
-                def on_step(
-                    step: int, total: int, losses: dict[str, float], name: str = name
-                ) -> None:
-                    progress.train_step(name, step, total, losses)
+                def waiting(name: str = name) -> None:
+                    logger.info(
+                        "waiting for another lfd-nemo run that trains the detector of '%s'", name
+                    )
 
-                det = train_detector(positive, negatives, cfg, on_step=on_step)
-                if det.metadata.get("interrupted"):
-                    # train_detector returns the best model so far on Ctrl-C; do not cache it
-                    # as if it were finished.
-                    raise KeyboardInterrupt
-                det.name = name
-                det.metadata.update(
-                    fingerprint=fp,
-                    positive=str(positive),
-                    negatives=[str(n) for n in negatives],
-                )
-                det.save(cached_pt)
-                result.trained.append(name)
-                status = "trained"
+                with file_lock(lock, on_wait=waiting):
+                    if not retrain:  # another run may have trained it while we waited
+                        det = load_cached(plan.cached_pt, plan.fingerprint)
+                    progress.object_start(name, i, len(plans), cached=det is not None)
+                    if det is None:
+                        det = _train_one(plan, cfg, progress, train_detector)
+                        status = "trained"
             else:
-                result.cached.append(name)
-                status = "cached"
-            dst = out_dir / "detectors" / f"{name}.pt"
-            _copy_atomic(cached_pt, dst)
-            _copy_atomic(cached_pt.with_suffix(".json"), dst.with_suffix(".json"))
+                progress.object_start(name, i, len(plans), cached=True)
+            (result.trained if status == "trained" else result.cached).append(name)
             result.detectors[name] = det
+            result.files[name] = plan.cached_pt
             result.losses[name] = {
                 k: list(v)
                 for k, v in (det.metadata.get("losses") or {}).items()
                 if isinstance(v, list)
             }
             progress.object_done(name, status, time.perf_counter() - t0)
+        except OutputError:
+            progress.object_done(name, "failed", time.perf_counter() - t0)
+            raise  # the cache cannot be written: training the others would be lost as well
         except InputError as err:
             logger.error("detector of '%s' failed: %s", name, err)
             failures.append(f"{name}: {err}")
@@ -226,17 +270,41 @@ def _train_all(
     if failures:
         kept = ", ".join(result.detectors) or "none"
         raise InputError(
-            f"{len(failures)} of {len(names)} detectors failed ({'; '.join(failures)}); "
-            f"finished detectors are kept in {cache / 'detectors'} ({kept}): fix the inputs "
+            f"{len(failures)} of {len(plans)} detectors failed ({'; '.join(failures)}); "
+            f"finished detectors are kept in {cache_dir} ({kept}): fix the inputs "
             f"and run again"
         )
     return result
+
+
+def _train_one(plan: _Planned, cfg: Any, progress: ExtractProgress, train: Any) -> Any:
+    """Train one detector and save it into the cache (only when it finished)."""
+
+    def on_step(step: int, total: int, losses: dict[str, float]) -> None:
+        progress.train_step(plan.name, step, total, losses)
+
+    det = train(plan.positive, plan.negatives, cfg, on_step=on_step)
+    if det.metadata.get("interrupted"):
+        # train_detector returns the best model so far on Ctrl-C; do not cache it as if it
+        # were finished.
+        raise KeyboardInterrupt
+    det.name = plan.name
+    det.metadata.update(
+        fingerprint=plan.fingerprint,
+        positive=str(plan.positive),
+        negatives=[str(n) for n in plan.negatives],
+    )
+    det.save(plan.cached_pt)
+    return det
 
 
 def read_demo_ends(
     paths: list[Path], window: int = FALLBACK_WINDOW
 ) -> tuple[list[DemoEnds], FrameSize]:
     """Read the frames at both ends of every demonstration.
+
+    Each demo is decoded once and only ``2 * window`` frames are kept (`video.read_ends`), so
+    memory does not grow with the demos' length.
 
     Args:
         paths: Demonstration videos.
@@ -248,31 +316,32 @@ def read_demo_ends(
     Raises:
         InputError: A demo cannot be read, or demos differ in frame size.
     """
-    from lfd_nemo.video import read_video
+    from lfd_nemo.video import read_ends
 
     demos: list[DemoEnds] = []
     size: tuple[int, int] | None = None
     first_path: Path | None = None
     for p in paths:
         try:
-            video = read_video(p)
+            ends = read_ends(p, window)
         except InputError as err:
             raise InputError(f"demonstration: {err}") from None
         if size is None:
-            size, first_path = video.original_size, p
-        elif video.original_size != size:
+            size, first_path = ends.original_size, p
+        elif ends.original_size != size:
+            w, h = ends.original_size
             raise InputError(
-                f"demonstration '{p}' is {video.original_size[0]}x{video.original_size[1]} but "
-                f"'{first_path}' is {size[0]}x{size[1]}: record every demonstration at one size"
+                f"demonstration '{p}' is {w}x{h} but '{first_path}' is {size[0]}x{size[1]}: "
+                f"record every demonstration at one size"
             )
-        n = len(video)
+        n = ends.num_frames
         first, last = end_indices(n, "first", window), end_indices(n, "last", window)
         demos.append(
             DemoEnds(
                 video=_display_path(p),
-                first_frames=video.frames[first],
+                first_frames=ends.first[: len(first)],
                 first_indices=first,
-                last_frames=video.frames[last],
+                last_frames=ends.last[: len(last)],
                 last_indices=last,
             )
         )
@@ -331,6 +400,19 @@ def _summary_markdown(
     return "\n".join(head) + "\n" + summary_table(goal) + "\n"  # blank line before the table
 
 
+def _check_outputs(task: TaskConfig, out: Path, paths: dict[str, Path]) -> None:
+    """Refuse output paths that would destroy data or cannot be written, before training."""
+    inputs: list[Path] = [v for _, v in task.videos()]
+    if task.source is not None:
+        inputs.append(Path(task.source))
+    check_folder(out, what="output folder")
+    for key, p in paths.items():
+        what = "detector" if key.startswith("detector:") else "output"
+        check_output(p, inputs=inputs, what=what)
+        if what == "detector":
+            check_output(p.with_suffix(".json"), inputs=inputs, what=what)
+
+
 def extract(
     task: TaskConfig,
     out_dir: str | Path | None = None,
@@ -363,29 +445,6 @@ def extract(
     progress = progress or ExtractProgress()
     out = Path(out_dir) if out_dir is not None else Path("out") / task.name
     cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        (cache / "detectors").mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise InputError(
-            f"cannot create output or cache folder ({err}): choose writable folders"
-        ) from None
-
-    dets = _train_all(task, out, cache, retrain, progress)
-
-    progress.stage("reading demonstrations")
-    demos, frame_size = read_demo_ends(task.demonstrations)
-    progress.stage("detecting objects in the demonstrations")
-    goal = goal_spec(
-        task.name,
-        frame_size,
-        task.relevance_px,
-        demos,
-        {n: d.detect for n, d in dets.detectors.items()},
-    )
-    reward = build_reward_spec(goal, {n: f"detectors/{n}.pt" for n in task.objects})
-
-    progress.stage("writing outputs")
     paths = {
         "goal": out / "goal.json",
         "reward": out / "reward.json",
@@ -393,18 +452,62 @@ def extract(
         "recording": out / "recording.rrd",
     }
     paths.update({f"detector:{n}": out / "detectors" / f"{n}.pt" for n in task.objects})
-    summary = _summary_markdown(task, goal, dets.trained, dets.cached)
-    goal.save(paths["goal"])
-    reward.save(paths["reward"])
-    write_text_atomic(paths["summary"], summary)
-    if recording:
-        from lfd_nemo.viz import write_recording
-
-        write_recording(
-            paths["recording"], goal, demos, reward=reward, losses=dets.losses, summary=summary
-        )
-    else:
+    if not recording:
         paths.pop("recording")
+    _check_outputs(task, out, paths)  # before any training: a bad output path fails now
+    for folder in (out, out / "detectors", cache / "detectors"):
+        remove_stale_temps(folder)
+
+    plans = _plan(task, cache, retrain)
+    if any(p.detector is None for p in plans):
+        check_folder(cache / "detectors", what="detector cache folder")
+    dets = _train_all(task, plans, retrain, progress)
+
+    progress.stage("reading demonstrations")
+    demos, frame_size = read_demo_ends(task.demonstrations)
+    progress.stage("detecting objects in the demonstrations")
+    fingerprints = {n: str(d.metadata.get("fingerprint", "")) for n, d in dets.detectors.items()}
+    goal = goal_spec(
+        task.name,
+        frame_size,
+        task.relevance_px,
+        demos,
+        {n: d.detect for n, d in dets.detectors.items()},
+    )
+    goal = dataclasses.replace(goal, detector_fingerprints=fingerprints)
+    reward = build_reward_spec(goal, {n: f"detectors/{n}.pt" for n in task.objects})
+    reward = dataclasses.replace(
+        reward, detector_fingerprints={t.object: fingerprints[t.object] for t in reward.terms}
+    )
+
+    progress.stage("writing outputs")
+    summary = _summary_markdown(task, goal, dets.trained, dets.cached)
+    # Everything is written to temporary files first and moved into place together at the
+    # end (detectors first, specs last), so an interrupted run leaves the previous result or
+    # the new one; the specs record the detectors' fingerprints, so even a run killed during
+    # those few renames leaves a mix that `RewardFunction.from_spec` refuses.
+    with StagedFiles() as stage:
+        for name in task.objects:
+            src, dst = dets.files[name], paths[f"detector:{name}"]
+            for a, b in ((src, dst), (src.with_suffix(".json"), dst.with_suffix(".json"))):
+                try:
+                    shutil.copyfile(a, stage.path(b))
+                except OSError as err:
+                    raise output_error(b, err, "detector") from None
+        goal.save(stage.path(paths["goal"]))
+        reward.save(stage.path(paths["reward"]))
+        write_text_atomic(stage.path(paths["summary"]), summary)
+        if recording:
+            from lfd_nemo.viz import write_recording
+
+            write_recording(
+                stage.path(paths["recording"]),
+                goal,
+                demos,
+                reward=reward,
+                losses=dets.losses,
+                summary=summary,
+            )
     result = ExtractResult(
         goal=goal,
         reward=reward,
