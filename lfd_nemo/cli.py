@@ -10,13 +10,16 @@ into typed library arguments; the library never sees the namespace.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import os
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 from lfd_nemo import __version__
 from lfd_nemo.errors import InputError
+from lfd_nemo.fileio import ENVIRONMENT_ERRNOS, describe_os_error
 
 logger = logging.getLogger("lfd_nemo")
 
@@ -32,37 +35,68 @@ class _Parser(argparse.ArgumentParser):
 # subcommands
 
 
-def _check_writable(path: Path) -> None:
-    """Fail before a long job when `path` cannot be written (InputError, one line)."""
-    import tempfile
+@contextlib.contextmanager
+def _csv_sink(output: Path | None) -> Iterator[Callable[[str], None]]:
+    """A ``write(line)`` for CSV rows: to stdout as they come, or atomically to `output`.
 
-    if path.is_dir():
-        raise InputError(f"output '{path}' is a folder: give a file name")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=path.parent, prefix=f".{path.name}."):
-            pass
-    except OSError as err:
-        raise InputError(
-            f"cannot write output '{path}': {err.strerror or err}; choose a writable path"
-        ) from err
+    A file output is a temporary file in its folder until the last row is written, so a
+    failure or Ctrl-C leaves the previous file (or none).
+    """
+    from lfd_nemo.fileio import OutputError, atomic_target, output_error
 
-
-def _write_csv(lines: list[str], output: Path | None, what: str) -> None:
-    """CSV rows to stdout, or atomically to `output`."""
-    from lfd_nemo.fileio import write_text_atomic
-
-    text = "\n".join(lines) + "\n"
     if output is None:
-        sys.stdout.write(text)
-    else:
-        write_text_atomic(output, text)
-        logger.info("wrote %s to %s", what, output)
+
+        def stdout_error(err: OSError) -> OutputError:  # e.g. `> /dev/full`
+            _silence_stdout()
+            return OutputError(f"cannot write to standard output: {describe_os_error(err)}")
+
+        def write(line: str) -> None:
+            try:
+                sys.stdout.write(line + "\n")
+            except BrokenPipeError:
+                raise
+            except OSError as err:
+                raise stdout_error(err) from None
+
+        yield write
+        try:
+            sys.stdout.flush()
+        except BrokenPipeError:
+            raise
+        except OSError as err:
+            raise stdout_error(err) from None
+        return
+
+    with atomic_target(output) as tmp:
+        fh = open(tmp, "w", encoding="utf-8", newline="\n")  # noqa: SIM115 - closed below
+        done = False
+        try:
+
+            def write_file(line: str) -> None:
+                try:
+                    fh.write(line + "\n")
+                except OSError as err:
+                    raise output_error(output, err) from None
+
+            yield write_file
+            try:
+                fh.flush()
+                os.fsync(fh.fileno())
+            except OSError as err:
+                raise output_error(output, err) from None
+            done = True
+        finally:
+            try:
+                fh.close()
+            except OSError as err:  # a full disk fails the close's flush too
+                if done:
+                    raise output_error(output, err) from None
 
 
 def _train_config(args: argparse.Namespace):  # -> lfd_nemo.train.TrainConfig
     import yaml
 
+    from lfd_nemo.config import load_yaml, yaml_error_line
     from lfd_nemo.train import TrainConfig
 
     overrides: dict[str, object] = {}
@@ -70,7 +104,12 @@ def _train_config(args: argparse.Namespace):  # -> lfd_nemo.train.TrainConfig
         key, sep, value = item.partition("=")
         if not sep:
             raise InputError(f"--set expects KEY=VALUE, got {item!r}")
-        overrides[key.strip().replace("-", "_")] = yaml.safe_load(value)
+        try:
+            overrides[key.strip().replace("-", "_")] = load_yaml(value)
+        except yaml.YAMLError as err:
+            raise InputError(
+                f"--set {item!r}: the value is not valid YAML ({yaml_error_line(err)})"
+            ) from None
     for key in ("steps", "seed", "time_budget", "restarts", "height", "precision"):
         value = getattr(args, key)
         if value is not None:
@@ -78,11 +117,26 @@ def _train_config(args: argparse.Namespace):  # -> lfd_nemo.train.TrainConfig
     return TrainConfig.from_dict(overrides)
 
 
+def _detector_output(path: Path, inputs: list[Path]) -> None:
+    """`train -o`: a ``.pt`` path whose ``.pt`` and ``.json`` destroy no input."""
+    from lfd_nemo.fileio import check_output
+
+    if path.suffix != ".pt":
+        raise InputError(
+            f"detector output '{path}' must end in .pt (its metadata is written next to it as "
+            f"{path.with_suffix('.json').name}): e.g. -o {path.with_suffix('.pt')}"
+        )
+    check_output(path, inputs=inputs, what="detector")
+    check_output(path.with_suffix(".json"), inputs=inputs, what="detector metadata")
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
+    from lfd_nemo.fileio import remove_stale_temps
     from lfd_nemo.train import train_detector
 
     config = _train_config(args)
-    _check_writable(args.output)
+    _detector_output(args.output, [args.positive, *args.negative])
+    remove_stale_temps(args.output.parent)
     bar = None
     if not args.quiet:
         from tqdm import tqdm
@@ -103,8 +157,6 @@ def _cmd_train(args: argparse.Namespace) -> int:
             )
             bar.refresh()
 
-    import contextlib
-
     from tqdm.contrib.logging import logging_redirect_tqdm
 
     redirect = logging_redirect_tqdm() if bar is not None else contextlib.nullcontext()
@@ -114,9 +166,19 @@ def _cmd_train(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
+    interrupted = bool(detector.metadata.get("interrupted"))
+    if interrupted and not args.keep_interrupted:
+        raise KeyboardInterrupt  # main() says that nothing was written
     if args.name:
         detector.name = args.name
     detector.save(args.output)
+    if interrupted:
+        print(
+            f"lfd-nemo: interrupted; wrote the best model so far to {args.output} "
+            f"(--keep-interrupted)",
+            file=sys.stderr,
+        )
+        return 130
     logger.info(
         "wrote %s (%.1f s, threshold %.3f)",
         args.output,
@@ -127,23 +189,28 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_detect(args: argparse.Namespace) -> int:
-    from lfd_nemo.detector import Detector
+    from lfd_nemo.detector import Detector, metadata_path
+    from lfd_nemo.fileio import check_output
+    from lfd_nemo.streams import detect_chunks
 
     detector = Detector.load(args.detector)
     if args.output is not None:
-        _check_writable(args.output)
-    det = detector.detect_video(args.video)
-    lines = ["frame,x,y,confidence,present"]
-    for i in range(len(det)):
-        x, y = det.xy[i]
-        lines.append(f"{i},{x:.2f},{y:.2f},{det.confidence[i]:.4f},{int(det.present[i])}")
-    _write_csv(lines, args.output, f"{len(det)} detections")
+        inputs = [args.detector, metadata_path(args.detector), args.video]
+        check_output(args.output, inputs=inputs)
+    n = 0
+    with _csv_sink(args.output) as write:
+        write("frame,x,y,confidence,present")
+        for det in detect_chunks(detector, args.video):
+            for i in range(len(det)):
+                x, y = det.xy[i]
+                write(f"{n},{x:.2f},{y:.2f},{det.confidence[i]:.4f},{int(det.present[i])}")
+                n += 1
+    if args.output is not None:
+        logger.info("wrote %d detections to %s", n, args.output)
     return 0
 
 
 def _cmd_extract(args: argparse.Namespace) -> int:
-    import contextlib
-
     from tqdm import tqdm
     from tqdm.contrib.logging import logging_redirect_tqdm
 
@@ -215,20 +282,28 @@ def _cmd_extract(args: argparse.Namespace) -> int:
 
 
 def _cmd_reward(args: argparse.Namespace) -> int:
+    from lfd_nemo.detector import metadata_path
+    from lfd_nemo.fileio import check_output
     from lfd_nemo.reward import RewardFunction
-    from lfd_nemo.video import read_video
+    from lfd_nemo.streams import reward_chunks
 
     rf = RewardFunction.from_spec(args.spec)
     if args.output is not None:
-        _check_writable(args.output)
-    frames = read_video(args.video).frames  # (N, H, W, 3) uint8, original size
-    res = rf.evaluate(frames)
-    header = ["frame", "reward", *[f"term_{k}" for k in rf.objects], "success"]
-    lines = [",".join(header)]
-    for i in range(len(frames)):
-        terms = [f"{res.terms[k][i]:.6f}" for k in rf.objects]
-        lines.append(",".join([str(i), f"{res.reward[i]:.6f}", *terms, str(int(res.success[i]))]))
-    _write_csv(lines, args.output, f"the reward of {len(frames)} frames")
+        inputs = [args.spec, args.video]
+        for rel in rf.spec.detectors.values():
+            det = args.spec.parent / rel
+            inputs += [det, metadata_path(det)]
+        check_output(args.output, inputs=inputs)
+    n = 0
+    with _csv_sink(args.output) as write:
+        write(",".join(["frame", "reward", *[f"term_{k}" for k in rf.objects], "success"]))
+        for res in reward_chunks(rf, args.video):
+            for i in range(len(res.reward)):
+                terms = [f"{res.terms[k][i]:.6f}" for k in rf.objects]
+                write(",".join([str(n), f"{res.reward[i]:.6f}", *terms, str(int(res.success[i]))]))
+                n += 1
+    if args.output is not None:
+        logger.info("wrote the reward of %d frames to %s", n, args.output)
     return 0
 
 
@@ -301,6 +376,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="where to write the detector (DET.pt + DET.json)",
     )
     p.add_argument("--name", help="object name stored in the detector")
+    p.add_argument(
+        "--keep-interrupted",
+        action="store_true",
+        help="on Ctrl-C, still write the best model so far (default: write nothing)",
+    )
     p.add_argument("--steps", type=int, help="steps of the surviving run (config 'steps')")
     p.add_argument("--seed", type=int, help="random seed (config 'seed')")
     p.add_argument(
@@ -401,8 +481,39 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"lfd-nemo: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("lfd-nemo: interrupted; finished detectors are kept", file=sys.stderr)
+        print(
+            f"lfd-nemo: interrupted; {_INTERRUPTED.get(args.command, 'stopped')}", file=sys.stderr
+        )
         return 130
+    except BrokenPipeError:  # stdout closed early, e.g. `lfd-nemo detect ... | head`
+        _silence_stdout()
+        return 141
+    except OSError as err:
+        if err.errno not in ENVIRONMENT_ERRNOS:
+            raise  # a bug: the traceback helps
+        where = f"'{err.filename}': " if err.filename else ""
+        print(f"lfd-nemo: error: {where}{describe_os_error(err)}", file=sys.stderr)
+        return 2
+
+
+# What Ctrl-C leaves behind, per command.
+_INTERRUPTED = {
+    "extract": (
+        "finished detectors are kept in the cache; the output folder holds the previous "
+        "result (or the new one, if it was complete)"
+    ),
+    "train": "no detector was written (--keep-interrupted writes the best model so far)",
+    "detect": "no output was written",
+    "reward": "no output was written",
+    "render-demos": "finished videos are kept",
+}
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that Python's final flush does not fail a second time."""
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
 
 
 if __name__ == "__main__":
