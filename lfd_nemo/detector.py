@@ -14,6 +14,7 @@ threshold is calibrated with the readout the detector uses, so it belongs to tha
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 import warnings
@@ -278,9 +279,11 @@ class Detector:
         meta = json.dumps(self._full_metadata(), indent=1, allow_nan=False).encode()
         # Both files or neither: a Ctrl-C between two separate writes would pair new weights
         # with old metadata.
+        weights = io.BytesIO()  # serialised here: torch's own file writer hides ENOSPC
+        torch.save(state, weights)
         try:
             with StagedFiles("detector") as stage:
-                torch.save(state, stage.path(path))
+                stage.path(path).write_bytes(weights.getvalue())
                 stage.path(metadata_path(path)).write_bytes(meta)
         except OSError as err:
             raise output_error(path, err, "detector") from None
