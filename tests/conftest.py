@@ -103,3 +103,11 @@ def synthetic_clip(tmp_path_factory: pytest.TempPathFactory) -> SyntheticClip:
         xy=xy,
         size=(pos.shape[2], pos.shape[1]),
     )
+
+
+@pytest.fixture(scope="session")
+def hostile_base(tmp_path_factory: pytest.TempPathFactory):
+    """The tiny trained world of tests/test_hostile.py, shared with tests/test_faults.py."""
+    from test_hostile import build_base
+
+    return build_base(tmp_path_factory)

@@ -88,13 +88,15 @@ class Base:
         return self.root / "w" / "demos" / "demo_01"
 
 
-@pytest.fixture(scope="module")
-def one_thread():
+@contextlib.contextmanager
+def one_thread() -> Iterator[None]:
     """One torch thread: the tiny networks gain nothing from two on a busy 2-core machine."""
     n = torch.get_num_threads()
     torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
 
 
 def tiny_task(root: Path) -> Path:
@@ -105,13 +107,14 @@ def tiny_task(root: Path) -> Path:
     return task
 
 
-@pytest.fixture(scope="module")
-def base(tmp_path_factory, one_thread) -> Base:
+def build_base(tmp_path_factory: pytest.TempPathFactory) -> Base:
+    """Train the tiny world (the `hostile_base` session fixture of conftest.py calls this)."""
     root = tmp_path_factory.mktemp("hostile")
     task = tiny_task(root / "w")
     out, cache = root / "out", root / "cache"
     args = ["-q", "extract", str(task), "--out", str(out), "--cache-dir", str(cache)]
-    main(args)  # trains both detectors (the exit code depends on what 4 steps learn)
+    with one_thread():
+        main(args)  # trains both detectors (the exit code depends on what 4 steps learn)
     set_thresholds(cache, -1e9)  # always present: the next run and every case are deterministic
     assert main(args) == 0
     # A reward spec with one term, for the reward cases (4-step detectors find no motion).
@@ -130,6 +133,12 @@ def base(tmp_path_factory, one_thread) -> Base:
     frames = np.stack([np.full((48, 64, 3), 100 + i, np.uint8) for i in range(12)])
     video = write_video(root / "demo.mp4", frames)
     return Base(root, task, out, cache, spec_dir / "reward.json", video)
+
+
+@pytest.fixture(scope="module")
+def base(hostile_base: Base) -> Iterator[Base]:
+    with one_thread():
+        yield hostile_base
 
 
 # --------------------------------------------------------------------------------------------
