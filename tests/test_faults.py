@@ -15,6 +15,7 @@ import errno
 import hashlib
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -333,3 +334,20 @@ def test_folder_turns_read_only_under_a_running_extract(base, tmp_path):
         assert rc == 2 and "EROFS" in err and str(out) in err, err
         assert err.strip().splitlines()[-1].startswith("lfd-nemo: error:")
         assert folder_state(out, previous) == "previous"
+
+
+def test_two_extracts_on_one_cache_train_each_detector_once(base, tmp_path):
+    """Concurrent runs on one cache: each missing detector is trained by one of them."""
+    task = write_task(base, seed=5, steps=30)  # new fingerprints: both detectors missing
+    cache = tmp_path / "cache"
+    runs = [Run(extract_args(task, tmp_path / f"out{i}", cache)) for i in range(2)]
+    trained: list[str] = []
+    for run in runs:
+        rc, err = run.finish()
+        assert rc == 0 or (rc == 2 and "never detected" in err), err
+        # Each object's progress bar ends with "trained (s)" or "cached (s)".
+        status = dict(re.findall(r"\] (red|blue): [^\r\n]*?(trained|cached) \(", err))
+        assert set(status) == {"red", "blue"}, err
+        trained += [n for n, st in status.items() if st == "trained"]
+    assert sorted(trained) == ["blue", "red"], trained  # once each, by either run
+    assert len(list((cache / "detectors").glob("*.pt"))) == 2
