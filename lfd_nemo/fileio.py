@@ -181,7 +181,9 @@ def check_folder(folder: str | Path, what: str = "output folder") -> Path:
     """
     f = Path(folder)
     if f.exists() and not f.is_dir():
-        raise InputError(f"{what} '{f}' exists and is not a folder: choose a folder path")
+        raise InputError(
+            f"cannot write into {what} '{f}': it exists and is not a folder; choose a folder path"
+        )
     try:
         f.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(prefix=f".probe.{os.getpid()}-", suffix=".tmp", dir=f)

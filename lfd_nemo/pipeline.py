@@ -9,7 +9,13 @@ the sha256 of the positive video's content digest, the sorted negatives' digests
 training config and a format version. Any task with the same object video, negatives and
 config reuses the detector. The cache folder is ``cache_dir``, else ``$LFD_NEMO_CACHE``, else
 ``~/.cache/lfd-nemo``. A detector is cached as soon as it is trained, so a later failure (or
-Ctrl-C) never loses it.
+Ctrl-C) never loses it. An entry that cannot be read counts as missing (warned, retrained,
+replaced); ``<fingerprint>.lock`` (``flock``) makes concurrent runs train it once.
+
+The output folder holds the previous complete result or the new one, whatever stops a run:
+every output path is checked before training, and all outputs are written as temporary
+files and renamed into place together at the end (`fileio.StagedFiles`); the specs record
+the fingerprints of the detectors they were made with.
 """
 
 from __future__ import annotations
@@ -482,10 +488,11 @@ def extract(
 
     progress.stage("writing outputs")
     summary = _summary_markdown(task, goal, dets.trained, dets.cached)
-    # Everything is written to temporary files first and moved into place together at the
-    # end (detectors first, specs last), so an interrupted run leaves the previous result or
-    # the new one; the specs record the detectors' fingerprints, so even a run killed during
-    # those few renames leaves a mix that `RewardFunction.from_spec` refuses.
+    # Everything is written to temporary files first and renamed into place together at the
+    # end, in this order: detectors, summary, recording, goal.json, reward.json (the specs
+    # last). So an interrupted run leaves the previous result or the new one; and as the
+    # specs record the detectors' fingerprints, even a run killed during those few renames
+    # leaves a mix that can be told (`RewardFunction.from_spec` refuses it).
     with StagedFiles() as stage:
         for name in task.objects:
             src, dst = dets.files[name], paths[f"detector:{name}"]
@@ -494,8 +501,6 @@ def extract(
                     shutil.copyfile(a, stage.path(b))
                 except OSError as err:
                     raise output_error(b, err, "detector") from None
-        goal.save(stage.path(paths["goal"]))
-        reward.save(stage.path(paths["reward"]))
         write_text_atomic(stage.path(paths["summary"]), summary)
         if recording:
             from lfd_nemo.viz import write_recording
@@ -508,6 +513,8 @@ def extract(
                 losses=dets.losses,
                 summary=summary,
             )
+        goal.save(stage.path(paths["goal"]))
+        reward.save(stage.path(paths["reward"]))
     result = ExtractResult(
         goal=goal,
         reward=reward,

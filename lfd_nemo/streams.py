@@ -19,8 +19,11 @@ if TYPE_CHECKING:
     from lfd_nemo.detector import Detections, Detector
     from lfd_nemo.reward import RewardFunction, RewardResult
 
-DETECT_CHUNK = 256  # frames at the network's input size per chunk (small: ~14 KB each at 60x80)
-REWARD_CHUNK = 16  # frames at the original size per chunk (2.8 MB each at 1280x720)
+# Frames per chunk. Detection: at the network's input size (~19 KB each at 60x107); 64 keeps
+# the network's activations small (with 256 the peak memory wandered by ~60 MB from run to
+# run, benchmarks/memory.py). Reward: at the original size (2.8 MB each at 1280x720).
+DETECT_CHUNK = 64
+REWARD_CHUNK = 16
 
 
 def detect_chunks(

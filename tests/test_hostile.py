@@ -1065,3 +1065,21 @@ def test_read_only_cache_with_everything_cached_still_works(base, tmp_path):
         assert main([*args, "--cache-dir", str(ro / "cache")]) == 0
         assert tree_hashes(ro) == before
         assert (tmp_path / "out" / "goal.json").is_file()
+
+
+# --- class 6: what must be accepted -----------------------------------------------------------
+
+
+def test_yaml_1_2_floats_and_literal_paths_are_accepted(base, tmp_path):
+    """`lr: 1e-3` is a number; an existing path with glob characters is used as written."""
+    w = shutil.copytree(base.task.parent, tmp_path / "w")
+    shutil.copytree(w / "demos" / "demo_01", w / "demos" / "take[1]")
+    text = task_yaml(detector="{lr: 1e-3, noise_std: 2E-5, beta: +1e1}").replace(
+        "[demos/demo_*]", "['demos/take[1]', 'demos/demo_0?']"
+    )
+    (w / "task.yaml").write_text(text)
+    task = TaskConfig.load(w / "task.yaml")
+    cfg = task.train_config()
+    assert (cfg.lr, cfg.noise_std, cfg.beta) == (0.001, 2e-5, 10.0)
+    assert [p.name for p in task.demonstrations] == ["take[1]", "demo_01", "demo_02"]
+    assert TaskConfig.load(w / "task.yaml").detector["lr"] == 0.001
