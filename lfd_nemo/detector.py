@@ -93,7 +93,7 @@ def validate_metadata(meta: Any, path: str | Path) -> None:
 
     if not isinstance(meta, dict):
         raise bad("<top level>", "a JSON object", type(meta).__name__)
-    if meta.get("schema") != SCHEMA:
+    if meta.get("schema") not in (SCHEMA, "lfd-nemo/detector/1"):
         raise bad("schema", f"'{SCHEMA}' (a detector written by lfd-nemo)", meta.get("schema"))
     threshold = meta.get("threshold")
     if (
@@ -275,6 +275,8 @@ class Detector:
             InputError: The output location cannot be written.
         """
         path = Path(path)
+        if metadata_path(path) == path:  # DET.json: the metadata would overwrite the weights
+            raise InputError(f"detector path '{path}' must not end in .json: use e.g. DET.pt")
         state = {k: v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
         meta = json.dumps(self._full_metadata(), indent=1, allow_nan=False).encode()
         # Both files or neither: a Ctrl-C between two separate writes would pair new weights
