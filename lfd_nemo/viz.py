@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
-from lfd_nemo.fileio import write_bytes_atomic
+from lfd_nemo.fileio import OutputError, write_bytes_atomic
 from lfd_nemo.goals import DemoEnds
 from lfd_nemo.spec import GoalSpec, RewardSpec
 
@@ -122,7 +122,7 @@ def save_recording(
     Raises:
         OutputError: `path` cannot be written.
         InputError: `path` exists and is not a regular file.
-        TimeoutError: The SDK did not finish encoding within `timeout` seconds.
+        OutputError: Also when the SDK did not finish encoding within `timeout` seconds.
     """
     done: list[bytes] = []
     worker = threading.Thread(target=lambda: done.append(memory.drain_as_bytes()), daemon=True)
@@ -130,7 +130,10 @@ def save_recording(
     worker.join(timeout)
     rec.disconnect()
     if not done:
-        raise TimeoutError(f"the Rerun SDK did not encode '{path}' within {timeout:g} s")
+        raise OutputError(
+            f"cannot write recording '{path}': the Rerun SDK did not finish encoding it within "
+            f"{timeout:g} s; run again, or report this"
+        )
     write_bytes_atomic(path, lambda fh: fh.write(done[0]), "recording")
 
 
