@@ -34,6 +34,7 @@ from __future__ import annotations
 import logging
 import subprocess
 import sys
+import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,7 +44,7 @@ import cv2
 import numpy as np
 import rerun as rr
 
-from lfd_nemo.fileio import atomic_target
+from lfd_nemo.fileio import OutputError, write_bytes_atomic
 from lfd_nemo.goals import DemoEnds
 from lfd_nemo.spec import EndDetection, GoalSpec, RewardSpec
 from lfd_nemo.viz_colors import ABSENT, RGB, object_colors, patch_pixels
@@ -166,27 +167,51 @@ def write_recording(
     names = list(goal.objects)
     colors = goal_colors(goal, [d.first_frames[0] for d in demos])
     blueprint = layout(goal, demos, {n: d.metadata for n, d in detectors.items()})
-    with atomic_target(out) as tmp:
-        rec = rr.RecordingStream(APP_ID, recording_id=f"{APP_ID}-{goal.task}")
-        rec.save(tmp)
-        # In the file, active as well as default: a viewer that remembers another layout for
-        # this app id still opens on this one (`--spawn` and the web viewer alike).
-        rec.send_blueprint(blueprint, make_active=True, make_default=True)
-        context = [(i + 1, n, colors[n]) for i, n in enumerate(names)]
-        rec.log("/", rr.AnnotationContext(context), static=True)
-        if summary:
-            rec.log(
-                "summary", rr.TextDocument(summary, media_type=rr.MediaType.MARKDOWN), static=True
-            )
-        _log_demos(rec, goal, demos, detectors, colors)
-        _log_goal(rec, goal, demos, reward, colors)
-        for n in names:
-            if n in detectors:
-                _log_training(rec, n, detectors[n].metadata)
-        rec.flush()
-        rec.disconnect()
+    rec = rr.RecordingStream(APP_ID, recording_id=f"{APP_ID}-{goal.task}")
+    memory = rec.memory_recording()
+    # In the file, active as well as default: a viewer that remembers another layout for
+    # this app id still opens on this one (`--spawn` and the web viewer alike).
+    rec.send_blueprint(blueprint, make_active=True, make_default=True)
+    context = [(i + 1, n, colors[n]) for i, n in enumerate(names)]
+    rec.log("/", rr.AnnotationContext(context), static=True)
+    if summary:
+        rec.log("summary", rr.TextDocument(summary, media_type=rr.MediaType.MARKDOWN), static=True)
+    _log_demos(rec, goal, demos, detectors, colors)
+    _log_goal(rec, goal, demos, reward, colors)
+    for n in names:
+        if n in detectors:
+            _log_training(rec, n, detectors[n].metadata)
+    save_recording(memory, rec, out)
     logger.debug("wrote %s (%.1f MB)", out, out.stat().st_size / 1e6)
     return out
+
+
+def save_recording(
+    memory: rr.MemoryRecording, rec: rr.RecordingStream, path: str | Path, *, timeout: float = 60.0
+) -> None:
+    """Write what `rec` logged into its memory sink to `path`, atomically.
+
+    The Rerun SDK's own file sink writes from a background thread that can block forever on
+    a full disk; here the SDK only encodes into memory (within `timeout` seconds), and the
+    bytes are written like every other output (`fileio.write_bytes_atomic`): a full disk or
+    a read-only folder is a one-line `OutputError`, and no temporary file stays behind.
+
+    Raises:
+        OutputError: `path` cannot be written.
+        InputError: `path` exists and is not a regular file.
+        OutputError: Also when the SDK did not finish encoding within `timeout` seconds.
+    """
+    done: list[bytes] = []
+    worker = threading.Thread(target=lambda: done.append(memory.drain_as_bytes()), daemon=True)
+    worker.start()
+    worker.join(timeout)
+    rec.disconnect()
+    if not done:
+        raise OutputError(
+            f"cannot write recording '{path}': the Rerun SDK did not finish encoding it within "
+            f"{timeout:g} s; run again, or report this"
+        )
+    write_bytes_atomic(path, lambda fh: fh.write(done[0]), "recording")
 
 
 def goal_colors(goal: GoalSpec, first_frames: Sequence[np.ndarray]) -> dict[str, RGB]:
