@@ -48,7 +48,9 @@ MAX_FOREGROUND = 0.5  # frames with more foreground are not used (a light change
 MAX_AREA = 0.25  # largest object mask, share of the frame
 MIN_CELLS = 4  # smallest object mask, cells
 MASK_LEVEL = 0.5  # the head's probability above which a cell belongs to the object
-WEAK_LEVEL = 0.5  # ... and above which it does when connected to such cells (hysteresis)
+# ... and the candidates for the level above which it does when connected to such cells
+# (hysteresis), one chosen per detector on held-out frames (`choose_weak_level`)
+WEAK_LEVELS = (0.5, 0.4, 0.3, 0.2, 0.1)
 SEARCH_RADIUS = 2  # cells around the location map's peak searched for the object's mask
 
 
@@ -363,7 +365,13 @@ def fit_extent_head(
     val_iou = None
     if len(held):
         with torch.no_grad():
-            pred = torch.sigmoid(head(feats[held].float())[:, 0]).numpy() > MASK_LEVEL
+            prob = torch.sigmoid(head(feats[held].float())[:, 0]).numpy()
+        head.weak_level.fill_(choose_weak_level(prob, peaks[held], masks[held]))
+        parts = [
+            object_part(p, tuple(k), float(head.weak_level))
+            for p, k in zip(prob, peaks[held], strict=True)
+        ]
+        pred = np.stack([np.zeros(masks.shape[1:], bool) if q is None else q for q in parts])
         val_iou = float(np.mean(_iou(pred, masks[held])))
     boxes = np.array([_mask_box(m) for m in masks[ok]], dtype=np.float64)  # (K, 4) cells
     rows_cols = np.median(boxes[:, 2:] - boxes[:, :2] + 1, axis=0)
@@ -467,17 +475,46 @@ def _mask_box(mask: np.ndarray) -> tuple[int, int, int, int]:
 # readout
 
 
-def object_part(prob: np.ndarray, peak: tuple[int, int]) -> np.ndarray | None:
+def choose_weak_level(prob: np.ndarray, peaks: np.ndarray, masks: np.ndarray) -> float:
+    """The hysteresis level of `WEAK_LEVELS` whose parts best match the motion masks.
+
+    A readout calibration on held-out positive frames, like the presence threshold's: a head
+    that is unsure of some of the object (clothes that match the wall) needs a lower level to
+    join them to what it is sure of; one that is sure of it all keeps a high level, which
+    does not spill onto things next to the object.
+
+    Args:
+        prob: ``(K, h, w)`` the head's mask probabilities on held-out positive frames.
+        peaks: ``(K, 2)`` ``(row, col)`` of their location maps' peaks.
+        masks: ``(K, h, w) bool`` their motion masks (`object_masks`).
+
+    Returns:
+        The level with the best mean IoU (the highest of equals).
+    """
+    best, best_iou = WEAK_LEVELS[0], -1.0
+    for level in WEAK_LEVELS:
+        parts = [object_part(p, tuple(k), level) for p, k in zip(prob, peaks, strict=True)]
+        pred = np.stack([np.zeros(masks.shape[1:], bool) if q is None else q for q in parts])
+        iou = float(np.mean(_iou(pred, masks)))
+        if iou > best_iou + 1e-9:
+            best, best_iou = level, iou
+    return best
+
+
+def object_part(
+    prob: np.ndarray, peak: tuple[int, int], weak_level: float = MASK_LEVEL
+) -> np.ndarray | None:
     """The object's cells in the head's mask: hysteresis from the peak.
 
     The part of ``prob > MASK_LEVEL`` at the peak (or the one with the most probability
     within `SEARCH_RADIUS` cells of it) is the seed; the object is the connected part of
-    ``prob > WEAK_LEVEL`` that holds it, so clothes the head is less sure of (they match the
+    ``prob > weak_level`` that holds it, so clothes the head is less sure of (they match the
     wall) still join the head and legs it is sure of.
 
     Args:
         prob: ``(h, w)`` the head's mask probabilities.
         peak: ``(row, col)`` of the location map's strongest cell.
+        weak_level: The hysteresis level (`choose_weak_level`); `MASK_LEVEL`: none.
 
     Returns:
         ``(h, w) bool``, or None when no seed is found.
@@ -497,14 +534,14 @@ def object_part(prob: np.ndarray, peak: tuple[int, int]) -> np.ndarray | None:
             return None
         k = int(np.bincount(near, weights=p * (near > 0)).argmax())
     seed = labels == k
-    if WEAK_LEVEL >= MASK_LEVEL:
+    if weak_level >= MASK_LEVEL:
         return seed
-    _, weak = cv2.connectedComponents((prob > WEAK_LEVEL).astype(np.uint8), 8)
+    _, weak = cv2.connectedComponents((prob > weak_level).astype(np.uint8), 8)
     return weak == weak[seed][0]
 
 
 def read_extent(
-    logits: torch.Tensor, out: torch.Tensor
+    logits: torch.Tensor, out: torch.Tensor, weak_level: float = MASK_LEVEL
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centre and box of the object, as the cells of its mask at the location map's peak see it.
 
@@ -515,6 +552,7 @@ def read_extent(
     Args:
         logits: ``(N, h, w)`` location logits.
         out: ``(N, 7, h, w)`` `ExtentHead` outputs.
+        weak_level: The head's hysteresis level (`ExtentHead.weak_level`).
 
     Returns:
         ``(centre (N, 2), box (N, 4), found (N,) bool)`` in z: the centroid ``(u, v)``, the
@@ -538,7 +576,7 @@ def read_extent(
     found = np.zeros(n, dtype=bool)
     for i in range(n):
         r, c = divmod(int(peak[i]), w)
-        part = object_part(prob[i], (r, c))
+        part = object_part(prob[i], (r, c), weak_level)
         if part is not None:
             weight = prob[i] * part
             found[i] = True

@@ -62,6 +62,8 @@ class ExtentHead(nn.Module):
         self.channels = channels
         self.hidden = nn.Conv2d(channels, channels, 1)
         self.out = nn.Conv2d(channels, OUTPUTS, 1)
+        # the readout's hysteresis level, calibrated after fitting (lfd_nemo.extent)
+        self.register_buffer("weak_level", torch.tensor(0.5))
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
         """``(B, C, h, w)`` features -> ``(B, 7, h, w)`` float32 (see `OUTPUTS`)."""

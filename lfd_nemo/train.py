@@ -494,7 +494,9 @@ def train_detector(
             interrupted = True
             logger.warning("interrupted: keeping the trained network without distillation")
     extent_fit = None
-    if cfg.extent and model.extent is None and not (interrupted or out_of_time):
+    if cfg.extent and not (interrupted or out_of_time):
+        # (re)fitted on the trained network: a head trained with it (w_extent) shaped the
+        # features, but one fitted to them afterwards reads them out better
         try:
             model.extent, extent_fit = fit_extent_head(
                 model.eval(), data.pos, data.negs, ~data.val, precision, cfg.seed
