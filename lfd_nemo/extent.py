@@ -207,15 +207,18 @@ def extent_loss(out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         target: ``(B, h, w)`` uint8 from `motion_targets` (0 for negative frames), turned and
             mirrored with the frames.
     """
-    known = target != UNKNOWN
     obj = target == 1
-    loss = _balanced_bce(out[:, 0][known], obj[known].float())
-    frames = obj.flatten(1).any(dim=1)
-    if frames.any():
-        reg = _targets(obj[frames])  # (P, 6, h, w)
-        pred = out[frames][:, 1:]
-        cells = obj[frames]
-        diff = (pred - reg).abs().permute(0, 2, 3, 1)[cells]  # (K, 6)
+    rest = target == 0
+    # balanced: object cells and known background cells weigh the same in all (one pass,
+    # no gather: this runs at every training step)
+    n_obj, n_rest = obj.sum().clamp(min=1), rest.sum().clamp(min=1)
+    weight = obj / n_obj + rest / n_rest  # (B, h, w)
+    loss = F.binary_cross_entropy_with_logits(out[:, 0], obj.float(), weight, reduction="sum")
+    cells = obj.nonzero(as_tuple=True)  # (K,) frame, row, col of every object cell
+    if len(cells[0]):
+        reg = _cell_targets(obj, cells)  # (K, 6)
+        pred = out.permute(0, 2, 3, 1)[cells][:, 1:]  # (K, 6)
+        diff = (pred - reg).abs()
         loss = loss + diff[:, :4].mean() + REGRESS_OFFSET * diff[:, 4:].mean()
     return loss
 
@@ -384,27 +387,28 @@ def fit_extent_head(
     return head, fit
 
 
-def _targets(masks: torch.Tensor) -> torch.Tensor:
-    """Regression targets of every cell of ``(P, h, w) bool`` object masks: ``(P, 6, h, w)``
-    log distances (l, t, r, b) to the mask's box edges and the centroid's offset (dx, dy),
-    cells; meaningful on the mask's cells only."""
+def _cell_targets(masks: torch.Tensor, cells: tuple[torch.Tensor, ...]) -> torch.Tensor:
+    """Regression targets of object cells: ``(K, 6)`` log distances (l, t, r, b) from the
+    cell's centre to its mask's box edges, and the mask centroid's offset (dx, dy), cells.
+
+    Args:
+        masks: ``(P, h, w) bool`` object masks.
+        cells: ``(frame, row, col)`` index tensors of the K cells (on the masks).
+    """
     p, h, w = masks.shape
-    rows = torch.arange(h, dtype=torch.float32).view(1, h, 1).expand(p, h, w)
-    cols = torch.arange(w, dtype=torch.float32).view(1, 1, w).expand(p, h, w)
-    m = masks.float()
-    count = m.sum(dim=(1, 2)).clamp(min=1).view(p, 1, 1)
-    cy, cx = (
-        (m * rows).sum(dim=(1, 2)).view(p, 1, 1) / count,
-        (m * cols).sum(dim=(1, 2)).view(p, 1, 1) / count,
-    )
-    big = torch.tensor(1e9)
-    r0 = torch.where(masks, rows, big).amin(dim=(1, 2)).view(p, 1, 1)
-    c0 = torch.where(masks, cols, big).amin(dim=(1, 2)).view(p, 1, 1)
-    r1 = torch.where(masks, rows, -big).amax(dim=(1, 2)).view(p, 1, 1)
-    c1 = torch.where(masks, cols, -big).amax(dim=(1, 2)).view(p, 1, 1)
+    rows_any, cols_any = masks.any(dim=2), masks.any(dim=1)  # (P, h), (P, w)
+    ar_h, ar_w = torch.arange(h), torch.arange(w)
+    r0 = torch.where(rows_any, ar_h, h).amin(dim=1)  # (P,)
+    r1 = torch.where(rows_any, ar_h, -1).amax(dim=1)
+    c0 = torch.where(cols_any, ar_w, w).amin(dim=1)
+    c1 = torch.where(cols_any, ar_w, -1).amax(dim=1)
+    count = masks.sum(dim=(1, 2)).clamp(min=1).float()
+    cy = (masks.sum(dim=2).float() * ar_h).sum(dim=1) / count
+    cx = (masks.sum(dim=1).float() * ar_w).sum(dim=1) / count
+    f, r, c = cells[0], cells[1].float(), cells[2].float()
     # from the cell's centre (c + 0.5) to the outer edge of the box's edge cells
-    dist = [cols + 0.5 - c0, rows + 0.5 - r0, c1 + 0.5 - cols, r1 + 0.5 - rows]
-    return torch.stack([*(d.clamp(min=0.5).log() for d in dist), cx - cols, cy - rows], dim=1)
+    dist = torch.stack([c + 0.5 - c0[f], r + 0.5 - r0[f], c1[f] + 0.5 - c, r1[f] + 0.5 - r], 1)
+    return torch.cat([dist.clamp(min=0.5).log(), torch.stack([cx[f] - c, cy[f] - r], 1)], 1)
 
 
 def _sample_cells(
@@ -426,8 +430,9 @@ def _sample_cells(
     x = torch.cat(
         [pos_feats.permute(0, 2, 3, 1)[pick_pos], neg_feats.permute(0, 2, 3, 1)[pick_neg]]
     ).float()
-    reg = _targets(masks).permute(0, 2, 3, 1)  # (P, h, w, 6)
-    reg = torch.where(masks[..., None], reg, torch.tensor(float("nan")))
+    reg = torch.full((*masks.shape, 6), float("nan"))  # (P, h, w, 6): on object cells only
+    cells = masks.nonzero(as_tuple=True)
+    reg[cells] = _cell_targets(masks, cells)
     pos_y = torch.cat([masks[..., None].float(), reg], dim=-1)[pick_pos]  # (K_pos, 7)
     neg_y = torch.full((int(pick_neg.sum()), OUTPUTS), float("nan"))
     neg_y[:, 0] = 0.0
@@ -543,11 +548,12 @@ def object_part(
 def read_extent(
     logits: torch.Tensor, out: torch.Tensor, weak_level: float = MASK_LEVEL
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Centre and box of the object, as the cells of its mask at the location map's peak see it.
+    """Centre and box of the object: its part of the head's mask at the location map's peak.
 
-    Every cell of the part (`object_part`) predicts the box's edges and the mask's centroid
-    (`ExtentHead`); the readout is their mean weighted by the mask probability. Where the
-    head finds no part, the 3x3 cells around the peak vote alike.
+    The centre is the part's probability-weighted centroid and the box the part's extent
+    (`object_part`). Where the head finds no part at the peak (a frame unlike the training
+    video), the 3x3 cells around the peak say where the box and centroid are (the head's
+    regression outputs, `ExtentHead`).
 
     Args:
         logits: ``(N, h, w)`` location logits.
@@ -555,8 +561,8 @@ def read_extent(
         weak_level: The head's hysteresis level (`ExtentHead.weak_level`).
 
     Returns:
-        ``(centre (N, 2), box (N, 4), found (N,) bool)`` in z: the centroid ``(u, v)``, the
-        box edges ``(u0, v0, u1, v1)``, and whether a mask part was found at the peak.
+        ``(centre (N, 2), box (N, 4), found (N,) bool)`` in z: the centre ``(u, v)``, the box
+        edges ``(u0, v0, u1, v1)``, and whether a mask part was found at the peak.
     """
     n, h, w = logits.shape
     if n == 0:
@@ -565,11 +571,6 @@ def read_extent(
     out = out.float().numpy()
     prob = 1 / (1 + np.exp(-out[:, 0]))  # (N, h, w)
     rows, cols = np.mgrid[0:h, 0:w] + 0.5  # cell centres, in cell units from the top-left edge
-    dist = np.exp(out[:, 1:5])  # (N, 4, h, w): left, top, right, bottom
-    edges = np.stack(
-        [cols - dist[:, 0], rows - dist[:, 1], cols + dist[:, 2], rows + dist[:, 3]], 1
-    )
-    centroid = np.stack([cols + out[:, 5], rows + out[:, 6]], axis=1)  # (N, 2, h, w)
     scale = np.array([w, h, w, h], dtype=np.float64)
     centre = np.empty((n, 2))
     box = np.empty((n, 4))
@@ -578,13 +579,20 @@ def read_extent(
         r, c = divmod(int(peak[i]), w)
         part = object_part(prob[i], (r, c), weak_level)
         if part is not None:
-            weight = prob[i] * part
+            weight = prob[i][part] / prob[i][part].sum()  # (K,)
+            xy = np.array([(cols[part] * weight).sum(), (rows[part] * weight).sum()])
+            r0, c0, r1, c1 = _mask_box(part)
+            edges = np.array([c0, r0, c1 + 1, r1 + 1], dtype=np.float64)
             found[i] = True
         else:
-            weight = np.zeros((h, w))
-            weight[max(0, r - 1) : r + 2, max(0, c - 1) : c + 2] = 1.0
-        cells = weight > 0
-        weight = weight[cells] / weight[cells].sum()  # (K,)
-        box[i] = (edges[i][:, cells] * weight).sum(axis=1) * 2 / scale - 1
-        centre[i] = (centroid[i][:, cells] * weight).sum(axis=1) * 2 / scale[:2] - 1
+            win = np.s_[max(0, r - 1) : r + 2, max(0, c - 1) : c + 2]
+            o = out[i][:, win[0], win[1]]  # (7, <=3, <=3)
+            x, y = cols[win], rows[win]
+            d = np.exp(o[1:5])  # left, top, right, bottom
+            edges = np.array(
+                [(x - d[0]).mean(), (y - d[1]).mean(), (x + d[2]).mean(), (y + d[3]).mean()]
+            )
+            xy = np.array([(x + o[5]).mean(), (y + o[6]).mean()])
+        box[i] = edges * 2 / scale - 1
+        centre[i] = xy * 2 / scale[:2] - 1
     return centre, box, found

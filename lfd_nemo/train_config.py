@@ -57,7 +57,7 @@ class TrainConfig:
     distill_steps: int = 0  # then fit the network to its tta maps: one pass per frame (opt-in)
     hard_negatives: int = 3  # negatives scored per one kept (the most confident); 1: paper
     extent: bool = True  # fit the extent head: report the object's centre and box (issue 13)
-    w_extent: float = 0.0  # > 0: train the extent head with the network, this loss weight
+    w_extent: float = 1.0  # weight of the extent loss while training (0: head fitted after only)
     seed: int = 0  # seeds initialisation and minibatch sampling
 
     def __post_init__(self) -> None:

@@ -121,43 +121,57 @@ def test_read_extent_centre_and_box_by_hand():
     mask = torch.full((1, h, w), -10.0)
     mask[0, 3:6, 4:8] = 10.0  # the object: rows 3-5, cols 4-7
     mask[0, 8, 0:3] = 10.0  # another blob, not at the peak
-    out = _head_out(mask, (-1.0, -2.0, 13.0, 12.0), (6.0, 4.5))  # every cell: a box beyond
+    out = _head_out(mask, (-1.0, -2.0, 13.0, 12.0), (6.0, 4.5))  # regression: not read here
     centre, box, found = ex.read_extent(logits, out)
     assert found[0]
-    # the box every object cell predicts, edges in z: u = 2 x / w - 1
-    np.testing.assert_allclose(
-        box[0], [-1 - 2 / 12, -1 - 4 / 10, 1 + 2 / 12, 1 + 4 / 10], atol=1e-5
-    )
+    # the part's centroid: cells 4-7 x 3-5, centres at col 6.0, row 4.5 (cell units)
     np.testing.assert_allclose(centre[0], [2 * 6 / 12 - 1, 2 * 4.5 / 10 - 1], atol=1e-5)
-    # in a 120x100 frame (10 px per cell) the centroid's pixel is (59.5, 44.5)
+    # its box: edges at cols 4 and 8, rows 3 and 6
+    np.testing.assert_allclose(
+        box[0], [2 * 4 / 12 - 1, 2 * 3 / 10 - 1, 2 * 8 / 12 - 1, 2 * 6 / 10 - 1]
+    )
+    # in a 120x100 frame (10 px per cell): centre pixel (59.5, 44.5), box pixels 40-79 x 30-59
     np.testing.assert_allclose(z_to_pixels(centre, (120, 100))[0], [59.5, 44.5], atol=1e-4)
+    np.testing.assert_allclose(box_to_pixels(box, (120, 100))[0], [40, 30, 79, 59])
 
 
-def test_read_extent_weights_the_cells_of_the_part_at_the_peak():
+def test_read_extent_joins_cells_it_is_less_sure_of_above_the_weak_level():
     h, w = 10, 12
     logits = torch.zeros(1, h, w)
-    logits[0, 8, 1] = 5.0  # peak on the small blob
+    logits[0, 2, 5] = 5.0
     mask = torch.full((1, h, w), -10.0)
-    mask[0, 3:6, 4:8] = 10.0
-    mask[0, 8, 0:3] = 10.0
-    out = _head_out(mask, (0.0, 7.0, 3.0, 9.0), (1.5, 8.5))
-    out[:, 1:, 3:6, 4:8] = 0.0  # the big blob's cells predict something else: not read
-    centre, box, _ = ex.read_extent(logits, out)
-    np.testing.assert_allclose(
-        box[0], [-1, 2 * 7 / 10 - 1, 2 * 3 / 12 - 1, 2 * 9 / 10 - 1], atol=1e-5
-    )
+    mask[0, 1:4, 4:7] = 10.0  # a head it is sure of
+    mask[0, 4:7, 4:7] = 0.0  # a sweater it is not (p = 0.5 is not > 0.5)
+    mask[0, 7:9, 4:7] = 10.0  # legs it is sure of
+    out = _head_out(mask, (0.0, 0.0, 1.0, 1.0), (0.5, 0.5))
+    _, strict, _ = ex.read_extent(logits, out)
+    _, joined, _ = ex.read_extent(logits, out, weak_level=0.3)
+    np.testing.assert_allclose(box_to_pixels(strict, (12, 10))[0], [4, 1, 6, 3])
+    np.testing.assert_allclose(box_to_pixels(joined, (12, 10))[0], [4, 1, 6, 8])
 
 
-def test_read_extent_without_a_part_reads_the_cells_at_the_peak():
+def test_choose_weak_level_matches_the_motion_masks():
+    prob = np.zeros((1, 10, 12))
+    prob[0, 1:4, 4:7] = 0.9
+    prob[0, 4:9, 4:7] = 0.35
+    masks = np.zeros((1, 10, 12), bool)
+    masks[0, 1:9, 4:7] = True
+    assert ex.choose_weak_level(prob, np.array([[2, 5]]), masks) == 0.3
+    masks[0, 4:9] = False  # the object is only what the head is sure of: stay high
+    assert ex.choose_weak_level(prob, np.array([[2, 5]]), masks) == 0.5
+
+
+def test_read_extent_without_a_part_reads_the_regression_at_the_peak():
     logits = torch.zeros(2, 10, 12)
     logits[:, 2, 2] = 5.0
     mask = torch.full((2, 10, 12), -10.0)
     mask[0, 3:5, 3:5] = 10.0  # one cell diagonal from the peak: found
-    mask[1, 8:10, 9:12] = 10.0  # far from the peak: not found, the 3x3 cells vote
+    mask[1, 8:10, 9:12] = 10.0  # far from the peak: not found, the 3x3 cells' regression
     out = _head_out(mask, (1.0, 1.0, 4.0, 4.0), (2.5, 2.5))
     centre, box, found = ex.read_extent(logits, out)
     assert found.tolist() == [True, False]
     np.testing.assert_allclose(centre[1], [2 * 2.5 / 12 - 1, 2 * 2.5 / 10 - 1], atol=1e-5)
+    np.testing.assert_allclose(box[1], [2 / 12 - 1, 2 / 10 - 1, 8 / 12 - 1, 8 / 10 - 1], atol=1e-5)
     empty = ex.read_extent(torch.zeros(0, 10, 12), torch.zeros(0, 7, 10, 12))
     assert [a.shape for a in empty] == [(0, 2), (0, 4), (0,)]
 
