@@ -1,19 +1,28 @@
 """How a draw of detectors does on the bundled demonstrations: the measurement behind
-`clutter`, `tta`, `distill_steps`, `hard_negatives` and `rotate`.
+`clutter`, `tta`, `distill_steps`, `hard_negatives` and `rotate`, and issue 13's check of the
+bundled tasks.
 
 `benchmarks.seed_study` scores each detector on the tabletop test video. This study takes the
 five tabletop detectors of one (variant, seed) draw, as trained by the seed study (same
 cache, one thread; what is missing is trained) or by ``lfd-nemo extract`` (``--threads 2``
 with the extract's cache; the cache key has no thread count, so give each thread count
 its own ``--cache-dir``), and runs the product's own goal and reward code over both demo
-tasks:
+tasks (each with its task file's ``relevance_px``):
 
 - ``wrong``: end detections more than `WRONG_PX` from the ground truth, over the first and
   last frames of all demos of ``cow_top`` and ``all_top_left``, times five objects;
 - ``cow_goal_px``: distance of the ``cow_top`` goal mean to the true goal (issue 4: < 8 px);
-- ``cow_top`` / ``all_top_left``: last frames where ``success`` is true (of 8 each).
+- ``cow_top`` / ``all_top_left``: last frames where ``success`` is true (of 8 each);
+- ``tasks`` (since issue 13; absent in older records): per task, `score_task`'s
+  ``{"relevant", "true_relevant", "exact", "goal_px", "goal_px_max", "success_last",
+  "success_first", "demos"}``. The true relevant objects are those the demo world's ground
+  truth moves (mean distance of the true first and last locations >= ``relevance_px``, the
+  rule the goal spec applies to detections); a goal's truth is the mean over demos of the
+  true last location.
 
-Records are JSON lines in ``<out>/demos.jsonl``, one per draw::
+Records are JSON lines in ``<out>/demos.jsonl``, one per draw. ``python -m benchmarks.run_all
+--seeds ...`` records the default config's draws (``<out>/seeds/demos.jsonl``); for other
+variants::
 
     python -m benchmarks.demo_study --seeds 0 1 2 --variant hard_negatives=3,rotate=true \\
         --out benchmarks/results/seeds
@@ -28,6 +37,7 @@ import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -46,8 +56,65 @@ def _truth(video: Path) -> dict[str, np.ndarray]:
     return {k: np.array([o["xy"][0], o["xy"][-1]], dtype=float) for k, o in gt["objects"].items()}
 
 
+def true_relevant(truths: Sequence[dict[str, np.ndarray]], relevance_px: float) -> list[str]:
+    """Objects the ground truth moves: mean true first->last distance >= ``relevance_px``.
+
+    The same rule as `lfd_nemo.goals.object_goal`, applied to the true locations.
+
+    Args:
+        truths: per demo, `_truth`'s object -> ``(2, 2)`` true (first, last) location, px.
+        relevance_px: the task's motion threshold, px.
+    """
+    motion = {
+        k: float(np.mean([np.hypot(*(t[k][1] - t[k][0])) for t in truths])) for k in truths[0]
+    }
+    return [k for k, m in motion.items() if m >= relevance_px]
+
+
+def score_task(goal: Any, truths: Sequence[dict[str, np.ndarray]], successes: Sequence) -> dict:
+    """What issue 13 checks on one task, from its goal spec and the ground truth.
+
+    Args:
+        goal: the task's `lfd_nemo.spec.GoalSpec`.
+        truths: per demo, object -> ``(2, 2)`` true (first, last) location, px.
+        successes: per demo, ``(first, last)`` bool: ``success`` at its first and last frame.
+
+    Returns:
+        ``{"relevant", "true_relevant"}`` (object lists, task order), ``"exact"`` (the two
+        agree), ``"goal_px"`` (truly relevant object -> distance of its goal mean to the
+        mean of the true last locations, px; None where the spec has no goal),
+        ``"goal_px_max"`` (the largest, None when one is missing), ``"success_last"``,
+        ``"success_first"`` (demos with ``success`` at that end) and ``"demos"``.
+    """
+    truth = true_relevant(truths, goal.relevance_px)
+    found = goal.relevant_objects
+    goal_px: dict[str, float | None] = {}
+    for k in truth:
+        g = goal.objects[k].goal
+        true_goal = np.mean([t[k][1] for t in truths], axis=0)
+        goal_px[k] = (
+            None if g is None else round(float(np.hypot(*np.subtract(g.mean, true_goal))), 2)
+        )
+    values = list(goal_px.values())
+    return {
+        "relevant": found,
+        "true_relevant": truth,
+        "exact": set(found) == set(truth),
+        "goal_px": goal_px,
+        "goal_px_max": None if None in values else max(values, default=0.0),
+        "success_last": int(sum(bool(last) for _, last in successes)),
+        "success_first": int(sum(bool(first) for first, _ in successes)),
+        "demos": len(successes),
+    }
+
+
 def record_draw(seed: int, overrides: dict, cache: Path, threads: int) -> dict:
-    """Train or load the draw's five detectors, then score them on both demo tasks."""
+    """Train or load the draw's five detectors, then score them on both demo tasks.
+
+    Returns:
+        The record (module docstring): ``wrong``, ``cow_goal_px``, one success count per
+        task, and ``tasks``: task -> `score_task`.
+    """
     import torch
 
     from benchmarks.accuracy import demo_settings, train_cached
@@ -69,20 +136,24 @@ def record_draw(seed: int, overrides: dict, cache: Path, threads: int) -> dict:
         detectors[obj], _ = train_cached(positive, negatives, cfg, cache, obj)
     row: dict = {"variant": variant_name(overrides), "seed": seed, "threads": threads}
     wrong = 0
+    tasks = {}
     for task in TASKS:
+        relevance_px = TaskConfig.load(ROOT / "tasks" / f"{task}.yaml").relevance_px
         paths = sorted((ROOT / "demos" / task).glob("*.mp4"))
         demos, size = read_demo_ends(paths)
-        goal = goal_spec(task, size, 10.0, demos, {k: d.detect for k, d in detectors.items()})
+        detect = {k: d.detect for k, d in detectors.items()}
+        goal = goal_spec(task, size, relevance_px, demos, detect)
         rf = RewardFunction(build_reward_spec(goal, {k: k for k in detectors}), detectors)
         truths = [_truth(p) for p in paths]
-        successes = 0
+        successes = []
         for demo, truth in zip(demos, truths, strict=True):
             frames = np.concatenate([demo.first_frames[:1], demo.last_frames[:1]])
-            successes += bool(rf.evaluate(frames).success[1])
+            successes.append(tuple(bool(v) for v in rf.evaluate(frames).success))
             for k, d in detectors.items():
                 err = np.linalg.norm(d.detect(frames).xy - truth[k], axis=1)
                 wrong += int((err > WRONG_PX).sum())
-        row[task] = successes
+        row[task] = sum(last for _, last in successes)
+        tasks[task] = score_task(goal, truths, successes)
         if task == "cow_top":
             g = goal.objects["cow"].goal
             true_goal = np.mean([t["cow"][1] for t in truths], axis=0)
@@ -90,20 +161,36 @@ def record_draw(seed: int, overrides: dict, cache: Path, threads: int) -> dict:
                 None if g is None else round(float(np.hypot(*np.subtract(g.mean, true_goal))), 2)
             )
     row["wrong"] = wrong
+    row["tasks"] = tasks
     return row
 
 
 def markdown(records: Sequence[dict]) -> str:
-    lines = [
+    """One row per draw; the issue-13 columns where the records have them (``tasks``)."""
+    new = any("tasks" in r for r in records)
+    head = (
         "| variant | seed | threads | wrong end detections | cow_top goal px "
-        "| cow_top success | all_top_left success |",
-        "|---|---|---|---|---|---|---|",
-    ]
+        "| cow_top success | all_top_left success |"
+    )
+    if new:
+        head += " relevant sets exact | largest relevant goal px | success on a first frame |"
+    lines = [head, "|---|---|---|---|---|---|---|" + ("---|---|---|" if new else "")]
     for r in records:
-        lines.append(
+        line = (
             f"| {r['variant']} | {r['seed']} | {r['threads']} | {r['wrong']} | "
             f"{r['cow_goal_px']} | {r['cow_top']}/8 | {r['all_top_left']}/8 |"
         )
+        if new:
+            t = r.get("tasks")
+            if t is None:
+                line += " | | |"
+            else:
+                exact = "yes" if all(v["exact"] for v in t.values()) else "no"
+                gaps = [v["goal_px_max"] for v in t.values()]
+                gap = "missing" if None in gaps else f"{max(gaps):.1f}"
+                first = sum(v["success_first"] for v in t.values())
+                line += f" {exact} | {gap} | {first} |"
+        lines.append(line)
     return "\n".join(lines)
 
 

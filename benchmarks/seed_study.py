@@ -10,8 +10,9 @@ video (all visible frames after the baselines' init frame, % of the diagonal, as
 benchmark tables). The analysis pairs runs of the same object and seed, so the seed's luck
 cancels.
 
-Not part of `run_all` (about 90 s per detector on one core; run two processes with
-different ``--seeds`` to use both cores)::
+``python -m benchmarks.run_all --seeds 0 1 2 3 4`` records the default config over seeds
+(`benchmarks.seeds`, two worker processes). To compare variants, run this study (about 90 s
+per detector on one core; run two processes with different ``--seeds`` to use both cores)::
 
     python -m benchmarks.seed_study --seeds 0 1 2 --variant hard_negatives=1,rotate=false \\
         --variant hard_negatives=3,rotate=true --out benchmarks/results/seeds
@@ -19,8 +20,11 @@ different ``--seeds`` to use both cores)::
         --reference clutter=0,flip=true,hard_negatives=1,rotate=false
 
 Records are JSON lines in ``<out>/<setting>.jsonl``, one per detector: ``{"variant",
-"object", "seed", "error", "under5", "val", "seconds"}`` (error and under5 in %); a
-detector already recorded is not trained again. A variant names its overrides of the
+"object", "seed", "error", "under5", "iou", "val", "seconds"}`` (error and under5 in %;
+``iou`` the mean box IoU with the ground truth's boxes, None for a detector without an
+extent head, absent in records from before boxes); a detector already recorded is not
+trained again. The analysis gives, per variant, the mean over seeds, the worst seed's mean,
+the worst object's mean over seeds and the mean box IoU. A variant names its overrides of the
 default *of its day*, so the committed records spell out every knob that has changed its
 default since (``clutter=0,flip=true,hard_negatives=1,rotate=false`` is the default
 before hard negatives and turns, 2026-12-15); with ``--analyse-only``, ``--variant`` picks
@@ -92,9 +96,35 @@ def record_one(setting_key: str, obj: str, seed: int, overrides: dict, cache: Pa
         "seed": seed,
         "error": round(float(np.nanmean(err)) * 100, 3),
         "under5": round(float(np.mean(err < 0.05)) * 100, 1),
+        "iou": mean_box_iou(found.box, truth.objects[obj].box, frames),
         "val": min(v for _, v in det.metadata["val_losses"]),
         "seconds": det.metadata.get("seconds"),
     }
+
+
+def mean_box_iou(found: np.ndarray | None, truth: np.ndarray, frames: np.ndarray) -> float | None:
+    """Mean IoU of detected and true boxes over ``frames`` where the truth has a box.
+
+    Args:
+        found: ``(N, 4)`` detected inclusive boxes ``(x0, y0, x1, y1)``, px, or None for a
+            detector without an extent head.
+        truth: ``(N, 4)`` true boxes, NaN where the object has no segmentation.
+        frames: ``(K,)`` int frame indices to score.
+
+    Returns:
+        The mean IoU in [0, 1], rounded to 4 digits (a missing detected box counts 0), or
+        None when the detector reports no boxes or no scored frame has a true box.
+    """
+    from benchmarks.real_study import box_iou
+
+    if found is None:
+        return None
+    frames = frames[np.isfinite(truth[frames]).all(axis=1)]
+    if len(frames) == 0:
+        return None
+    with np.errstate(invalid="ignore"):
+        iou = np.nan_to_num(box_iou(found[frames], truth[frames]), nan=0.0)
+    return round(float(iou.mean()), 4)
 
 
 def load_records(path: Path) -> list[dict]:
@@ -104,30 +134,43 @@ def load_records(path: Path) -> list[dict]:
 
 
 def analyse(records: Sequence[dict], reference: str | None = None) -> list[dict]:
-    """Per variant: mean over objects per seed, median and worst run, and paired wins.
+    """Per variant: means over seeds and objects, worst cases, box IoU and paired wins.
 
     Args:
-        records: rows of `record_one`.
+        records: rows of `record_one` (rows without ``iou``, from before boxes, count as
+            detectors without boxes).
         reference: the variant the others are compared with (default: the first recorded).
 
     Returns:
         One row per variant, the reference first: ``{"variant", "per_seed": {seed: mean},
-        "mean", "median", "worst", "under3", "runs", "better", "worse"}``, where better /
-        worse count the (object, seed) pairs in which the variant's error is lower / higher
-        than the reference's (None for the reference itself).
+        "mean", "seed_mean", "worst_seed", "worst_object", "worst_object_mean", "median",
+        "worst", "under3", "runs", "iou", "better", "worse"}``. Errors are % of the
+        diagonal: ``per_seed`` the mean over objects per seed, ``mean`` over every run,
+        ``seed_mean`` over ``per_seed`` (the same when every seed has every object),
+        ``worst_seed`` the largest of ``per_seed``, ``worst_object`` the object with the
+        largest mean over seeds (``worst_object_mean``); ``iou`` the mean box IoU of the
+        runs that report one (None when none does). ``better`` / ``worse`` count the (object,
+        seed) pairs in which the variant's error is lower / higher than the reference's
+        (None for the reference itself).
     """
-    by: dict[str, dict[tuple[str, int], float]] = {}
+    by: dict[str, dict[tuple[str, int], dict]] = {}
     for r in records:
-        by.setdefault(r["variant"], {})[(r["object"], r["seed"])] = r["error"]
+        by.setdefault(r["variant"], {})[(r["object"], r["seed"])] = r
     if not by:
         return []
     ref = reference if reference in by else next(iter(by))
-    base = by[ref]
+    base = {k: r["error"] for k, r in by[ref].items()}
     rows = []
     for name in sorted(by, key=lambda n: n != ref):
-        runs = by[name]
+        runs = {k: r["error"] for k, r in by[name].items()}
         seeds = sorted({s for _, s in runs})
         per_seed = {s: float(np.mean([e for (o, t), e in runs.items() if t == s])) for s in seeds}
+        objects = sorted({o for o, _ in runs})
+        per_object = {
+            o: float(np.mean([e for (p, _), e in runs.items() if p == o])) for o in objects
+        }
+        worst_object = max(per_object, key=per_object.__getitem__)
+        ious = [r["iou"] for r in by[name].values() if r.get("iou") is not None]
         errors = np.array(list(runs.values()))
         paired = [(e, base[k]) for k, e in runs.items() if k in base]
         rows.append(
@@ -135,10 +178,15 @@ def analyse(records: Sequence[dict], reference: str | None = None) -> list[dict]
                 "variant": name,
                 "per_seed": per_seed,
                 "mean": float(errors.mean()),
+                "seed_mean": float(np.mean(list(per_seed.values()))),
+                "worst_seed": max(per_seed.values()),
+                "worst_object": worst_object,
+                "worst_object_mean": per_object[worst_object],
                 "median": float(np.median(errors)),
                 "worst": float(errors.max()),
                 "under3": int((errors < 3).sum()),
                 "runs": len(errors),
+                "iou": float(np.mean(ious)) if ious else None,
                 "better": None if name == ref else sum(e < b for e, b in paired),
                 "worse": None if name == ref else sum(e > b for e, b in paired),
             }
@@ -147,18 +195,22 @@ def analyse(records: Sequence[dict], reference: str | None = None) -> list[dict]
 
 
 def markdown(rows: Sequence[dict]) -> str:
+    """One row per variant of `analyse`: per-seed means, then means and worst cases."""
     seeds = sorted({s for r in rows for s in r["per_seed"]})
     head = " | ".join(f"seed {s}" for s in seeds)
     lines = [
-        f"| variant | {head} | mean | median run | worst run | runs < 3 % | paired runs |",
-        "|---|" + "---|" * (len(seeds) + 5),
+        f"| variant | {head} | mean | worst seed | worst object (its mean) | median run | "
+        "worst run | runs < 3 % | box IoU | paired runs |",
+        "|---|" + "---|" * (len(seeds) + 8),
     ]
     for r in rows:
         cells = " | ".join(f"{r['per_seed'][s]:.2f}" if s in r["per_seed"] else "" for s in seeds)
         vs = "reference" if r["better"] is None else f"better {r['better']}, worse {r['worse']}"
+        iou = "-" if r.get("iou") is None else f"{r['iou']:.2f}"
         lines.append(
-            f"| {r['variant']} | {cells} | {r['mean']:.2f} | {r['median']:.2f} | "
-            f"{r['worst']:.2f} | {r['under3']}/{r['runs']} | {vs} |"
+            f"| {r['variant']} | {cells} | {r['mean']:.2f} | {r['worst_seed']:.2f} | "
+            f"{r['worst_object']} ({r['worst_object_mean']:.2f}) | {r['median']:.2f} | "
+            f"{r['worst']:.2f} | {r['under3']}/{r['runs']} | {iou} | {vs} |"
         )
     return "\n".join(lines)
 
