@@ -13,8 +13,10 @@ and scores it on the held-out visitors:
 - ``presence``: share of all test frames (with and without a person) where ``present`` is
   right.
 
-Not part of ``run_all`` by default (about 2 minutes per detector on one core; run two
-processes with different ``--seeds`` to use both cores)::
+``python -m benchmarks.run_all --seeds 0 1 2 3 4`` runs every split for the default config
+(`benchmarks.seeds`, two worker processes); the plain ``run_all`` does not. Alone (about 2
+minutes per detector on one core; run two processes with different ``--seeds`` to use both
+cores)::
 
     python -m benchmarks.real_study --seeds 0 1 2 3 4 --out benchmarks/results/real
     python -m benchmarks.real_study --out benchmarks/results/real --analyse-only

@@ -23,11 +23,17 @@ them):
 6. ``accuracy_<setting>``: scores of every method (always recomputed from 4 and 5); bar
    chart ``docs/bench_<setting>.png``.
 7. ``ablations``: `benchmarks.ablations` on one tabletop object, every thread.
-8. the generated sections of ``docs/benchmarks.md`` (text outside them is kept).
+8. ``seeds``, only with ``--seeds 0 1 2 3 4`` (about 55 min on two cores): `benchmarks.seeds`,
+   issue 13's runs over seeds, tabletop, bin, bundled tasks and real-clip splits, two
+   one-thread worker processes; records in ``<out>/seeds/``, resumable job by job.
+9. the generated sections of ``docs/benchmarks.md`` (text outside them is kept). The
+   ``seeds`` section shows ``--seeds-from DIR`` (committed records), else ``<out>/seeds/``
+   when it has records, else `benchmarks.seeds.OF_RECORD`, else how to make them.
 
 A setting whose videos are missing (demos not rendered, real clip absent) is skipped with
 a note, never an error. ``--quick`` is a smoke test of every step on a tiny budget (first
-object only, a few training steps, two baselines, a small-budget extract); it writes only
+object only, a few training steps, two baselines, a small-budget extract, and the seeds
+step on one seed, the first object of each setting and the first split); it writes only
 under ``out/bench_quick/`` and never touches ``docs/``.
 """
 
@@ -70,6 +76,8 @@ class Options:
     ablations: bool = True  # run the ablation step
     speed: bool = True  # run the speed steps
     docs: Path | None = None  # markdown to update; None: docs/benchmarks.md (quick: <out>)
+    seeds: tuple[int, ...] = ()  # seeds of the seeds step; (): no seeds step (quick: seed 0)
+    seeds_from: Path | None = None  # records of the seeds section; None: see `_seed_records`
     steps_done: list[str] = field(default_factory=list)
 
 
@@ -196,7 +204,12 @@ def run(opts: Options) -> dict:
 
     from benchmarks import accuracy as acc
     from benchmarks import real_clip as rc
+    from benchmarks import seeds
+    from lfd_nemo.errors import InputError
 
+    if opts.seeds_from is not None and not seeds.has_records(opts.seeds_from):
+        # before any step: a mistyped folder would otherwise blank the section at the end
+        raise InputError(f"--seeds-from {opts.seeds_from}: no seed records there")
     opts.out.mkdir(parents=True, exist_ok=True)
     cache = opts.cache_dir or opts.out / "cache"
     cfg = _train_config(opts.quick)
@@ -254,6 +267,7 @@ def run(opts: Options) -> dict:
     # after the baselines: the ablations' training times are measured on an idle machine
     if opts.ablations:
         results["ablations"] = _ablations(opts, cfg, cache, plots_dir)
+    results["seeds"] = _seeds_step(opts, cfg)  # last: it times nothing, and takes longest
     for j in jobs:
         # scoring is cheap and depends on both inputs: always redone, never stale
         res = acc.score_setting(j.key, j.title, j.gt, base[j.key], nemo[j.key], j.labels)
@@ -424,6 +438,57 @@ def _ablations(opts: Options, cfg: Any, cache: Path, plots_dir: Path) -> dict:
     return res
 
 
+@dataclass(frozen=True)
+class SeedPlan:
+    """What the ``seeds`` step runs (`benchmarks.seeds.run`)."""
+
+    seeds: tuple[int, ...]  # config seeds
+    items: dict[str, list[str]]  # setting -> objects or splits
+    notes: list[str]  # settings left out, and why
+    records: Path  # records folder
+    cache: Path  # detector cache of the step
+
+
+def _seed_plan(opts: Options) -> SeedPlan | None:
+    """The seeds step of this run: None without ``--seeds`` (``--quick``: seed 0 or the first)."""
+    from benchmarks import seeds
+
+    if not opts.seeds and not opts.quick:
+        return None
+    chosen = (opts.seeds[:1] or (0,)) if opts.quick else tuple(opts.seeds)
+    items, notes = seeds.items(opts.settings, opts.quick)
+    return SeedPlan(chosen, items, notes, opts.out / "seeds", opts.out / "seeds_cache")
+
+
+def _seeds_step(opts: Options, cfg: Any) -> dict | None:
+    """Step ``seeds``: resumable job by job (no step JSON: more seeds can be added later)."""
+    from benchmarks import seeds
+    from benchmarks.real_clip import label_clip
+
+    plan = _seed_plan(opts)
+    if plan is None:
+        return None
+    for note in plan.notes:
+        logger.warning("[seeds] skipped: %s", note)
+    overrides = seeds.overrides_of(cfg)
+    res = seeds.run(plan.records, plan.cache, plan.seeds, plan.items, overrides, label_clip)
+    if res["ran"]:
+        opts.steps_done.append("seeds")
+    return res
+
+
+def _seed_records(opts: Options) -> Path:
+    """The records folder the ``seeds`` section shows (module docstring, step 9)."""
+    from benchmarks import seeds
+
+    own = opts.out / "seeds"
+    if opts.seeds_from is not None:
+        return opts.seeds_from
+    if opts.quick or opts.seeds or seeds.has_records(own) or seeds.OF_RECORD is None:
+        return own
+    return seeds.OF_RECORD
+
+
 def _machine() -> str:
     cpu = platform.processor() or platform.machine()
     try:
@@ -523,13 +588,21 @@ def _config_line(cfg: Any) -> str:
     return ", ".join(f"{k}={d[k]}" for k in keys if k in d)
 
 
-def _replace_block(text: str, name: str, body: str) -> str:
+def replace_block(text: str, name: str, body: str, after: str | None = None) -> str:
+    """``text`` with its generated block ``name`` replaced by ``body``.
+
+    A missing block goes right after the block ``after`` when there is one, else at the end.
+    """
     begin, end = f"<!-- BEGIN generated:{name} -->", f"<!-- END generated:{name} -->"
     block = f"{begin}\n{body.rstrip()}\n{end}"
     if begin in text and end in text:
         a = text.index(begin)
         b = text.index(end) + len(end)
         return text[:a] + block + text[b:]
+    anchor = f"<!-- END generated:{after} -->"
+    if after is not None and anchor in text:
+        b = text.index(anchor) + len(anchor)
+        return text[:b] + "\n\n" + block + text[b:]
     return text.rstrip() + "\n\n" + block + "\n"
 
 
@@ -538,9 +611,9 @@ def _write_docs(opts: Options, results: dict, cfg: Any) -> None:
 
     doc = opts.docs or (opts.out / "benchmarks.md" if opts.quick else DOC)
     text = doc.read_text() if doc.is_file() else (DOC.read_text() if DOC.is_file() else "")
-    text = _replace_block(text, "accuracy", _accuracy_markdown(results, cfg, opts))
+    text = replace_block(text, "accuracy", _accuracy_markdown(results, cfg, opts))
     if results.get("speed") is not None:
-        text = _replace_block(text, "speed", _speed_markdown(results["speed"]))
+        text = replace_block(text, "speed", _speed_markdown(results["speed"]))
     abl = results.get("ablations")
     if abl is not None:
         body = "## Ablations\n\n" + (
@@ -548,7 +621,12 @@ def _write_docs(opts: Options, results: dict, cfg: Any) -> None:
             if "_skipped" in abl
             else ab.markdown_ablations(abl, abl.get("_plot"))
         )
-        text = _replace_block(text, "ablations", body)
+        text = replace_block(text, "ablations", body)
+    from benchmarks.targets import markdown as seeds_markdown
+
+    command = "python -m benchmarks.run_all " + ("--quick" if opts.quick else "--seeds")
+    body = seeds_markdown(_seed_records(opts), command)
+    text = replace_block(text, "seeds", body, after="accuracy")
     doc.parent.mkdir(parents=True, exist_ok=True)
     tmp = doc.with_name(f".{doc.name}.{os.getpid()}.tmp")
     tmp.write_text(text)
@@ -556,7 +634,8 @@ def _write_docs(opts: Options, results: dict, cfg: Any) -> None:
     logger.info("wrote %s", doc)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def parse_options(argv: Sequence[str] | None = None) -> Options:
+    """`Options` from the command line (see ``--help``)."""
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.run_all",
         description=__doc__,
@@ -571,10 +650,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--no-ablations", action="store_true", help="skip the ablations")
     parser.add_argument("--no-speed", action="store_true", help="skip the speed steps")
     parser.add_argument("--docs", type=Path, help="markdown file to update")
+    parser.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=[],
+        help="run the seeds step for these seeds (issue 13: 0 1 2 3 4; ~55 min on 2 cores)",
+    )
+    parser.add_argument(
+        "--seeds-from", type=Path, help="records folder the seeds section shows (no training)"
+    )
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     out = args.out or ROOT / "out" / ("bench_quick" if args.quick else "bench")
-    opts = Options(
+    return Options(
         out=out,
         quick=args.quick,
         force=args.force,
@@ -584,7 +672,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         ablations=not args.no_ablations,
         speed=not args.no_speed,
         docs=args.docs,
+        seeds=tuple(args.seeds),
+        seeds_from=args.seeds_from,
     )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    opts = parse_options(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     from lfd_nemo.errors import InputError
 
     t0 = time.perf_counter()

@@ -154,10 +154,14 @@ def test_replace_block_keeps_text_outside_the_markers() -> None:
         "# T\n\nintro\n\n<!-- BEGIN generated:x -->\nold\n<!-- END generated:x -->\n"
         "\n## Kept\nmine\n"
     )
-    out = run_all._replace_block(text, "x", "new table")
+    out = run_all.replace_block(text, "x", "new table")
     assert "old" not in out and "new table" in out and out.endswith("## Kept\nmine\n")
-    out2 = run_all._replace_block(out, "y", "appended")
+    out2 = run_all.replace_block(out, "y", "appended")
     assert out2.count("BEGIN generated") == 2 and "appended" in out2
+    # a new block named to follow another goes right after it, not at the end
+    out3 = run_all.replace_block(out, "z", "next", after="x")
+    assert "<!-- END generated:x -->\n\n<!-- BEGIN generated:z -->\nnext\n" in out3
+    assert out3.endswith("## Kept\nmine\n")
 
 
 def test_step_is_skipped_when_its_result_exists(tmp_path: Path) -> None:

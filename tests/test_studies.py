@@ -44,3 +44,192 @@ def test_detect_speed_times_both_readouts():
 
     assert detect_fps(False, frames=1, size=(64, 48)) > 0
     assert detect_fps(True, frames=1, size=(64, 48)) > 0
+
+
+# ----------------------------------------------------------- issue 13: the seeds step
+
+
+def test_box_iou_of_the_seed_study_skips_frames_without_a_true_box():
+    import numpy as np
+
+    from benchmarks.seed_study import mean_box_iou
+
+    found = np.array([[0, 0, 9, 9], [0, 0, 9, 9], [0, 0, 4, 9]], float)
+    truth = np.array([[0, 0, 9, 9], [np.nan] * 4, [0, 0, 9, 9]])
+    # frame 0: identical (1); frame 1: no true box (skipped); frame 2: half (50 / 100 px)
+    assert mean_box_iou(found, truth, np.arange(3)) == 0.75
+    assert mean_box_iou(None, truth, np.arange(3)) is None
+    assert mean_box_iou(found, truth, np.array([1])) is None
+
+
+def test_demo_study_scores_a_task_against_the_ground_truth():
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from benchmarks.demo_study import score_task
+
+    # the cow moves 20 px in every demo, the cube 2 px: only the cow is truly relevant
+    truths = [
+        {"cow": np.array([[0.0, 0.0], [20.0, 0.0]]), "cube": np.array([[5.0, 5.0], [7.0, 5.0]])},
+        {"cow": np.array([[0.0, 10.0], [20.0, 10.0]]), "cube": np.array([[5.0, 5.0], [5.0, 7.0]])},
+    ]
+    goal = SimpleNamespace(
+        relevance_px=10.0,
+        relevant_objects=["cow", "cube"],
+        objects={"cow": SimpleNamespace(goal=SimpleNamespace(mean=(23.0, 9.0)))},
+    )
+    t = score_task(goal, truths, [(False, True), (True, True)])
+    assert t["true_relevant"] == ["cow"] and not t["exact"]
+    assert t["goal_px"] == {"cow": 5.0}  # true goal (20, 5): 3-4-5
+    assert (t["success_last"], t["success_first"], t["demos"]) == (2, 1, 2)
+
+
+def _seed_records(seeds=range(5)):
+    """Records of the seeds step that meet every target of issue 13."""
+    task = {"relevant": ["cow"], "true_relevant": ["cow"], "exact": True, "goal_px": {"cow": 3}}
+    task |= {"goal_px_max": 3.0, "success_last": 8, "success_first": 0, "demos": 8}
+    return {
+        "tabletop": [
+            {"variant": "default", "object": o, "seed": s, "error": 1.0, "iou": 0.7}
+            for o in ("cow", "cube")
+            for s in seeds
+        ],
+        "bin": [
+            {"variant": "default", "object": o, "seed": s, "error": 2.0, "iou": None}
+            for o in ("ball", "cup")
+            for s in seeds
+        ],
+        "demos": [
+            {"variant": "default", "seed": s, "threads": 1, "cow_top": 8, "cow_goal_px": 3.0}
+            | {"all_top_left": 8, "wrong": 0, "tasks": {"cow_top": dict(task)}}
+            for s in seeds
+        ],
+        "real": [
+            {"variant": "default", "split": sp, "seed": s, "inside": 99.0, "error": 4.0}
+            | {"worst_visitor": 5.0, "iou": 0.6, "presence": 100.0}
+            for sp in ("1,4", "0,3", "2,5", "4,5")
+            for s in seeds
+        ],
+    }
+
+
+def test_seed_targets_pass():
+    from benchmarks.targets import targets
+
+    found = targets(_seed_records())
+    assert len(found) == 14 and all(t.ok is True for t in found), found
+    assert all("missing" not in t.runs for t in found)
+
+
+def test_seed_targets_fail_where_the_records_miss_them():
+    from benchmarks.targets import targets
+
+    records = _seed_records()
+    records["real"][3]["inside"] = 97.0  # one split and seed below 98 %
+    # the cow at 6 % on seeds 0 and 1: its mean 3 %, those seeds' 3.5 %, the mean 2 %
+    records["tabletop"][0]["error"] = records["tabletop"][1]["error"] = 6.0
+    records["demos"][2]["tasks"]["cow_top"]["success_first"] = 1
+    records["demos"][4]["tasks"]["cow_top"]["goal_px_max"] = None  # a relevant goal missing
+    records["bin"] = []
+    ok = {t.text: t.ok for t in targets(records)}
+    failed = sorted(k for k, v in ok.items() if v is False)
+    assert failed == [
+        "Bundled tasks, every seed: every relevant goal mean within 6 px of the truth",
+        "Bundled tasks, every seed: success on no demo's first frame",
+        "Real clip: inside the person's box >= 98 % on every split and seed",
+        "Tabletop: distance to the object's centre, mean over seeds <= 1.3 %",
+        "Tabletop: no object's mean above 2 %",
+        "Tabletop: worst seed <= 1.8 %",
+    ]
+    assert [k for k, v in ok.items() if v is None] == [
+        "Bin: distance to the object's centre, mean over seeds <= 2.5 %",
+        "Bin: worst seed <= 3.5 %",
+    ]
+
+
+def test_seeds_section_leads_with_the_targets(tmp_path):
+    import json
+
+    from benchmarks.targets import markdown
+
+    assert "No seed records" in markdown(tmp_path / "none")
+    for setting, rows in _seed_records(seeds=[0, 1]).items():
+        (tmp_path / f"{setting}.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    text = markdown(tmp_path)
+    assert "seeds 0, 1 of config `default`" in text and "asks for seeds 0-4" in text
+    assert "**14 of 14 targets met.**" in text
+    assert "8: 4 splits x 2 seeds" in text  # what each value is computed over
+
+
+def _fake_record(calls):
+    """A `benchmarks.seeds.run_job` that trains nothing and notes the jobs it gets."""
+
+    def record(job, ctx):
+        calls.append(job)
+        row = {"variant": "default", "seed": job.seed, "error": 1.0, "iou": None}
+        if job.setting == "demos":
+            return row | {"threads": 1, "tasks": {}}
+        if job.setting == "real":
+            return row | {"split": job.item, "inside": 100.0}
+        return row | {"object": job.item}
+
+    return record
+
+
+def test_seeds_step_skips_what_is_recorded_and_draws_after_their_detectors(tmp_path, monkeypatch):
+    import pytest
+
+    from benchmarks import seeds
+    from lfd_nemo.errors import InputError
+
+    calls: list = []
+    monkeypatch.setattr(seeds, "run_job", _fake_record(calls))
+    items = {"demos": [""], "tabletop": ["cow", "cube"], "real": ["1,4"]}
+    records = tmp_path / "seeds"
+    res = seeds.run(records, tmp_path / "cache", [0], items, {}, None, workers=0)
+    assert res == {"records": str(records), "ran": 4, "skipped": 0}
+    # the draw reads the tabletop detectors of its seed: it runs after them
+    assert [str(j) for j in calls] == [
+        "tabletop cow seed 0",
+        "tabletop cube seed 0",
+        "demos seed 0",
+        "real 1,4 seed 0",
+    ]
+    calls.clear()
+    res = seeds.run(records, tmp_path / "cache", [0, 1], items, {}, None, workers=0)
+    assert (res["ran"], res["skipped"]) == (4, 4)
+    assert {j.seed for j in calls} == {1}
+    assert len((records / "tabletop.jsonl").read_text().splitlines()) == 4
+    assert seeds.load_meta(records)["seeds"] == [0, 1]
+    with pytest.raises(InputError, match="differs from this run's 'steps=4' in steps"):
+        seeds.run(records, tmp_path / "cache", [0], items, {"steps": 4}, None, workers=0)
+
+
+def test_run_all_plans_no_seed_step_without_seeds(tmp_path):
+    from pathlib import Path
+
+    from benchmarks import run_all
+
+    opts = run_all.parse_options(["--out", str(tmp_path)])
+    assert opts.seeds == () and run_all._seed_plan(opts) is None
+    plan = run_all._seed_plan(run_all.parse_options(["--out", str(tmp_path), "--seeds", "0", "1"]))
+    assert plan.seeds == (0, 1) and plan.records == tmp_path / "seeds"
+    committed = run_all.parse_options(["--out", str(tmp_path), "--seeds-from", "results/x"])
+    assert run_all._seed_plan(committed) is None  # shown, not trained
+    assert run_all._seed_records(committed) == Path("results/x")
+    quick = run_all._seed_plan(run_all.parse_options(["--quick", "--out", str(tmp_path)]))
+    assert quick.seeds == (0,)
+    assert all(len(v) == 1 for v in quick.items.values())  # first object, first split
+
+
+def test_run_all_refuses_seed_records_that_are_not_there(tmp_path):
+    import pytest
+
+    from benchmarks import run_all
+    from lfd_nemo.errors import InputError
+
+    opts = run_all.parse_options(["--out", str(tmp_path), "--seeds-from", str(tmp_path / "x")])
+    with pytest.raises(InputError, match="no seed records there"):
+        run_all.run(opts)
+    assert not any(tmp_path.iterdir())  # refused before any step
