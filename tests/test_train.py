@@ -136,9 +136,13 @@ def test_batches_follow_section_3c():
     neg = np.full((50, 4, 4, 3), 7, np.uint8)
     cfg = TrainConfig(height=4, width=4, batch_size=5)
     data = TrainingData(_video(pos), [_video(neg)], cfg)
-    frames = data.batch(data.train, 5, torch.Generator().manual_seed(0)).numpy()
-    assert frames.shape == (25, 4, 4, 3)
+    batch = data.batch(data.train, 5, torch.Generator().manual_seed(0)).numpy()
+    # the extent head trains with the network: its motion targets ride as a fourth channel
+    assert batch.shape == (25, 4, 4, 4)
+    frames, targets = batch[..., :3], batch[..., 3]
+    assert (targets[20:] == 0).all()  # a negative frame shows no part of the object
     idx = frames[:, 0, 0, 0].astype(int) + 256 * frames[:, 0, 0, 1].astype(int)
+    np.testing.assert_array_equal(targets[:20], data.targets.numpy()[idx[:20]])
     assert (idx[5:10] - idx[:5] == 1).all()  # consecutive pairs
     d = idx[15:20] - idx[10:15]
     assert ((d >= 50) & (d <= 100)).all()  # distant pairs
@@ -170,7 +174,7 @@ def test_hard_negatives_keep_the_most_confident_candidates():
     def score(x: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
             run.model.eval()
-            s = torch.logsumexp(run.model(to_input(x)).flatten(1), dim=1)
+            s = torch.logsumexp(run.model(to_input(x[..., :3])).flatten(1), dim=1)
             run.model.train()
         return s
 
@@ -234,7 +238,7 @@ def test_reproducible_and_metadata(synthetic_clip):
     # 2 restarts x 2 steps, then the survivor to 6
     assert len(m["losses"]["total"]) == 6
     assert m["config"] == cfg.to_dict() and m["seconds"] > 0 and "version" in m
-    assert set(m["losses"]) == {"variation", "slowness", "presence", "total"}
+    assert set(m["losses"]) == {"variation", "slowness", "presence", "extent", "total"}
     assert a.input_size == (24, 32)
 
 
@@ -439,6 +443,9 @@ def test_clutter_pastes_a_still_distractor_behind_the_object():
     frames = data.batch(data.train, 4, torch.Generator().manual_seed(0), clutter=True).numpy()
     # the same draw without the paste: the frames the pastes went into
     plain = data.batch(data.train, 4, torch.Generator().manual_seed(0)).numpy()
+    pasted = (frames[..., :3] != plain[..., :3]).any(axis=-1)
+    assert (frames[..., 3][pasted] == 0).all()  # a pasted thing is not the object
+    frames, plain = frames[..., :3], plain[..., :3]
     red = (frames[..., 0] == 255) & (frames[..., 1] == 0)  # (20, h, w)
     white = (frames == 255).all(axis=-1)
     assert red[:16].reshape(16, -1).any(axis=1).all()  # every positive got a distractor
@@ -484,8 +491,8 @@ def test_rotate_turns_whole_minibatches():
     frames = torch.randint(0, 256, (10, 6, 8, 3), dtype=torch.uint8)
     cfg = TrainConfig(batch_size=2, noise_std=0.0)
     seen = []
-    forward = model.forward
-    model.forward = lambda x: (seen.append(tuple(x.shape[-2:])), forward(x))[1]
+    features = model.features
+    model.features = lambda x: (seen.append(tuple(x.shape[-2:])), features(x))[1]
     for seed in range(8):
         _losses(model, frames, 2, cfg, "fp32", torch.Generator().manual_seed(seed), rotate=True)
     assert set(seen) == {(6, 8), (8, 6)}  # some minibatches turned, some not, never mixed
