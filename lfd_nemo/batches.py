@@ -159,7 +159,7 @@ class TrainingData:
         # with the network: batches then carry them as a fourth channel of the frames
         self.targets: torch.Tensor | None = None
         if cfg.extent and cfg.w_extent > 0:
-            from lfd_nemo.extent import motion_targets
+            from lfd_nemo.motion import motion_targets
 
             self.targets = torch.from_numpy(motion_targets(pos.frames, [v.frames for v in negs]))
         self.pos_masks: torch.Tensor | None = None  # (N, h, w) foreground of each video

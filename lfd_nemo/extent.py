@@ -1,24 +1,20 @@
-"""The object's extent, learned from motion: pseudo-masks, a segmentation head, centre and box.
+"""The extent head: the object's centre and box, learned from motion (issue 13).
 
 NEMO's location map peaks on whichever part of the object training locked onto (a person's
-head, a marker's cap), so its soft-argmax is a part, not the object. This module adds what
-the paper's conclusion names as the next representation, the object's extent, with no label:
+head, a marker's cap), so its soft-argmax is a part, not the object. The paper's conclusion
+names the object's extent as the next representation; here it is learned with no label,
+from the positive video's motion masks (`lfd_nemo.motion`):
 
-1. **Background** (`background`): the scene without the object, the per-pixel median of the
-   negative videos that share the positive video's view (their medians agree on most
-   pixels), else of the positive video itself.
-2. **Motion segments** (`foreground`, `object_masks`): in each positive frame, the pixels
-   that differ from the background, shadows (darker copies of it) left out, form connected
-   parts; the object is the part under the trained location map's peak, kept only when it
-   is whole and alone: not touching the frame border (where the arm that carries it, or a
-   person walking in, enters) and at most `MAX_AREA` of the frame.
-3. **Segmentation head** (`ExtentHead`, `fit_extent_head`): a small conv head on the trained
-   network's features (frozen, so the location map is unchanged) fitted to those masks,
-   with every pixel of the negative frames as background: it learns what the object looks
-   like, not what moves, so it works on frames with no known background.
-4. **Readout** (`read_extent`): the object is the connected part of the head's mask at the
-   location map's peak; its probability-weighted centroid is the location (the centre) and
-   its extent the box.
+1. **While training** (`extent_loss`, ``w_extent`` > 0): the network's `ExtentHead` learns
+   the motion targets of every positive frame (a balanced BCE of the mask, FCOS-style
+   regression of the box edges and centroid on object cells) beside the NEMO losses, and
+   every cell of a negative frame is background: it learns what the object looks like.
+2. **After training** (`fit_extent_head`): the head is fitted again on the trained, frozen
+   trunk, to the motion masks under the trained map's peak, and its readout's hysteresis
+   level is calibrated on held-out frames (`choose_weak_level`).
+3. **Readout** (`read_extent`): the object is the connected part of the head's mask at the
+   location map's peak (`object_part`); its probability-weighted centroid is the location
+   (the centre) and its extent the box.
 
 All maps are at the network's input size ``(h, w)``; `model.z_to_pixels` /
 `model.box_to_pixels` take the results to original pixels.
@@ -35,18 +31,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from lfd_nemo.model import OUTPUTS, ExtentHead
+from lfd_nemo.model import OUTPUTS, ExtentHead, autocast, to_input
+from lfd_nemo.motion import background, evenly, foreground, mask_box, object_masks
 
 logger = logging.getLogger(__name__)
 
-FOREGROUND_LEVEL = 30  # foreground: differs from the background by more (0-255, any channel)
-SHADOW_RATIO = (0.4, 0.95)  # a shadow's brightness / the background's
-SHADOW_CHROMA = 0.03  # ... and its normalised-rgb difference from the background is below this
-SAME_VIEW = 0.25  # a negative shares the positive's view: medians differ on less of the frame
-BACKGROUND_FRAMES = 200  # frames whose per-pixel median is the background
-MAX_FOREGROUND = 0.5  # frames with more foreground are not used (a light change, a moved camera)
-MAX_AREA = 0.25  # largest object mask, share of the frame
-MIN_CELLS = 4  # smallest object mask, cells
 MASK_LEVEL = 0.5  # the head's probability above which a cell belongs to the object
 # ... and the candidates for the level above which it does when connected to such cells
 # (hysteresis), one chosen per detector on held-out frames (`choose_weak_level`)
@@ -55,147 +44,7 @@ SEARCH_RADIUS = 2  # cells around the location map's peak searched for the objec
 
 
 # --------------------------------------------------------------------------------------------
-# pseudo-masks from the positive video's motion
-
-
-def _even(n: int, k: int) -> np.ndarray:
-    return np.unique(np.linspace(0, n - 1, min(n, k)).round().astype(int))
-
-
-def _median(frames: np.ndarray) -> np.ndarray:
-    return np.median(frames[_even(len(frames), BACKGROUND_FRAMES)], axis=0).astype(np.float32)
-
-
-def background(positive: np.ndarray, negatives: list[np.ndarray]) -> np.ndarray:
-    """The scene without the object, from the training videos alone.
-
-    Args:
-        positive: ``(N, h, w, 3) uint8`` frames of the positive video.
-        negatives: ``(M_k, h, w, 3) uint8`` frames of each negative video (same size).
-
-    Returns:
-        ``(h, w, 3) float32``: the per-pixel median of the negatives whose own median differs
-        from the positive's on less than `SAME_VIEW` of the pixels (the object is absent
-        there by definition, however long it stays in one place in the positive video);
-        the positive's own median when none does.
-    """
-    own = _median(positive)
-    same = [
-        n
-        for n in negatives
-        if len(n) and (np.abs(_median(n) - own).max(axis=-1) > FOREGROUND_LEVEL).mean() < SAME_VIEW
-    ]
-    if not same:
-        return own
-    per = max(1, BACKGROUND_FRAMES // len(same))
-    return np.median(np.concatenate([n[_even(len(n), per)] for n in same]), axis=0).astype(
-        np.float32
-    )
-
-
-def foreground(frames: np.ndarray, bg: np.ndarray) -> np.ndarray:
-    """Where each frame shows something the background does not, shadows left out.
-
-    Args:
-        frames: ``(N, h, w, 3) uint8``.
-        bg: ``(h, w, 3) float32`` from `background`.
-
-    Returns:
-        ``(N, h, w) bool``; all false in a frame whose foreground covers more than
-        `MAX_FOREGROUND` of it.
-    """
-    bg_sum = bg.sum(axis=-1) + 1.0
-    bg_chroma = bg / bg_sum[..., None]
-    out = np.empty(frames.shape[:3], dtype=bool)
-    for i, f in enumerate(frames):  # per frame: a float copy of the whole video would be large
-        f = f.astype(np.float32)
-        diff = np.abs(f - bg).max(axis=-1) > FOREGROUND_LEVEL
-        f_sum = f.sum(axis=-1) + 1.0
-        ratio = f_sum / bg_sum
-        chroma = np.abs(f / f_sum[..., None] - bg_chroma).max(axis=-1)
-        shadow = (ratio > SHADOW_RATIO[0]) & (ratio < SHADOW_RATIO[1]) & (chroma < SHADOW_CHROMA)
-        out[i] = diff & ~shadow
-    out[out.reshape(len(out), -1).mean(axis=1) > MAX_FOREGROUND] = False
-    return out
-
-
-def object_masks(fg: np.ndarray, peaks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The connected part of each frame's foreground under the location map's peak.
-
-    Args:
-        fg: ``(N, h, w) bool`` from `foreground`.
-        peaks: ``(N, 2) int`` ``(row, col)`` of each frame's strongest cell.
-
-    Returns:
-        ``(masks (N, h, w) bool, ok (N,) bool)``: ``ok`` where the part is whole and alone:
-        found within one cell of the peak, `MIN_CELLS` to `MAX_AREA` of the frame, not
-        touching the border. Masks of frames that are not ok are empty.
-    """
-    n, h, w = fg.shape
-    masks = np.zeros_like(fg)
-    ok = np.zeros(n, dtype=bool)
-    grow = np.ones((3, 3), np.uint8)
-    for i in range(n):
-        # parts closer than a cell are one part: an object next to the hand is not alone
-        # (and a hand that the shadow test cut into pieces is one hand)
-        count, labels = cv2.connectedComponents(cv2.dilate(fg[i].astype(np.uint8), grow), 8)
-        if count <= 1:
-            continue
-        r, c = int(peaks[i, 0]), int(peaks[i, 1])
-        near = labels[max(0, r - 1) : r + 2, max(0, c - 1) : c + 2]
-        near = near[near > 0]
-        if near.size == 0:
-            continue
-        part = (labels == int(np.bincount(near).argmax())) & fg[i]
-        r0, c0, r1, c1 = _mask_box(part)
-        touches = r0 == 0 or c0 == 0 or r1 == h - 1 or c1 == w - 1
-        if touches or not MIN_CELLS <= part.sum() <= MAX_AREA * h * w:
-            continue
-        masks[i] = fill_holes(part)
-        ok[i] = True
-    return masks, ok
-
-
-UNKNOWN = 2  # motion target of a cell that moves but may be the hand, not the object
-
-
-def motion_targets(positive: np.ndarray, negatives: list[np.ndarray]) -> np.ndarray:
-    """Per-cell targets of the extent head in every positive frame, from motion alone.
-
-    Used to train the head with the network (``w_extent > 0``), before any location map
-    exists to say which moving part is the object: so the object is the one part that is
-    whole and alone (not touching the border, `MIN_CELLS` to `MAX_AREA` of the frame, and at
-    least twice as large as any other such part).
-
-    Args:
-        positive: ``(N, h, w, 3) uint8`` positive frames.
-        negatives: Each negative video's frames (for the background, `background`).
-
-    Returns:
-        ``(N, h, w) uint8``: 1 on the object, 0 where nothing moves (not the object),
-        `UNKNOWN` on moving cells of frames where no part is the object for sure.
-    """
-    fg = foreground(positive, background(positive, negatives))
-    n, h, w = fg.shape
-    out = np.where(fg, UNKNOWN, 0).astype(np.uint8)
-    grow = np.ones((3, 3), np.uint8)
-    for i in range(n):
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(
-            cv2.dilate(fg[i].astype(np.uint8), grow), connectivity=8
-        )
-        sizes = []
-        for k in range(1, count):
-            part = (labels == k) & fg[i]
-            r0, c0, r1, c1 = _mask_box(part) if part.any() else (0, 0, 0, 0)
-            touches = r0 == 0 or c0 == 0 or r1 == h - 1 or c1 == w - 1
-            if not touches and MIN_CELLS <= part.sum() <= MAX_AREA * h * w:
-                sizes.append((int(part.sum()), k))
-        sizes.sort(reverse=True)
-        if sizes and (len(sizes) == 1 or sizes[0][0] >= 2 * sizes[1][0]):
-            obj = fill_holes((labels == sizes[0][1]) & fg[i])
-            out[i][obj] = 1
-            out[i][(labels == sizes[0][1]) & ~obj] = 0  # dilation cells: not moving
-    return out
+# while training
 
 
 def extent_loss(out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -223,19 +72,8 @@ def extent_loss(out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return loss
 
 
-def fill_holes(mask: np.ndarray) -> np.ndarray:
-    """A ``(h, w) bool`` part with its holes filled: clothes or a label that match the
-    background are still the object."""
-    closed = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
-    outside = np.pad(closed == 0, 1, constant_values=True).astype(np.uint8)
-    count, labels = cv2.connectedComponents(outside, 4)
-    if count <= 1:
-        return mask | (closed > 0)
-    return mask | (labels[1:-1, 1:-1] != labels[0, 0])
-
-
 # --------------------------------------------------------------------------------------------
-# the segmentation head
+# after training: the head fitted to the trained trunk
 
 
 @dataclass(frozen=True)
@@ -289,8 +127,6 @@ def _pass(
     model: nn.Module, frames: torch.Tensor, precision: str
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``(N, h, w, 3) uint8`` -> ``(logits (N, h, w) float32, features (N, C, h, w))``."""
-    from lfd_nemo.model import autocast, to_input
-
     logits, feats = [], []
     for i in range(0, len(frames), 128):
         with autocast(precision):
@@ -329,7 +165,7 @@ def fit_extent_head(
     """
     gen = torch.Generator().manual_seed(seed)
     bg = background(positive.numpy(), [n.numpy() for n in negatives])
-    idx = torch.from_numpy(_even(len(positive), PEAK_FRAMES))
+    idx = torch.from_numpy(evenly(len(positive), PEAK_FRAMES))
     flips = torch.randint(4, (len(idx),), generator=gen)
     frames = _mirror(positive[idx], flips)  # (K, h, w, 3)
     fg = _mirror(torch.from_numpy(foreground(positive[idx].numpy(), bg)), flips).numpy()
@@ -353,8 +189,9 @@ def fit_extent_head(
         model, _mirror(neg, torch.randint(4, (len(neg),), generator=gen)), precision
     )
     x, y = _sample_cells(feats[usable], torch.from_numpy(masks[usable]), neg_feats, gen)
-    torch.manual_seed(seed)
-    head = ExtentHead(model.channels)
+    with torch.random.fork_rng():  # seeds the head, leaves the caller's generator alone
+        torch.manual_seed(seed)
+        head = ExtentHead(model.channels)
     opt = torch.optim.Adam(head.parameters(), lr=FIT_LR)
     loss = torch.zeros(())
     for _ in range(FIT_STEPS):
@@ -376,7 +213,7 @@ def fit_extent_head(
         ]
         pred = np.stack([np.zeros(masks.shape[1:], bool) if q is None else q for q in parts])
         val_iou = float(np.mean(_iou(pred, masks[held])))
-    boxes = np.array([_mask_box(m) for m in masks[ok]], dtype=np.float64)  # (K, 4) cells
+    boxes = np.array([mask_box(m) for m in masks[ok]], dtype=np.float64)  # (K, 4) cells
     rows_cols = np.median(boxes[:, 2:] - boxes[:, :2] + 1, axis=0)
     fit = ExtentFit(
         masks=float(ok.mean()),
@@ -440,7 +277,7 @@ def _sample_cells(
 
 
 def _loss(out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Balanced BCE of the mask plus L1 of the regression on object cells."""
+    """`extent_loss` on sampled cells: ``(K, 7)`` outputs and `_sample_cells` targets."""
     loss = _balanced_bce(out[:, 0], target[:, 0])
     obj = target[:, 0] > 0.5
     if obj.any():
@@ -467,13 +304,6 @@ def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     inter = (a & b).reshape(len(a), -1).sum(axis=1)
     union = (a | b).reshape(len(a), -1).sum(axis=1)
     return inter / np.maximum(union, 1)
-
-
-def _mask_box(mask: np.ndarray) -> tuple[int, int, int, int]:
-    """``(row0, col0, row1, col1)`` inclusive cells of a non-empty ``(h, w)`` mask."""
-    rows = np.flatnonzero(mask.any(axis=1))
-    cols = np.flatnonzero(mask.any(axis=0))
-    return int(rows[0]), int(cols[0]), int(rows[-1]), int(cols[-1])
 
 
 # --------------------------------------------------------------------------------------------
@@ -581,7 +411,7 @@ def read_extent(
         if part is not None:
             weight = prob[i][part] / prob[i][part].sum()  # (K,)
             xy = np.array([(cols[part] * weight).sum(), (rows[part] * weight).sum()])
-            r0, c0, r1, c1 = _mask_box(part)
+            r0, c0, r1, c1 = mask_box(part)
             edges = np.array([c0, r0, c1 + 1, r1 + 1], dtype=np.float64)
             found[i] = True
         else:

@@ -38,6 +38,7 @@ from lfd_nemo.model import (
     spatial_softmax,
     to_input,
 )
+from lfd_nemo.motion import evenly
 from lfd_nemo.train_config import TrainConfig
 from lfd_nemo.video import Video, file_digest, read_video, require_frames, resize_frames, video_size
 
@@ -342,10 +343,6 @@ def calibrate_threshold(pos_conf: np.ndarray, neg_conf: np.ndarray) -> tuple[flo
     return float(cands[i]), float(bal[i])
 
 
-def _even(n: int, k: int) -> np.ndarray:
-    return np.unique(np.linspace(0, n - 1, min(n, k)).round().astype(int))
-
-
 def halving_rungs(cfg: TrainConfig) -> list[int]:
     """Successive halving: rung r trains the survivors to ``rung_steps * 2^r`` steps each."""
     rungs: list[int] = []
@@ -515,8 +512,8 @@ def train_detector(
     )
 
     # Presence threshold from positive vs negative frames (evenly spaced, at most 300 each).
-    pos_conf = detector.detect(pos.frames[_even(len(pos), 300)]).confidence
-    neg_frames = np.concatenate([v.frames[_even(len(v), max(1, 300 // len(negs)))] for v in negs])
+    pos_conf = detector.detect(pos.frames[evenly(len(pos), 300)]).confidence
+    neg_frames = np.concatenate([v.frames[evenly(len(v), max(1, 300 // len(negs)))] for v in negs])
     neg_conf = detector.detect(neg_frames).confidence
     detector.threshold, balanced = calibrate_threshold(pos_conf, neg_conf)
 

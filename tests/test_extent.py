@@ -3,93 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 import torch
+from test_motion import _scene
 
 from lfd_nemo import extent as ex
 from lfd_nemo.model import ExtentHead, SpatialEncoder, box_to_pixels, unmirror, z_to_pixels
-
-TABLE = (150, 110, 80)
-
-
-def _scene(n: int = 6, h: int = 20, w: int = 24) -> np.ndarray:
-    rng = np.random.default_rng(0)
-    base = np.empty((h, w, 3), np.float32)
-    base[:] = TABLE
-    frames = base + rng.normal(0, 2, (n, h, w, 3))
-    return np.clip(frames, 0, 255).astype(np.uint8)
-
-
-# ------------------------------------------------------------------------------ background
-
-
-def test_background_prefers_negatives_of_the_same_view():
-    pos = _scene()
-    pos[:, 5:9, 5:9] = (20, 200, 20)  # the object never moves: it is in the positive's median
-    neg = _scene()
-    bg = ex.background(pos, [neg])
-    assert np.abs(bg[6, 6] - TABLE).max() < 10  # the negatives' empty table
-
-
-def test_background_ignores_negatives_of_another_view():
-    pos = _scene()
-    other = np.full_like(pos, 30)  # another camera: differs almost everywhere
-    bg = ex.background(pos, [other])
-    assert np.abs(bg - TABLE).max() < 10  # the positive's own median
-
-
-# ------------------------------------------------------------------------------ foreground
-
-
-def test_foreground_finds_the_object_not_its_shadow():
-    frames = _scene(n=1)
-    bg = ex.background(_scene(), [])
-    frames[0, 2:6, 2:6] = (230, 40, 40)  # a red object
-    frames[0, 10:14, 10:14] = (np.array(TABLE) * 0.6).astype(np.uint8)  # a darker copy: shadow
-    fg = ex.foreground(frames, bg)[0]
-    assert fg[2:6, 2:6].all()
-    assert not fg[10:14, 10:14].any()
-    assert fg.sum() == 16
-
-
-def test_foreground_drops_frames_that_changed_everywhere():
-    frames = np.full((1, 20, 24, 3), 250, np.uint8)  # the light went on
-    assert not ex.foreground(frames, ex.background(_scene(), [])).any()
-
-
-# ------------------------------------------------------------------------------ object masks
-
-
-@pytest.mark.parametrize(
-    ("blob", "peak", "ok"),
-    [
-        (np.s_[5:9, 5:10], (6, 6), True),  # alone, under the peak
-        (np.s_[5:9, 5:10], (6, 8), True),
-        (np.s_[5:9, 5:10], (4, 4), True),  # one cell off the peak still counts
-        (np.s_[5:9, 5:10], (15, 20), False),  # the peak is elsewhere
-        (np.s_[0:4, 5:10], (1, 6), False),  # touches the border: the arm may carry it
-        (np.s_[2:18, 2:22], (8, 8), False),  # larger than MAX_AREA of the frame
-        (np.s_[5:6, 5:7], (5, 5), False),  # smaller than MIN_CELLS
-    ],
-)
-def test_object_masks_keep_a_whole_object_alone(blob, peak, ok):
-    fg = np.zeros((1, 20, 24), bool)
-    fg[0][blob] = True
-    masks, good = ex.object_masks(fg, np.array([peak]))
-    assert bool(good[0]) is ok
-    if ok:
-        np.testing.assert_array_equal(masks[0], fg[0])
-    else:
-        assert not masks[0].any()
-
-
-def test_object_next_to_the_arm_is_not_alone():
-    fg = np.zeros((1, 20, 24), bool)
-    fg[0, 8:12, 4:8] = True  # the object
-    fg[0, 9:11, 9:24] = True  # the arm, one cell away, entering from the right border
-    _, good = ex.object_masks(fg, np.array([(9, 5)]))
-    assert not good[0]
-
 
 # ------------------------------------------------------------------------------ readout
 
@@ -206,3 +124,32 @@ def test_fit_gives_up_without_usable_masks():
     still = torch.from_numpy(_scene(n=20))  # nothing moves: no foreground at all
     head, fit = ex.fit_extent_head(model, still, [still.clone()], np.ones(20, bool), "fp32")
     assert head is None and fit is None
+
+
+# ------------------------------------------------------------------------------ selection
+
+
+def test_validation_loss_sees_a_restart_whose_mask_is_wrong(synthetic_clip):
+    """Restarts are ranked by the validation loss, which has the extent term: a restart whose
+    mask calls everything the object ranks below one that does not."""
+    import copy
+
+    from lfd_nemo.batches import TrainingData
+    from lfd_nemo.train import TrainConfig, _Run
+    from lfd_nemo.video import read_video
+
+    cfg = TrainConfig(height=24, depth=1, channels=4, batch_size=4, val_batches=2)
+    size = cfg.input_size(synthetic_clip.size)
+    data = TrainingData(
+        read_video(synthetic_clip.positive, size), [read_video(synthetic_clip.negative, size)], cfg
+    )
+    assert data.targets is not None and (data.targets == 1).any()  # the square, alone
+    gen = torch.Generator().manual_seed(0)
+    val = [data.batch(data.valid, cfg.batch_size, gen) for _ in range(cfg.val_batches)]
+    good = _Run(0, cfg, "fp32")
+    for _ in range(20):
+        good.step(data)
+    bad = copy.deepcopy(good)
+    with torch.no_grad():  # the same network, its mask on everything
+        bad.average.extent.out.bias[0] = 10.0
+    assert bad.validate(val) > good.validate(val) + 1.0
