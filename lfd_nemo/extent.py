@@ -37,8 +37,9 @@ from lfd_nemo.motion import background, evenly, foreground, mask_box, object_mas
 logger = logging.getLogger(__name__)
 
 MASK_LEVEL = 0.5  # the head's probability above which a cell belongs to the object
-# ... and the candidates for the level above which it does when connected to such cells
-# (hysteresis), one chosen per detector on held-out frames (`choose_weak_level`)
+WEAK_LEVEL = 0.3  # ... and above which it does when connected to such cells (hysteresis)
+# candidates of the level that held-out frames prefer (`choose_weak_level`); the readout
+# uses it where it is lower than WEAK_LEVEL (`readout_level`)
 WEAK_LEVELS = (0.5, 0.4, 0.3, 0.2, 0.1)
 SEARCH_RADIUS = 2  # cells around the location map's peak searched for the object's mask
 
@@ -84,8 +85,8 @@ class ExtentFit:
         masks: Share of the sampled positive frames with a usable motion mask.
         box_cells: Median ``(rows, cols)`` of those masks' boxes, cells: the object's
             typical size at the network's input size.
-        val_iou: Mean IoU of the head's mask with the motion mask on held-out positive
-            frames (None without any).
+        val_iou: Mean IoU of the head's mask part (at the level those frames prefer) with
+            the motion mask on held-out positive frames (None without any).
         loss: Last step's loss.
     """
 
@@ -308,6 +309,18 @@ def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 # --------------------------------------------------------------------------------------------
 # readout
+
+
+def readout_level(head: ExtentHead) -> float:
+    """The hysteresis level a head reads out with: `WEAK_LEVEL`, or the lower level its
+    held-out frames preferred (`choose_weak_level`; a head unsure of the whole object).
+
+    Why not the calibrated level alone: it is calibrated on the training video's own
+    frames, where the head is sure of the object; a new person's clothes or a new pose are
+    less sure, and 0.3 joins them without spilling onto neighbours and shadows on the
+    tabletop (docs/method.md, "Choosing the extent readout").
+    """
+    return min(WEAK_LEVEL, float(head.weak_level))
 
 
 def choose_weak_level(prob: np.ndarray, peaks: np.ndarray, masks: np.ndarray) -> float:

@@ -26,11 +26,13 @@ FOREGROUND_LEVEL = 30  # foreground: differs from the background by more (0-255,
 SHADOW_RATIO = (0.4, 0.95)  # a shadow's brightness / the background's
 SHADOW_CHROMA = 0.03  # ... and its normalised-rgb difference from the background is below this
 SAME_VIEW = 0.25  # a negative shares the positive's view: medians differ on less of the frame
+SAME_CAMERA = 0.01  # ... and their thin differences (edges out of place) cover less of it
 BACKGROUND_FRAMES = 200  # frames whose per-pixel median is the background
 MAX_FOREGROUND = 0.5  # frames with more foreground are not used (a light change, a moved camera)
 MAX_AREA = 0.25  # largest object mask, share of the frame
 MIN_CELLS = 4  # smallest object mask, cells
 UNKNOWN = 2  # motion target of a cell that moves but may be the hand, not the object
+SIZE_RANGE = 3.0  # the object's part is within this factor of its median size (motion_targets)
 
 
 def evenly(n: int, k: int) -> np.ndarray:
@@ -42,6 +44,19 @@ def _median(frames: np.ndarray) -> np.ndarray:
     return np.median(frames[evenly(len(frames), BACKGROUND_FRAMES)], axis=0).astype(np.float32)
 
 
+def same_view(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two videos' medians ``(h, w, 3)`` show the scene from one camera.
+
+    Things at rest in one of them (a person standing at the table, an object left in place)
+    differ in blobs, on less than `SAME_VIEW` of the frame; a camera moved by a pixel makes
+    thin differences along every edge instead, which an opening removes: more than
+    `SAME_CAMERA` of the frame of those, and the videos do not share a background.
+    """
+    diff = (np.abs(a - b).max(axis=-1) > FOREGROUND_LEVEL).astype(np.uint8)
+    blobs = cv2.morphologyEx(diff, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    return diff.mean() < SAME_VIEW and (diff & (1 - blobs)).mean() < SAME_CAMERA
+
+
 def background(positive: np.ndarray, negatives: list[np.ndarray]) -> np.ndarray:
     """The scene without the object, from the training videos alone.
 
@@ -50,17 +65,13 @@ def background(positive: np.ndarray, negatives: list[np.ndarray]) -> np.ndarray:
         negatives: ``(M_k, h, w, 3) uint8`` frames of each negative video (same size).
 
     Returns:
-        ``(h, w, 3) float32``: the per-pixel median of the negatives whose own median differs
-        from the positive's on less than `SAME_VIEW` of the pixels (the object is absent
-        there by definition, however long it stays in one place in the positive video);
-        the positive's own median when none does.
+        ``(h, w, 3) float32``: the per-pixel median of the negatives that share the
+        positive's view (`same_view`: the object is absent there by definition, however
+        long it stays in one place in the positive video); the positive's own median when
+        none does (e.g. each video from a slightly moved camera).
     """
     own = _median(positive)
-    same = [
-        n
-        for n in negatives
-        if len(n) and (np.abs(_median(n) - own).max(axis=-1) > FOREGROUND_LEVEL).mean() < SAME_VIEW
-    ]
+    same = [n for n in negatives if len(n) and same_view(_median(n), own)]
     if not same:
         return own
     per = max(1, BACKGROUND_FRAMES // len(same))
@@ -95,6 +106,32 @@ def foreground(frames: np.ndarray, bg: np.ndarray) -> np.ndarray:
     return out
 
 
+def _parts(fg: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected parts of one ``(h, w) bool`` foreground; parts closer than a cell are one
+    part (an object next to the hand is not alone, and a hand that the shadow test cut into
+    pieces is one hand). Returns ``(count, labels)`` as `cv2.connectedComponents`."""
+    return cv2.connectedComponents(cv2.dilate(fg.astype(np.uint8), np.ones((3, 3), np.uint8)), 8)
+
+
+def _whole_and_alone(part: np.ndarray) -> bool:
+    """Not touching the border, `MIN_CELLS` to `MAX_AREA` of the frame."""
+    h, w = part.shape
+    if not MIN_CELLS <= part.sum() <= MAX_AREA * h * w:
+        return False
+    r0, c0, r1, c1 = mask_box(part)
+    return r0 > 0 and c0 > 0 and r1 < h - 1 and c1 < w - 1
+
+
+def _of_typical_size(sizes: list[int]) -> np.ndarray:
+    """``(K,) bool``: the sizes within a factor of `SIZE_RANGE` of their median (a stray piece
+    of the arm's shadow, alone in one frame, is not the object)."""
+    a = np.asarray(sizes, dtype=np.float64)
+    if not len(a):
+        return np.zeros(0, dtype=bool)
+    typical = float(np.median(a))
+    return (a >= typical / SIZE_RANGE) & (a <= typical * SIZE_RANGE)
+
+
 def object_masks(fg: np.ndarray, peaks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The connected part of each frame's foreground under the location map's peak.
 
@@ -103,32 +140,29 @@ def object_masks(fg: np.ndarray, peaks: np.ndarray) -> tuple[np.ndarray, np.ndar
         peaks: ``(N, 2) int`` ``(row, col)`` of each frame's strongest cell.
 
     Returns:
-        ``(masks (N, h, w) bool, ok (N,) bool)``: ``ok`` where the part is whole and alone:
-        found within one cell of the peak, `MIN_CELLS` to `MAX_AREA` of the frame, not
-        touching the border. Masks of frames that are not ok are empty.
+        ``(masks (N, h, w) bool, ok (N,) bool)``: ``ok`` where the part within one cell of
+        the peak is whole and alone and of the object's typical size (`_whole_and_alone`,
+        `_of_typical_size`). Masks of frames that are not ok are empty.
     """
-    n, h, w = fg.shape
-    masks = np.zeros_like(fg)
-    ok = np.zeros(n, dtype=bool)
-    grow = np.ones((3, 3), np.uint8)
+    n = fg.shape[0]
+    found: list[tuple[int, np.ndarray]] = []
     for i in range(n):
-        # parts closer than a cell are one part: an object next to the hand is not alone
-        # (and a hand that the shadow test cut into pieces is one hand)
-        count, labels = cv2.connectedComponents(cv2.dilate(fg[i].astype(np.uint8), grow), 8)
-        if count <= 1:
-            continue
+        count, labels = _parts(fg[i])
         r, c = int(peaks[i, 0]), int(peaks[i, 1])
         near = labels[max(0, r - 1) : r + 2, max(0, c - 1) : c + 2]
         near = near[near > 0]
-        if near.size == 0:
+        if count <= 1 or near.size == 0:
             continue
         part = (labels == int(np.bincount(near).argmax())) & fg[i]
-        r0, c0, r1, c1 = mask_box(part)
-        touches = r0 == 0 or c0 == 0 or r1 == h - 1 or c1 == w - 1
-        if touches or not MIN_CELLS <= part.sum() <= MAX_AREA * h * w:
-            continue
-        masks[i] = fill_holes(part)
-        ok[i] = True
+        if _whole_and_alone(part):
+            found.append((i, part))
+    masks = np.zeros_like(fg)
+    ok = np.zeros(n, dtype=bool)
+    for (i, part), keep in zip(
+        found, _of_typical_size([int(p.sum()) for _, p in found]), strict=True
+    ):
+        if keep:
+            masks[i], ok[i] = fill_holes(part), True
     return masks, ok
 
 
@@ -137,8 +171,8 @@ def motion_targets(positive: np.ndarray, negatives: list[np.ndarray]) -> np.ndar
 
     Used to train the head with the network (``w_extent > 0``), before any location map
     exists to say which moving part is the object: so the object is the one part that is
-    whole and alone (not touching the border, `MIN_CELLS` to `MAX_AREA` of the frame, and at
-    least twice as large as any other such part).
+    whole and alone, at least twice as large as any other such part, and of the object's
+    typical size (`_whole_and_alone`, `_of_typical_size`).
 
     Args:
         positive: ``(N, h, w, 3) uint8`` positive frames.
@@ -149,25 +183,19 @@ def motion_targets(positive: np.ndarray, negatives: list[np.ndarray]) -> np.ndar
         `UNKNOWN` on moving cells of frames where no part is the object for sure.
     """
     fg = foreground(positive, background(positive, negatives))
-    n, h, w = fg.shape
     out = np.where(fg, UNKNOWN, 0).astype(np.uint8)
-    grow = np.ones((3, 3), np.uint8)
-    for i in range(n):
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(
-            cv2.dilate(fg[i].astype(np.uint8), grow), connectivity=8
-        )
-        sizes = []
-        for k in range(1, count):
-            part = (labels == k) & fg[i]
-            r0, c0, r1, c1 = mask_box(part) if part.any() else (0, 0, 0, 0)
-            touches = r0 == 0 or c0 == 0 or r1 == h - 1 or c1 == w - 1
-            if not touches and MIN_CELLS <= part.sum() <= MAX_AREA * h * w:
-                sizes.append((int(part.sum()), k))
-        sizes.sort(reverse=True)
-        if sizes and (len(sizes) == 1 or sizes[0][0] >= 2 * sizes[1][0]):
-            obj = fill_holes((labels == sizes[0][1]) & fg[i])
-            out[i][obj] = 1
-            out[i][(labels == sizes[0][1]) & ~obj] = 0  # dilation cells: not moving
+    found: list[tuple[int, np.ndarray]] = []
+    for i in range(len(fg)):
+        count, labels = _parts(fg[i])
+        parts = [p for p in ((labels == k) & fg[i] for k in range(1, count)) if _whole_and_alone(p)]
+        parts.sort(key=lambda p: -int(p.sum()))
+        if parts and (len(parts) == 1 or parts[0].sum() >= 2 * parts[1].sum()):
+            found.append((i, parts[0]))
+    for (i, part), keep in zip(
+        found, _of_typical_size([int(p.sum()) for _, p in found]), strict=True
+    ):
+        if keep:
+            out[i][fill_holes(part)] = 1
     return out
 
 

@@ -108,3 +108,22 @@ def test_fill_holes_fills_what_matches_the_background():
     mask[2:8, 2:8] = True
     mask[4:6, 4:6] = False  # a grey shirt in front of a grey wall
     assert mo.fill_holes(mask)[2:8, 2:8].all()
+
+
+def test_same_view_tells_a_moved_camera_from_things_at_rest():
+    rng = np.random.default_rng(0)
+    scene = rng.integers(0, 255, (40, 48, 3)).astype(np.float32)  # a textured scene
+    person = scene.copy()
+    person[10:25, 20:30] = 0  # someone stands still in one video: a blob
+    assert mo.same_view(scene, person)
+    moved = np.roll(scene, 1, axis=1)  # the camera moved by one pixel: every edge differs
+    assert not mo.same_view(scene, moved)
+
+
+def test_motion_targets_skip_a_stray_piece_far_smaller_than_the_object():
+    frames = _scene(n=5)
+    frames[:4, 8:12, 4:9] = (20, 200, 20)  # the object alone in four frames (20 cells)
+    frames[4, 8:10, 4:6] = (20, 200, 20)  # a 4-cell piece alone in the fifth
+    t = mo.motion_targets(frames, [_scene(n=8)])
+    assert (t[:4] == 1).any(axis=(1, 2)).all()
+    assert not (t[4] == 1).any()
