@@ -32,7 +32,7 @@ import torch
 
 from lfd_nemo import __version__
 from lfd_nemo.errors import InputError
-from lfd_nemo.extent import read_extent, readout_level
+from lfd_nemo.extent import read_extent, readout_level, typical_size
 from lfd_nemo.fileio import StagedFiles, output_error
 from lfd_nemo.model import (
     OUTPUTS,
@@ -262,7 +262,8 @@ class Detector:
         size = original_size or (int(frames.shape[2]), int(frames.shape[1]))  # (width, height)
         box = None
         if out is not None:  # the centre and box of the object (lfd_nemo.extent)
-            z, box_z, _ = read_extent(logits, out, readout_level(self.model.extent))
+            head = self.model.extent
+            z, box_z, _ = read_extent(logits, out, readout_level(head), typical_size(head))
             box = box_to_pixels(box_z, size)
         else:
             z = self.readout_z(logits).numpy().astype(np.float64) if n else np.zeros((0, 2))

@@ -42,6 +42,7 @@ WEAK_LEVEL = 0.3  # ... and above which it does when connected to such cells (hy
 # uses it where it is lower than WEAK_LEVEL (`readout_level`)
 WEAK_LEVELS = (0.5, 0.4, 0.3, 0.2, 0.1)
 SEARCH_RADIUS = 2  # cells around the location map's peak searched for the object's mask
+GROWTH_LIMIT = 1.5  # hysteresis may grow the part up to this times the object's typical size
 
 
 # --------------------------------------------------------------------------------------------
@@ -186,10 +187,17 @@ def fit_extent_head(
     usable = usable[torch.randperm(len(usable), generator=gen)[:FIT_FRAMES].numpy()]
     everything = torch.cat(negatives)
     neg = everything[torch.randint(len(everything), (len(usable),), generator=gen)]
-    _, neg_feats = _pass(
-        model, _mirror(neg, torch.randint(4, (len(neg),), generator=gen)), precision
+    neg_flips = torch.randint(4, (len(neg),), generator=gen)
+    _, neg_feats = _pass(model, _mirror(neg, neg_flips), precision)
+    neg_fg = _mirror(torch.from_numpy(foreground(neg.numpy(), bg)), neg_flips)
+    x, y = _sample_cells(
+        feats[usable],
+        torch.from_numpy(masks[usable]),
+        torch.from_numpy(fg[usable]),
+        neg_feats,
+        neg_fg,
+        gen,
     )
-    x, y = _sample_cells(feats[usable], torch.from_numpy(masks[usable]), neg_feats, gen)
     with torch.random.fork_rng():  # seeds the head, leaves the caller's generator alone
         torch.manual_seed(seed)
         head = ExtentHead(model.channels)
@@ -216,6 +224,7 @@ def fit_extent_head(
         val_iou = float(np.mean(_iou(pred, masks[held])))
     boxes = np.array([mask_box(m) for m in masks[ok]], dtype=np.float64)  # (K, 4) cells
     rows_cols = np.median(boxes[:, 2:] - boxes[:, :2] + 1, axis=0)
+    head.box_cells.copy_(torch.from_numpy(rows_cols))
     fit = ExtentFit(
         masks=float(ok.mean()),
         box_cells=(float(rows_cols[0]), float(rows_cols[1])),
@@ -250,21 +259,31 @@ def _cell_targets(masks: torch.Tensor, cells: tuple[torch.Tensor, ...]) -> torch
 
 
 def _sample_cells(
-    pos_feats: torch.Tensor, masks: torch.Tensor, neg_feats: torch.Tensor, gen: torch.Generator
+    pos_feats: torch.Tensor,
+    masks: torch.Tensor,
+    pos_fg: torch.Tensor,
+    neg_feats: torch.Tensor,
+    neg_fg: torch.Tensor,
+    gen: torch.Generator,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Cells to fit: every object cell, its ring (the 2 cells around it, where the box's
-    edges are decided), random other cells of the same frames, and random cells of negatives.
+    edges are decided), every other moving cell (the hand or arm in the positive frames, the
+    other objects and the hand in the negatives: what the mask must not take for the object,
+    a few percent of a frame that random cells would rarely hit) and random cells.
+
+    Args:
+        pos_feats: ``(P, C, h, w)`` features of positive frames, ``masks`` ``(P, h, w) bool``
+            their objects and ``pos_fg`` their foreground.
+        neg_feats: ``(Q, C, h, w)`` features of negative frames, ``neg_fg`` their foreground.
 
     Returns:
         ``(features (K, C) float32, target (K, 7) float32)``: the mask target (0 or 1) and,
-        on object cells, the regression targets of `_targets` (NaN elsewhere).
+        on object cells, the regression targets of `_cell_targets` (NaN elsewhere).
     """
+    share = CELLS_PER_FRAME / masks[0].numel()
     ring = F.max_pool2d(masks[:, None].float(), 5, stride=1, padding=2)[:, 0].bool() & ~masks
-    rand = torch.rand(masks.shape, generator=gen) < CELLS_PER_FRAME / masks[0].numel()
-    pick_pos = masks | ring | rand  # (P, h, w)
-    pick_neg = torch.rand(neg_feats.shape[:1] + neg_feats.shape[2:], generator=gen) < (
-        4 * CELLS_PER_FRAME / masks[0].numel()
-    )
+    pick_pos = masks | ring | pos_fg | (torch.rand(masks.shape, generator=gen) < share)
+    pick_neg = neg_fg | (torch.rand(neg_fg.shape, generator=gen) < 4 * share)
     x = torch.cat(
         [pos_feats.permute(0, 2, 3, 1)[pick_pos], neg_feats.permute(0, 2, 3, 1)[pick_neg]]
     ).float()
@@ -311,6 +330,12 @@ def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 # readout
 
 
+def typical_size(head: ExtentHead) -> tuple[float, float] | None:
+    """The object's typical ``(rows, cols)`` that the head was fitted with, or None."""
+    rows, cols = (float(v) for v in head.box_cells)
+    return (rows, cols) if rows > 0 else None
+
+
 def readout_level(head: ExtentHead) -> float:
     """The hysteresis level a head reads out with: `WEAK_LEVEL`, or the lower level its
     held-out frames preferred (`choose_weak_level`; a head unsure of the whole object).
@@ -350,7 +375,10 @@ def choose_weak_level(prob: np.ndarray, peaks: np.ndarray, masks: np.ndarray) ->
 
 
 def object_part(
-    prob: np.ndarray, peak: tuple[int, int], weak_level: float = MASK_LEVEL
+    prob: np.ndarray,
+    peak: tuple[int, int],
+    weak_level: float = MASK_LEVEL,
+    size: tuple[float, float] | None = None,
 ) -> np.ndarray | None:
     """The object's cells in the head's mask: hysteresis from the peak.
 
@@ -362,7 +390,9 @@ def object_part(
     Args:
         prob: ``(h, w)`` the head's mask probabilities.
         peak: ``(row, col)`` of the location map's strongest cell.
-        weak_level: The hysteresis level (`choose_weak_level`); `MASK_LEVEL`: none.
+        weak_level: The hysteresis level (`readout_level`); `MASK_LEVEL`: none.
+        size: The object's typical ``(rows, cols)`` (`ExtentFit.box_cells`): a part grown
+            beyond `GROWTH_LIMIT` times it falls back to the seed; None: no limit.
 
     Returns:
         ``(h, w) bool``, or None when no seed is found.
@@ -385,11 +415,19 @@ def object_part(
     if weak_level >= MASK_LEVEL:
         return seed
     _, weak = cv2.connectedComponents((prob > weak_level).astype(np.uint8), 8)
-    return weak == weak[seed][0]
+    grown = weak == weak[seed][0]
+    if size is not None and size[0] > 0:
+        r0, c0, r1, c1 = mask_box(grown)
+        if r1 - r0 + 1 > GROWTH_LIMIT * size[0] or c1 - c0 + 1 > GROWTH_LIMIT * size[1]:
+            return seed  # grown onto a neighbour or a shadow: larger than the object ever is
+    return grown
 
 
 def read_extent(
-    logits: torch.Tensor, out: torch.Tensor, weak_level: float = MASK_LEVEL
+    logits: torch.Tensor,
+    out: torch.Tensor,
+    weak_level: float = MASK_LEVEL,
+    size: tuple[float, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centre and box of the object: its part of the head's mask at the location map's peak.
 
@@ -401,7 +439,9 @@ def read_extent(
     Args:
         logits: ``(N, h, w)`` location logits.
         out: ``(N, 7, h, w)`` `ExtentHead` outputs.
-        weak_level: The head's hysteresis level (`ExtentHead.weak_level`).
+        weak_level: The head's hysteresis level (`readout_level`).
+        size: The object's typical ``(rows, cols)`` that the hysteresis may not outgrow
+            (`object_part`).
 
     Returns:
         ``(centre (N, 2), box (N, 4), found (N,) bool)`` in z: the centre ``(u, v)``, the box
@@ -420,7 +460,7 @@ def read_extent(
     found = np.zeros(n, dtype=bool)
     for i in range(n):
         r, c = divmod(int(peak[i]), w)
-        part = object_part(prob[i], (r, c), weak_level)
+        part = object_part(prob[i], (r, c), weak_level, size)
         if part is not None:
             weight = prob[i][part] / prob[i][part].sum()  # (K,)
             xy = np.array([(cols[part] * weight).sum(), (rows[part] * weight).sum()])

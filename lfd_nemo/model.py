@@ -64,6 +64,8 @@ class ExtentHead(nn.Module):
         self.out = nn.Conv2d(channels, OUTPUTS, 1)
         # the readout's hysteresis level, calibrated after fitting (lfd_nemo.extent)
         self.register_buffer("weak_level", torch.tensor(0.5))
+        # the object's typical (rows, cols) in the training video; 0: unknown
+        self.register_buffer("box_cells", torch.zeros(2))
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
         """``(B, C, h, w)`` features -> ``(B, 7, h, w)`` float32 (see `OUTPUTS`)."""

@@ -39,11 +39,19 @@ def test_demo_study_table():
     assert markdown([row]).splitlines()[-1] == "| rotate=true | 1 | 2 | 3 | 4.5 | 8/8 | 7/8 |"
 
 
-def test_detect_speed_times_both_readouts():
-    from benchmarks.detect_speed import detect_fps
+def test_detect_speed_times_every_readout():
+    import numpy as np
 
-    assert detect_fps(False, frames=1, size=(64, 48)) > 0
-    assert detect_fps(True, frames=1, size=(64, 48)) > 0
+    from benchmarks.detect_speed import detect_fps, variants
+    from lfd_nemo.detector import Detector
+    from lfd_nemo.model import SpatialEncoder
+
+    det = Detector(SpatialEncoder(1, 4, extent=True), (12, 16))
+    found = variants(det)
+    assert [d.model.extent is None for d in found.values()] == [True, False, False]
+    assert [d.tta for d in found.values()] == [False, False, True]
+    frames = np.zeros((4, 48, 64, 3), np.uint8)
+    assert all(detect_fps(d, frames, frames=1) > 0 for d in found.values())
 
 
 # ----------------------------------------------------------- issue 13: the seeds step

@@ -140,7 +140,7 @@ def fit(det: Detector, pos: Video, negs: list[Video], cfg: TrainConfig) -> dict:
     return {
         "fit_s": round(time.perf_counter() - t0, 1),
         **f.to_dict(),
-        "weak": float(det.model.extent.weak_level),
+        "weak": ex.readout_level(det.model.extent),
     }
 
 
