@@ -156,6 +156,27 @@ def resize_frames(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return out
 
 
+def _sized_frames(
+    p: Path, size: tuple[int, int] | None
+) -> Iterator[tuple[tuple[int, int], np.ndarray]]:
+    """``(original (width, height), frame)`` for every frame, resized to ``size`` (INTER_AREA).
+
+    Raises:
+        InputError: The frames differ in size.
+    """
+    original: tuple[int, int] | None = None
+    for f in _iter_frames(p):
+        if original is None:
+            original = (int(f.shape[1]), int(f.shape[0]))
+        elif (f.shape[1], f.shape[0]) != original:
+            raise InputError(
+                f"video '{p}' has frames of different sizes: resize all frames to one size"
+            )
+        if size is not None and f.shape[:2] != size:
+            f = cv2.resize(f, (size[1], size[0]), interpolation=cv2.INTER_AREA)
+        yield original, f
+
+
 def read_video(path: str | Path, size: tuple[int, int] | None = None) -> Video:
     """Decode a whole video (once per process; later calls hit the cache).
 
@@ -178,21 +199,10 @@ def read_video(path: str | Path, size: tuple[int, int] | None = None) -> Video:
         if key in _cache:
             _cache.move_to_end(key)
             return _cache[key]
-    frames: list[np.ndarray] = []
-    original: tuple[int, int] | None = None
-    for f in _iter_frames(p):
-        if original is None:
-            original = (int(f.shape[1]), int(f.shape[0]))
-        elif (f.shape[1], f.shape[0]) != original:
-            raise InputError(
-                f"video '{p}' has frames of different sizes: resize all frames to one size"
-            )
-        if size is not None and f.shape[:2] != size:
-            f = cv2.resize(f, (size[1], size[0]), interpolation=cv2.INTER_AREA)
-        frames.append(f)
-    if not frames or original is None:
+    sized = list(_sized_frames(p, size))
+    if not sized:
         raise InputError(f"video '{p}' has no frames that can be decoded: check the file")
-    video = Video(np.stack(frames), original, _fps(p), p)
+    video = Video(np.stack([f for _, f in sized]), sized[0][0], _fps(p), p)
     logger.debug("decoded %s: %d frames %s", p, len(video), video.frames.shape[1:3])
     with _cache_lock:
         _cache[key] = video
@@ -280,23 +290,16 @@ def iter_video(
     size = None if size is None else (int(size[0]), int(size[1]))
     chunk = max(1, int(chunk))
     buf: list[np.ndarray] = []
-    original: tuple[int, int] | None = None
-    for f in _iter_frames(p):
-        if original is None:
-            original = (int(f.shape[1]), int(f.shape[0]))
-        elif (f.shape[1], f.shape[0]) != original:
-            raise InputError(
-                f"video '{p}' has frames of different sizes: resize all frames to one size"
-            )
-        if size is not None and f.shape[:2] != size:
-            f = cv2.resize(f, (size[1], size[0]), interpolation=cv2.INTER_AREA)
+    decoded = False
+    for _, f in _sized_frames(p, size):
+        decoded = True
         buf.append(f)
         if len(buf) == chunk:
             yield np.stack(buf)
             buf = []
     if buf:
         yield np.stack(buf)
-    if original is None:
+    if not decoded:
         raise InputError(f"video '{p}' has no frames that can be decoded: check the file")
 
 

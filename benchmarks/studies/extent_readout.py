@@ -15,7 +15,8 @@ frames:
 
 Settings: the tabletop test video (error = distance to the true centre, % of the diagonal)
 and the real clip on every split of `benchmarks.real_study.SPLITS` (distance to the
-silhouette's centroid). ``--weak`` overrides the per-detector hysteresis level.
+silhouette's centroid). ``--weak`` overrides the hysteresis level (`extent.readout_level`),
+``--no-limit`` lets it grow beyond the object's typical size (`extent.GROWTH_LIMIT`).
 
 One-off (not in ``run_all``); the records it made are in ``benchmarks/studies/extent_readout/``
 (see docs/method.md, "Choosing the extent readout")::
@@ -151,9 +152,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cache-dir", type=Path, required=True)
     parser.add_argument("--w-extent", type=float, default=1.0)
     parser.add_argument("--weak", type=float, help="hysteresis level (default: the calibrated one)")
+    parser.add_argument(
+        "--no-limit", action="store_true", help="hysteresis not bounded by the typical size"
+    )
     parser.add_argument("--out", type=Path, help="append JSON lines here")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
+    if args.no_limit:
+        ex.GROWTH_LIMIT = float("inf")
     cfg = TrainConfig.from_dict({"seed": args.seed, "w_extent": args.w_extent})
     rows = []
     if args.setting == "real":
@@ -202,7 +208,9 @@ def main(argv: list[str] | None = None) -> int:
                 row[f"iou_{k}"] = float(box_iou(r[f"{k}_box"][fr][ok], gb[ok]).mean())
             rows.append(row)
     for row in rows:
-        row.update(seed=args.seed, w_extent=args.w_extent, weak_override=args.weak)
+        row.update(
+            seed=args.seed, w_extent=args.w_extent, weak_override=args.weak, limit=not args.no_limit
+        )
         print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}))
         if args.out:
             args.out.parent.mkdir(parents=True, exist_ok=True)
