@@ -64,7 +64,7 @@ THREADS = 1  # torch threads per job
 WORKERS = 2  # jobs at a time, one process each
 #: Committed records that docs/benchmarks.md shows when a run has none of its own and no
 #: ``--seeds-from``; None: the section says how to make them. Set it with a run of record.
-OF_RECORD: Path | None = None
+OF_RECORD: Path | None = ROOT / "benchmarks" / "results" / "seeds-2026-12-17"
 
 # ------------------------------------------------------------------------------ the jobs
 
@@ -425,6 +425,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--cache-dir", type=Path, help="default: <records>_cache")
     parser.add_argument("--workers", type=int, default=WORKERS, help="0: in this process")
     parser.add_argument("--docs", type=Path, help="rewrite this file's seeds section")
+    parser.add_argument(
+        "--settings", nargs="+", choices=SETTINGS, default=list(SETTINGS), help="run only these"
+    )
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     from benchmarks.targets import markdown, write_section
@@ -437,6 +440,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             cache = args.cache_dir or args.records.with_name(args.records.name + "_cache")
             todo, notes = items()
+            todo = {s: v for s, v in todo.items() if s in args.settings}
             for note in notes:
                 logger.warning("[seeds] skipped: %s", note)
             overrides = parse_variant(args.variant)

@@ -184,18 +184,8 @@ class TrainConfig:
                 f"unknown detector config key(s) {', '.join(map(repr, unknown))}: "
                 f"allowed keys are {', '.join(sorted(known))}"
             )
-        for k in (
-            "beta",
-            "w_variation",
-            "w_slowness",
-            "w_presence",
-            "w_extent",
-            "noise_std",
-            "lr",
-            "ema",
-            "augment",
-            "clutter",
-        ):
+        floats = [f.name for f in dataclasses.fields(cls) if f.type in ("float", float)]
+        for k in floats:  # YAML's 2 for 2.0: the same config, the same fingerprint
             if isinstance(d.get(k), int) and not isinstance(d.get(k), bool):
                 d[k] = float(d[k])
         return cls(**d)

@@ -954,8 +954,10 @@ def test_streamed_reads_equal_whole_reads(kind, n, tmp_path, base):
     det = Detector.load(base.red)
     streamed = list(detect_chunks(det, path, chunk=7))
     assert len(streamed) == -(-n // 7)
+    # the same up to float rounding: a batch of 7 frames and one of 40 run different conv
+    # kernels in fp32 (3e-6 px apart on an AVX2-only CPU)
     np.testing.assert_allclose(
-        np.concatenate([d.xy for d in streamed]), det.detect_video(path).xy, atol=1e-6
+        np.concatenate([d.xy for d in streamed]), det.detect_video(path).xy, rtol=0, atol=1e-4
     )
 
 

@@ -187,16 +187,71 @@ def test_unknown_video_name_is_an_input_error() -> None:
     assert len(select_jobs(["cow_top"])) >= 6
 
 
+def _differences(fresh, committed, path: str = "") -> list[str]:
+    """Where two ground-truth files differ by more than another CPU's rounding.
+
+    MuJoCo's floating point differs in the last digits between CPUs (FMA, vector width): on
+    an AMD EPYC against the Intel machine that wrote the files, one cow position of 126 moved
+    by 0.001 px and two visible fractions by 0.0015. Structure, flags and strings must match
+    exactly; numbers within 0.01 (px, fraction) and box edges within 1 px.
+    """
+    if isinstance(committed, dict):
+        if not isinstance(fresh, dict) or fresh.keys() != committed.keys():
+            return [f"{path}: keys"]
+        return [d for k in committed for d in _differences(fresh[k], committed[k], f"{path}/{k}")]
+    if isinstance(committed, list):
+        if not isinstance(fresh, list) or len(fresh) != len(committed):
+            return [f"{path}: length"]
+        return [
+            d
+            for i, (f, c) in enumerate(zip(fresh, committed, strict=True))
+            for d in _differences(f, c, f"{path}[{i}]")
+        ]
+    if isinstance(committed, bool) or not isinstance(committed, (int, float)):
+        return [] if fresh == committed else [f"{path}: {fresh!r} != {committed!r}"]
+    tolerance = 1 if "/box" in path else 0.01
+    return [] if abs(fresh - committed) <= tolerance else [f"{path}: {fresh} != {committed}"]
+
+
+def test_ground_truth_comparison_catches_real_changes() -> None:
+    committed = {"cow": {"xy": [[1.0, 2.0]], "visible": [True], "box": [[1, 2, 3, 4]]}}
+    assert not _differences(
+        {"cow": {"xy": [[1.001, 2.0]], "visible": [True], "box": [[1, 2, 3, 5]]}}, committed
+    )
+    assert _differences(
+        {"cow": {"xy": [[1.5, 2.0]], "visible": [True], "box": [[1, 2, 3, 4]]}}, committed
+    )
+    assert _differences(
+        {"cow": {"xy": [[1.0, 2.0]], "visible": [False], "box": [[1, 2, 3, 4]]}}, committed
+    )
+    assert _differences(
+        {"cow": {"xy": [[1.0, 2.0]], "visible": [True], "box": [[1, 2, 3, 7]]}}, committed
+    )
+    assert _differences({"cow": {"xy": [], "visible": [True], "box": [[1, 2, 3, 4]]}}, committed)
+
+
+def _scripted(gt: dict) -> dict:
+    """What the script decides alone: the hand's path, the objects and the frame count."""
+    lengths = {k: {f: len(v) for f, v in o.items()} for k, o in gt["objects"].items()}
+    return {**gt, "objects": lengths}
+
+
 @needs_demos
 @pytest.mark.parametrize(
-    "name",
+    ("name", "physics"),
     [
-        "cow_top/demo_01",
-        pytest.param("all_top_left/demo_03", marks=pytest.mark.slow),
-        pytest.param("bin/test/sweep", marks=pytest.mark.slow),  # contact-rich physics
+        ("cow_top/demo_01", True),
+        pytest.param("all_top_left/demo_03", True, marks=pytest.mark.slow),
+        # contact-rich physics: the objects fall into the bin and collide before the first
+        # frame, and the last digits of a CPU's rounding grow through the collisions (on an
+        # AMD EPYC against the Intel machine that wrote the file: the cup 67 px away at frame
+        # 0, the ball 127 px later). Across CPUs only the scripted hand's path reproduces.
+        pytest.param("bin/test/sweep", False, marks=pytest.mark.slow),
     ],
 )
-def test_render_demos_reproduces_the_committed_ground_truth(name: str, tmp_path: Path) -> None:
+def test_render_demos_reproduces_the_committed_ground_truth(
+    name: str, physics: bool, tmp_path: Path
+) -> None:
     pytest.importorskip("mujoco")
     committed = _load(f"{name}.json")
     from lfd_nemo.cli import main
@@ -204,7 +259,10 @@ def test_render_demos_reproduces_the_committed_ground_truth(name: str, tmp_path:
     rc = main(["-q", "render-demos", str(tmp_path), "--only", name, "--ground-truth-only"])
     assert rc == 0
     fresh = json.loads((tmp_path / f"{name}.json").read_text())
-    assert fresh == committed
+    if physics:
+        assert not _differences(fresh, committed)
+    else:
+        assert not _differences(_scripted(fresh), _scripted(committed))
     assert not (tmp_path / f"{name}.mp4").exists()  # ground truth only
 
 
