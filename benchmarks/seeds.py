@@ -32,6 +32,7 @@ Standalone, without `run_all`'s other steps (``--variant`` for another config th
 default, each config in its own ``--records`` folder)::
 
     python -m benchmarks.seeds --seeds 0 1 2 3 4 --records out/seeds  # train and score
+    python -m benchmarks.seeds --seeds 1 --settings real --records out/seeds  # a part of it
     python -m benchmarks.seeds --records benchmarks/results/seeds-2026-12-15 \\
         --docs docs/benchmarks.md  # only rewrite the section from committed records
 """
