@@ -7,6 +7,8 @@ The schema is fixed in DESIGN.md::
     objects: {cow: ../demos/objects/cow.mp4, ...}   # required; name -> positive video
     negatives: [../demos/objects/hand_only.mp4]     # optional; videos without any object
     demonstrations: [../demos/cow_top/*.mp4]        # required; videos or glob patterns
+      # ... and/or LeRobot datasets, every episode one demonstration:
+      # - {lerobot: path/to/dataset, camera: observation.images.top, episodes: [0, 1]}
     relevance_px: 10               # optional
     detector: {}                   # optional; TrainConfig overrides
 
@@ -45,6 +47,24 @@ _KEYS = (
     "detector",
 )
 _REQUIRED = ("name", "objects", "demonstrations")
+_LEROBOT_KEYS = ("lerobot", "camera", "episodes")
+
+
+@dataclass(frozen=True)
+class LeRobotDemos:
+    """Demonstrations from a local LeRobot dataset: one per episode, one camera's frames.
+
+    Attributes:
+        dataset: The dataset root (holds ``meta/info.json``), absolute.
+        camera: The video feature key, e.g. ``observation.images.top``.
+        episodes: Episode indices to use, in this order; None: every episode.
+        key: Where it was given in the task file, e.g. ``demonstrations[1]``.
+    """
+
+    dataset: Path  # LeRobot dataset root
+    camera: str  # video feature key
+    episodes: list[int] | None = None  # episode indices; None = all
+    key: str = "demonstrations"  # the task-file key, named in errors
 
 
 class _StrictLoader(yaml.SafeLoader):
@@ -109,6 +129,7 @@ class TaskConfig:
         objects: Object name -> its positive video (absolute path), in YAML order.
         demonstrations: One video per demonstration (absolute paths, globs expanded, sorted
             within each pattern, duplicates removed).
+        datasets: LeRobot datasets whose episodes are demonstrations too (after the videos).
         negatives: Extra videos that show none of the objects (absolute paths).
         description: Free text for humans.
         relevance_px: Mean motion (pixels of the original frame) that makes an object
@@ -125,6 +146,7 @@ class TaskConfig:
     relevance_px: float = 10.0  # px of mean first->last motion that makes an object relevant
     detector: dict[str, Any] = field(default_factory=dict)  # TrainConfig overrides
     source: Path | None = None  # the YAML file, if any
+    datasets: list[LeRobotDemos] = field(default_factory=list)  # LeRobot episodes as demos
 
     @classmethod
     def load(cls, path: str | Path, *, check_videos: bool = True) -> TaskConfig:
@@ -214,7 +236,11 @@ class TaskConfig:
             objects[obj_name] = _one_path(video, f"objects.{obj_name}", base, where)
 
         negatives = _path_list(data.get("negatives"), "negatives", base, where, required=False)
-        demos = _path_list(data["demonstrations"], "demonstrations", base, where, required=True)
+        datasets: list[tuple[str, Any]] = []
+        demos = _path_list(
+            data["demonstrations"], "demonstrations", base, where, required=True, mappings=datasets
+        )
+        lerobot = [_lerobot_demos(k, v, base, where) for k, v in datasets]
 
         relevance = data.get("relevance_px", 10.0)
         if isinstance(relevance, bool) or not isinstance(relevance, (int, float)):
@@ -244,6 +270,7 @@ class TaskConfig:
             relevance_px=float(relevance),
             detector=dict(detector),
             source=Path(source) if source is not None else None,
+            datasets=lerobot,
         )
         task.train_config()  # unknown / wrongly typed detector keys fail here, before training
         if check_videos:
@@ -306,6 +333,94 @@ class TaskConfig:
                     f"'demonstrations': '{path}' is {size[0]}x{size[1]} but '{first}' is "
                     f"{w0}x{h0}: record every demonstration at one size"
                 )
+        for src in self.datasets:
+            size, where = _check_dataset(src)
+            if demo_size is None:
+                demo_size = (size, where)
+            elif size != demo_size[0]:
+                (w0, h0), first = demo_size
+                raise InputError(
+                    f"'{src.key}': '{where}' is {size[0]}x{size[1]} but '{first}' is "
+                    f"{w0}x{h0}: record every demonstration at one size"
+                )
+
+    @property
+    def num_demonstrations(self) -> int | None:
+        """Videos plus LeRobot episodes; None when a dataset's episode count is not known
+        without reading it (``episodes`` not given)."""
+        n = len(self.demonstrations)
+        for src in self.datasets:
+            if src.episodes is None:
+                return None
+            n += len(src.episodes)
+        return n
+
+
+def _check_dataset(src: LeRobotDemos) -> tuple[tuple[int, int], Path]:
+    """Open a LeRobot source, check camera and episodes, decode one frame of each episode's file.
+
+    Returns:
+        ``((width, height), where)``: the frame size and the video it was read from.
+    """
+    from lfd_nemo.lerobot import LeRobotDataset, first_frame
+
+    try:
+        ds = LeRobotDataset.open(src.dataset)
+        episodes = ds.episodes(src.camera, src.episodes)
+        if not episodes:
+            raise InputError(f"LeRobot dataset '{src.dataset}' has no episodes")
+        seen: set[Path] = set()
+        size = None
+        for ep in episodes:
+            if ep.video in seen:
+                continue
+            seen.add(ep.video)
+            f = first_frame(ep, ds.fps, what=f"LeRobot dataset '{src.dataset}'")
+            size = size or (int(f.shape[1]), int(f.shape[0]))
+    except InputError as err:
+        raise InputError(f"'{src.key}': {err}") from None
+    return size, episodes[0].video
+
+
+def _lerobot_demos(key: str, value: dict, base: Path, where: str) -> LeRobotDemos:
+    """Validate one ``{lerobot: DIR, camera: KEY, episodes: [..]}`` demonstrations entry."""
+    unknown = [k for k in value if k not in _LEROBOT_KEYS]
+    if unknown:
+        raise InputError(
+            f"{where}: unknown key '{unknown[0]}' in '{key}': a LeRobot entry has keys "
+            f"{', '.join(_LEROBOT_KEYS)}"
+        )
+    for req in ("lerobot", "camera"):
+        if value.get(req) is None:
+            raise InputError(
+                f"{where}: '{key}' needs '{req}' (e.g. {{lerobot: path/to/dataset, camera: "
+                f"observation.images.top}})"
+            )
+    root = _one_path(value["lerobot"], f"{key}.lerobot", base, where)
+    if not root.is_dir():
+        raise InputError(
+            f"{where}: '{key}.lerobot' '{value['lerobot']}' is not a folder: give a LeRobot "
+            f"dataset root (the folder that holds meta/info.json)"
+        )
+    camera = value["camera"]
+    if not isinstance(camera, str) or not camera.strip():
+        raise InputError(f"{where}: '{key}.camera' must be a camera key, got {_kind(camera)}")
+    episodes = value.get("episodes")
+    if episodes is not None:
+        ok = (
+            isinstance(episodes, list)
+            and episodes
+            and all(isinstance(e, int) and not isinstance(e, bool) and e >= 0 for e in episodes)
+        )
+        if not ok:
+            raise InputError(
+                f"{where}: '{key}.episodes' must be a non-empty list of episode indices "
+                f"(integers >= 0), got {_kind(episodes)}"
+            )
+        if len(set(episodes)) != len(episodes):
+            raise InputError(f"{where}: '{key}.episodes' lists an episode twice: keep one")
+        episodes = [int(e) for e in episodes]
+    return LeRobotDemos(dataset=root, camera=camera, episodes=episodes, key=key)
 
 
 def _check_distinct(objects: dict[str, Path], negatives: list[Path], where: str) -> None:
@@ -356,7 +471,17 @@ def _one_path(value: Any, key: str, base: Path, where: str) -> Path:
     return p
 
 
-def _path_list(value: Any, key: str, base: Path, where: str, *, required: bool) -> list[Path]:
+def _path_list(
+    value: Any,
+    key: str,
+    base: Path,
+    where: str,
+    *,
+    required: bool,
+    mappings: list[tuple[str, Any]] | None = None,
+) -> list[Path]:
+    """Paths and globs of a list key, expanded; with `mappings`, mapping items (LeRobot
+    datasets) are appended there as ``(item key, mapping)`` instead."""
     if value is None:
         value = []
     if isinstance(value, str):
@@ -368,9 +493,14 @@ def _path_list(value: Any, key: str, base: Path, where: str, *, required: bool) 
     out: list[Path] = []
     for i, item in enumerate(value):
         item_key = f"{key}[{i}]"
+        if mappings is not None and isinstance(item, dict):
+            mappings.append((item_key, item))
+            continue
         if not isinstance(item, str) or not item.strip():
             raise InputError(
-                f"{where}: '{item_key}' must be a video path or glob, got {_kind(item)}"
+                f"{where}: '{item_key}' must be a video path or glob"
+                + (" (or a {lerobot: DIR, camera: KEY} mapping)" if mappings is not None else "")
+                + f", got {_kind(item)}"
             )
         literal = Path(item).expanduser()
         literal = literal if literal.is_absolute() else base / literal
@@ -395,6 +525,6 @@ def _path_list(value: Any, key: str, base: Path, where: str, *, required: bool) 
         else:
             paths = [_one_path(item, item_key, base, where)]
         out.extend(p for p in paths if p not in out)
-    if required and not out:
+    if required and not out and not mappings:
         raise InputError(f"{where}: '{key}' is empty: list at least one video")
     return out

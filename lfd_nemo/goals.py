@@ -36,6 +36,7 @@ from lfd_nemo.reward import default_min_std
 from lfd_nemo.spec import (
     DemoEntry,
     EndDetection,
+    EpisodeRef,
     FrameSize,
     GoalSpec,
     GoalStats,
@@ -201,6 +202,7 @@ def object_goal(
     demos: Sequence[tuple[str, EndDetection, EndDetection]],
     relevance_px: float,
     min_std_px: float | None = None,
+    episodes: Sequence[EpisodeRef | None] | None = None,
 ) -> ObjectGoal:
     """Statistics of one object over demonstrations.
 
@@ -209,13 +211,18 @@ def object_goal(
         relevance_px: Motion (px) from which the object counts as relevant.
         min_std_px: The reward's floor on goal standard deviations (px), the outlier test's
             smallest scale; None: no outlier test.
+        episodes: Per demonstration, the LeRobot episode it is (None for a video file).
 
     Returns:
         The `ObjectGoal`: start over demos whose first frame found it, goal over demos whose
         last frame found it (outliers left out), motion over demos with both (outliers left
         out); notes on fallbacks, misses and outliers.
     """
-    entries = [DemoEntry(video=v, first=f, last=la) for v, f, la in demos]
+    refs = list(episodes) if episodes is not None else [None] * len(demos)
+    entries = [
+        DemoEntry(video=v, first=f, last=la, lerobot=ref)
+        for (v, f, la), ref in zip(demos, refs, strict=True)
+    ]
     found_last = [i for i, e in enumerate(entries) if e.last.xy is not None]
     notes: list[str] = []
     if min_std_px is not None and found_last:
@@ -295,6 +302,7 @@ class DemoEnds:
         first_indices: Frame indices from the first frame inward.
         last_frames: ``(K, H, W, 3) uint8`` frames `last_indices`.
         last_indices: Frame indices from the last frame inward.
+        episode: The LeRobot episode this demo is; None for a video file.
     """
 
     video: str
@@ -302,6 +310,7 @@ class DemoEnds:
     first_indices: list[int]
     last_frames: np.ndarray
     last_indices: list[int]
+    episode: EpisodeRef | None = None
 
 
 def goal_spec(
@@ -337,7 +346,7 @@ def goal_spec(
             first = locate_end(detect, d.first_frames, d.first_indices, "first", _take(ends, i))
             last = locate_end(detect, d.last_frames, d.last_indices, "last", _take(ends, n + i))
             rows.append((d.video, first, last))
-        objects[name] = object_goal(rows, relevance_px, floor)
+        objects[name] = object_goal(rows, relevance_px, floor, [d.episode for d in demos])
         logger.debug("goal of %s: %s", name, objects[name])
     return GoalSpec(
         task=task, frame_size=frame_size, relevance_px=float(relevance_px), objects=objects

@@ -27,11 +27,12 @@ import logging
 import os
 import shutil
 import time
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from lfd_nemo.config import TaskConfig
+from lfd_nemo.config import LeRobotDemos, TaskConfig
 from lfd_nemo.errors import InputError
 from lfd_nemo.fileio import (
     OutputError,
@@ -45,7 +46,7 @@ from lfd_nemo.fileio import (
 )
 from lfd_nemo.goals import FALLBACK_WINDOW, DemoEnds, end_indices, goal_spec, never_detected
 from lfd_nemo.reward import build_reward_spec
-from lfd_nemo.spec import FrameSize, GoalSpec, RewardSpec
+from lfd_nemo.spec import EpisodeRef, FrameSize, GoalSpec, RewardSpec
 
 logger = logging.getLogger(__name__)
 
@@ -313,16 +314,20 @@ def _train_one(plan: _Planned, cfg: Any, progress: ExtractProgress, train: Any) 
 
 
 def read_demo_ends(
-    paths: list[Path], window: int = FALLBACK_WINDOW
+    paths: list[Path],
+    window: int = FALLBACK_WINDOW,
+    datasets: Sequence[LeRobotDemos] = (),
 ) -> tuple[list[DemoEnds], FrameSize]:
-    """Read the frames at both ends of every demonstration.
+    """Read the frames at both ends of every demonstration: videos, then LeRobot episodes.
 
     Each demo is decoded once and only ``2 * window`` frames are kept (`video.read_ends`), so
-    memory does not grow with the demos' length.
+    memory does not grow with the demos' length; a LeRobot episode is decoded only near its
+    ends (`lerobot.read_episode_ends`).
 
     Args:
         paths: Demonstration videos.
         window: Frames to keep at each end for the not-present fallback.
+        datasets: LeRobot datasets whose episodes are demonstrations too.
 
     Returns:
         One `DemoEnds` per demo, and the common frame size.
@@ -334,33 +339,62 @@ def read_demo_ends(
 
     demos: list[DemoEnds] = []
     size: tuple[int, int] | None = None
-    first_path: Path | None = None
+    first_name: str | None = None
+    ends_of: list[tuple[str, Any, EpisodeRef | None]] = []
     for p in paths:
         try:
-            ends = read_ends(p, window)
+            ends_of.append((_display_path(p), read_ends(p, window), None))
         except InputError as err:
             raise InputError(f"demonstration: {err}") from None
-        if size is None:
-            size, first_path = ends.original_size, p
-        elif ends.original_size != size:
-            w, h = ends.original_size
-            raise InputError(
-                f"demonstration '{p}' is {w}x{h} but '{first_path}' is {size[0]}x{size[1]}: "
-                f"record every demonstration at one size"
-            )
+        _same_size(ends_of[-1], size, first_name)
+        size, first_name = size or ends_of[-1][1].original_size, first_name or ends_of[-1][0]
+    for src in datasets:
+        for item in _dataset_ends(src, window):
+            _same_size(item, size, first_name)
+            size, first_name = size or item[1].original_size, first_name or item[0]
+            ends_of.append(item)
+    for name, ends, ref in ends_of:
         n = ends.num_frames
         first, last = end_indices(n, "first", window), end_indices(n, "last", window)
         demos.append(
             DemoEnds(
-                video=_display_path(p),
+                video=name,
                 first_frames=ends.first[: len(first)],
                 first_indices=first,
                 last_frames=ends.last[: len(last)],
                 last_indices=last,
+                episode=ref,
             )
         )
-    assert size is not None
+    if size is None:
+        raise InputError("no demonstrations: list videos or a LeRobot dataset")
     return demos, FrameSize(width=size[0], height=size[1])
+
+
+def _same_size(item: tuple[str, Any, Any], size: tuple[int, int] | None, first: str | None) -> None:
+    w, h = item[1].original_size
+    if size is not None and (w, h) != size:
+        raise InputError(
+            f"demonstration '{item[0]}' is {w}x{h} but '{first}' is {size[0]}x{size[1]}: "
+            f"record every demonstration at one size"
+        )
+
+
+def _dataset_ends(src: LeRobotDemos, window: int) -> Iterator[tuple[str, Any, EpisodeRef]]:
+    """``(name, EpisodeEnds, EpisodeRef)`` of every chosen episode of a LeRobot dataset."""
+    from lfd_nemo.lerobot import LeRobotDataset, read_episode_ends
+
+    try:
+        ds = LeRobotDataset.open(src.dataset)
+        episodes = ds.episodes(src.camera, src.episodes)
+    except InputError as err:
+        raise InputError(f"demonstration '{src.key}': {err}") from None
+    root = _display_path(src.dataset)
+    for ep in episodes:
+        what = f"demonstration '{src.key}' (LeRobot dataset '{root}')"
+        ends = read_episode_ends(ep, ds.fps, window, what=what)
+        ref = EpisodeRef(dataset=root, episode_index=ep.index, camera=src.camera)
+        yield f"{root}/episode_{ep.index:06d}", ends, ref
 
 
 def _fmt_xy(v: tuple[float, float] | None, digits: int = 1) -> str:
@@ -394,6 +428,10 @@ def summary_table(goal: GoalSpec) -> str:
     return "\n".join(lines)
 
 
+def _demo_count(goal: GoalSpec) -> int:
+    return max((len(o.demos) for o in goal.objects.values()), default=0)
+
+
 def _summary_markdown(
     task: TaskConfig, goal: GoalSpec, trained: list[str], cached: list[str]
 ) -> str:
@@ -403,7 +441,7 @@ def _summary_markdown(
         "",
         task.description or "",
         "",
-        f"{len(task.demonstrations)} demonstrations, frames "
+        f"{_demo_count(goal)} demonstrations, frames "
         f"{goal.frame_size.width}x{goal.frame_size.height} px, relevance threshold "
         f"{goal.relevance_px:g} px.",
         f"Relevant objects: {', '.join(relevant) if relevant else 'none'}.",
@@ -416,7 +454,7 @@ def _summary_markdown(
 
 def _check_outputs(task: TaskConfig, out: Path, paths: dict[str, Path]) -> None:
     """Refuse output paths that would destroy data or cannot be written, before training."""
-    inputs: list[Path] = [v for _, v in task.videos()]
+    inputs: list[Path] = [v for _, v in task.videos()] + [d.dataset for d in task.datasets]
     if task.source is not None:
         inputs.append(Path(task.source))
     check_folder(out, what="output folder")
@@ -478,7 +516,7 @@ def extract(
     dets = _train_all(task, plans, retrain, progress)
 
     progress.stage("reading demonstrations")
-    demos, frame_size = read_demo_ends(task.demonstrations)
+    demos, frame_size = read_demo_ends(task.demonstrations, datasets=task.datasets)
     progress.stage("detecting objects in the demonstrations")
     fingerprints = {n: str(d.metadata.get("fingerprint", "")) for n, d in dets.detectors.items()}
     goal = goal_spec(

@@ -201,20 +201,48 @@ class EndDetection:
 
 
 @dataclass(frozen=True)
+class EpisodeRef:
+    """Extension (issue 16): a demonstration that is an episode of a LeRobot dataset."""
+
+    dataset: str  # the dataset root as written in the spec
+    episode_index: int  # LeRobot's episode_index
+    camera: str  # the video feature key whose frames were read
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"dataset": self.dataset, "episode_index": self.episode_index, "camera": self.camera}
+
+    @classmethod
+    def from_dict(cls, d: Any, r: _Reader, key: str) -> EpisodeRef:
+        d = r.mapping(d, key)
+        index = r.get(d, "episode_index", f"{key}.")
+        if isinstance(index, bool) or not isinstance(index, int) or index < 0:
+            raise r.fail(f"{key}.episode_index", "an integer >= 0", index)
+        return cls(
+            dataset=r.string(r.get(d, "dataset", f"{key}."), f"{key}.dataset"),
+            episode_index=index,
+            camera=r.string(r.get(d, "camera", f"{key}."), f"{key}.camera"),
+        )
+
+
+@dataclass(frozen=True)
 class DemoEntry:
     """One demonstration seen by one object's detector."""
 
-    video: str  # the demo video's path as written in the spec
+    video: str  # the demo video's path as written in the spec (LeRobot: <dataset>/episode_N)
     first: EndDetection  # at (or near) the first frame
     last: EndDetection  # at (or near) the last frame
     # extension: the last location is far from every other demo's and is left out of the
     # goal statistics and the motion (written only when true)
     outlier: bool = False
+    # extension (issue 16): the LeRobot dataset and episode this demo is (written when set)
+    lerobot: EpisodeRef | None = None
 
     def to_dict(self) -> dict[str, Any]:
         d = {"video": self.video, "first": self.first.to_dict(), "last": self.last.to_dict()}
         if self.outlier:
             d["outlier"] = True
+        if self.lerobot is not None:
+            d["lerobot"] = self.lerobot.to_dict()
         return d
 
     @classmethod
@@ -228,6 +256,9 @@ class DemoEntry:
             first=EndDetection.from_dict(r.get(d, "first", f"{key}."), r, f"{key}.first"),
             last=EndDetection.from_dict(r.get(d, "last", f"{key}."), r, f"{key}.last"),
             outlier=outlier,
+            lerobot=None
+            if d.get("lerobot") is None
+            else EpisodeRef.from_dict(d["lerobot"], r, f"{key}.lerobot"),
         )
 
 
