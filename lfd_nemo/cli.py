@@ -308,6 +308,75 @@ def _cmd_reward(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_label(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from lfd_nemo.detector import metadata_path
+    from lfd_nemo.fileio import check_output
+    from lfd_nemo.label import DEFAULT_OUTPUT, label_dataset, write_labelled_copy
+    from lfd_nemo.lerobot import LeRobotDataset
+    from lfd_nemo.reward import RewardFunction
+
+    rf = RewardFunction.from_spec(args.spec)
+    ds = LeRobotDataset.open(args.dataset)
+    episodes = ds.episodes(args.camera, args.episodes)  # bad camera / episode: exit 2 now
+    output = args.output if args.output is not None else ds.root / DEFAULT_OUTPUT
+    inputs = [args.spec, *sorted({ep.video for ep in episodes})]
+    for rel in rf.spec.detectors.values():
+        det = args.spec.parent / rel
+        inputs += [det, metadata_path(det)]
+    check_output(output, inputs=inputs, what="reward parquet")
+    if args.into_dataset is not None and args.episodes is not None:
+        raise InputError("--into-dataset needs every episode labelled: drop --episodes")
+    if args.into_dataset is not None and args.into_dataset.exists():
+        raise InputError(
+            f"--into-dataset '{args.into_dataset}' exists: give a new folder for the copy"
+        )
+    bar = tqdm(total=0, unit="frame", desc="label", disable=args.quiet, dynamic_ncols=True)
+
+    def start(total: int) -> None:
+        bar.total = total
+        bar.refresh()
+
+    try:
+        result = label_dataset(
+            args.spec,
+            ds.root,
+            args.camera,
+            output,
+            episodes=args.episodes,
+            batch=args.batch,
+            rf=rf,
+            on_start=start,
+            on_frames=bar.update,
+        )
+    finally:
+        bar.close()
+    kept = f" ({result.resumed} kept from an interrupted run)" if result.resumed else ""
+    logger.info(
+        "wrote the reward of %d frames, %d episodes%s to %s",
+        result.frames,
+        result.episodes,
+        kept,
+        result.output,
+    )
+    if args.into_dataset is not None:
+        write_labelled_copy(ds.root, result.output, args.into_dataset)
+        logger.info("wrote the dataset copy with next.reward/next.success to %s", args.into_dataset)
+    return 0
+
+
+def _episode_list(text: str) -> list[int]:
+    """``"0,1,5"`` -> ``[0, 1, 5]`` (argparse type)."""
+    try:
+        out = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        out = []
+    if not out or any(e < 0 for e in out):
+        raise argparse.ArgumentTypeError(f"'{text}' is not a list of episode indices like 0,1,2")
+    return out
+
+
 def _cmd_render_demos(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -436,6 +505,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", type=Path, metavar="CSV", help="default: stdout")
     p.set_defaults(func=_cmd_reward)
 
+    p = sub.add_parser(
+        "label", help="the reward of every frame of a LeRobot dataset (sidecar parquet)"
+    )
+    p.add_argument("spec", type=Path, metavar="reward.json")
+    p.add_argument("dataset", type=Path, metavar="DATASET", help="LeRobot dataset root (v2.1/v3.0)")
+    p.add_argument(
+        "--camera", required=True, metavar="KEY", help="video feature, e.g. observation.images.top"
+    )
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        metavar="FILE.parquet",
+        help="sidecar parquet (index, episode_index, frame_index, reward, success, term_<object>); "
+        "default DATASET/lfd_nemo_rewards.parquet",
+    )
+    p.add_argument(
+        "--episodes", type=_episode_list, metavar="0,1,2", help="only these episodes (default all)"
+    )
+    p.add_argument(
+        "--batch", type=int, default=32, metavar="N", help="frames decoded at a time (default 32)"
+    )
+    p.add_argument(
+        "--into-dataset",
+        type=Path,
+        metavar="OUT",
+        help="also write a copy of the dataset with next.reward/next.success/next.done columns",
+    )
+    p.set_defaults(func=_cmd_label)
+
     p = sub.add_parser("render-demos", help="re-render the bundled demo videos (MuJoCo)")
     p.add_argument(
         "dir",
@@ -506,6 +605,7 @@ _INTERRUPTED = {
     "train": "no detector was written (--keep-interrupted writes the best model so far)",
     "detect": "no output was written",
     "reward": "no output was written",
+    "label": "finished episodes are kept; run the same command again to finish",
     "render-demos": "finished videos are kept",
 }
 
