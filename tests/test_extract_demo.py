@@ -96,3 +96,59 @@ def test_second_run_trains_nothing(tmp_path, cache):
     extract(task, tmp_path / "a", cache_dir=cache)
     again = extract(task, tmp_path / "b", cache_dir=cache)
     assert again.trained == [] and sorted(again.cached) == sorted(task.objects)
+
+
+def test_cow_top_from_a_lerobot_av1_dataset(tmp_path, cache):
+    """Issue 16: the cow_top demos as a LeRobot v3.0 dataset with AV1 video give the same
+    relevant set and goals (within 1 px) as the mp4s; `label`'s rewards follow the ground truth.
+
+    The dataset is written as LeRobot writes it (`benchmarks.lerobot_fixtures`, format v3.0:
+    every episode in one concatenated AV1 file). The detectors are this module's.
+    """
+    pytest.importorskip("av")
+    import pyarrow.parquet as pq
+
+    from benchmarks import lerobot_fixtures as lf
+    from lfd_nemo.label import label_dataset
+
+    task = _task("cow_top")
+    camera = "observation.images.top"
+    root = lf.write_v30(tmp_path / "ds", [lf.mp4_frames(p) for p in task.demonstrations], camera)
+    as_lerobot = TaskConfig.from_dict(
+        {
+            "name": "cow_top",
+            "objects": {k: str(v) for k, v in task.objects.items()},
+            "negatives": [str(p) for p in task.negatives],
+            "demonstrations": [{"lerobot": str(root), "camera": camera}],
+        }
+    )
+    mp4 = extract(task, tmp_path / "mp4", cache_dir=cache, recording=False)
+    lerobot = extract(as_lerobot, tmp_path / "lerobot", cache_dir=cache, recording=False)
+    assert lerobot.trained == []
+    assert lerobot.goal.relevant_objects == mp4.goal.relevant_objects
+    for name, o in mp4.goal.objects.items():
+        other = lerobot.goal.objects[name]
+        assert (o.goal is None) == (other.goal is None), name
+        if o.goal is not None:
+            d = np.hypot(*np.subtract(o.goal.mean, other.goal.mean))
+            assert d <= 1.0, (name, o.goal.mean, other.goal.mean)
+    assert [d.lerobot.episode_index for d in lerobot.goal.objects["cow"].demos] == list(range(8))
+
+    # labels against the ground truth: the reward of the true cow locations, same goal
+    spec = lerobot.paths["reward"]
+    side = pq.read_table(
+        label_dataset(spec, root, camera, tmp_path / "r.parquet", episodes=[0, 1]).output
+    )
+    rf = RewardFunction.from_spec(spec)
+    for e, video in enumerate(task.demonstrations[:2]):
+        gt = json.loads(video.with_suffix(".json").read_text())["objects"]["cow"]
+        truth = rf.from_locations(
+            {"cow": np.array(gt["xy"])}, {"cow": np.array(gt["visible"], dtype=bool)}
+        )
+        sel = np.asarray(side.column("episode_index")) == e
+        reward = np.asarray(side.column("reward"))[sel]
+        success = np.asarray(side.column("success"))[sel]
+        assert reward[-1] > reward[0] and not success[0] and success[-1], video.name
+        assert not truth.success[0] and truth.success[-1], video.name
+        assert np.corrcoef(reward, truth.reward)[0, 1] > 0.98, video.name  # 0.998 measured
+        assert (success == truth.success).mean() > 0.95, video.name  # 0.99 measured
