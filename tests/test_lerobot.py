@@ -189,3 +189,18 @@ def test_cli_extract_exit_2_on_undecodable_dataset(datasets, tmp_path, capsys):
     assert main(["-q", "extract", str(task), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "demonstrations[0]" in err[0] and "Traceback" not in err[0]
+
+
+def test_without_pyav_the_error_says_what_to_install(datasets, tmp_path, monkeypatch, capsys):
+    import sys
+
+    from lfd_nemo.cli import main
+
+    monkeypatch.setitem(sys.modules, "av", None)  # `import av` fails as if not installed
+    root = datasets[("v3.0", "libsvtav1")]
+    with pytest.raises(InputError, match=r"pip install 'lfd-nemo\[lerobot\]'"):
+        TaskConfig.load(_task(tmp_path, [{"lerobot": str(root), "camera": CAMERA}]))
+    task = _task(tmp_path, [{"lerobot": str(root), "camera": CAMERA}])
+    assert main(["-q", "extract", str(task), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "lfd-nemo[lerobot]" in err[0]
