@@ -40,13 +40,19 @@ def upscaled(path: Path):
         yield cv2.resize(f, (W, H), interpolation=cv2.INTER_LINEAR)
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def run(cmd: list[str], interrupt_when=None) -> tuple[float, float, int, str, float | None]:
     """(peak RSS MiB, seconds, exit code, stderr, when SIGINT was sent s) of a command;
     SIGINT once `interrupt_when()` is true."""
     t0 = time.perf_counter()
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
     with tempfile.TemporaryFile() as err_file:  # a file, not a pipe: a full pipe would block
-        proc = subprocess.Popen(cmd, env=env, stderr=err_file)
+        # SIGINT back to its default in the child: a shell starts background jobs with it
+        # ignored, and Python then installs no KeyboardInterrupt handler
+        proc = subprocess.Popen(cmd, env=env, stderr=err_file, preexec_fn=_default_sigint)
         sent = None
         pid, status, usage = 0, 0, None
         while interrupt_when is not None and sent is None:
@@ -168,7 +174,8 @@ def main() -> None:
     said = [line for line in err2.replace("\r", "\n").splitlines() if "wrote the reward" in line]
     same = pq.read_table(out2).equals(full)
     print(
-        f"Ctrl-C after {s1:.1f} s: exit {rc1}, {kept} episodes kept, peak RSS {rss1:.0f} MiB; "
+        f"Ctrl-C sent at {sent if sent is not None else float('nan'):.1f} s, ended at "
+        f"{s1:.1f} s: exit {rc1}, {kept} episodes kept, peak RSS {rss1:.0f} MiB; "
         f"rerun: exit {rc2}, {s2:.1f} s, peak RSS {rss2:.0f} MiB; "
         f"sidecar identical to the one-run sidecar: {same}"
     )

@@ -298,9 +298,10 @@ def _decode_from(
 
 
 def _window(ep: Episode, fps: float) -> tuple[float, float]:
-    """Decode window of an episode: half a frame of slack for timestamp rounding."""
+    """Decode window of an episode, seconds into its file: frames ``from + i / fps`` for
+    ``0 <= i < length`` (LeRobot's rule), with half a frame of slack for rounding."""
     half = 0.5 / fps
-    return ep.from_timestamp - half, ep.to_timestamp - half
+    return ep.from_timestamp - half, ep.from_timestamp + ep.length / fps - half
 
 
 def iter_episode(

@@ -119,6 +119,9 @@ def test_ctrl_c_then_rerun_from_the_command_line(dataset, spec, tmp_path, caplog
         env=env,
         stderr=subprocess.PIPE,
         text=True,
+        # a shell starts background jobs (CI runners, nohup) with SIGINT ignored; Python then
+        # installs no KeyboardInterrupt handler: give the child the default, as a terminal does
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.monotonic() + 120
     while not list(parts_dir(out).rglob("*.parquet")) and time.monotonic() < deadline:
