@@ -332,6 +332,11 @@ def _cmd_label(args: argparse.Namespace) -> int:
         raise InputError(
             f"--into-dataset '{args.into_dataset}' exists: give a new folder for the copy"
         )
+    if args.into_dataset is not None and args.into_dataset.resolve().is_relative_to(ds.root):
+        raise InputError(
+            f"--into-dataset '{args.into_dataset}' lies inside the dataset: choose a folder "
+            f"outside it"
+        )
     bar = tqdm(total=0, unit="frame", desc="label", disable=args.quiet, dynamic_ncols=True)
 
     def start(total: int) -> None:

@@ -344,17 +344,6 @@ class TaskConfig:
                     f"{w0}x{h0}: record every demonstration at one size"
                 )
 
-    @property
-    def num_demonstrations(self) -> int | None:
-        """Videos plus LeRobot episodes; None when a dataset's episode count is not known
-        without reading it (``episodes`` not given)."""
-        n = len(self.demonstrations)
-        for src in self.datasets:
-            if src.episodes is None:
-                return None
-            n += len(src.episodes)
-        return n
-
 
 def _check_dataset(src: LeRobotDemos) -> tuple[tuple[int, int], Path]:
     """Open a LeRobot source, check camera and episodes, decode one frame of each episode's file.
@@ -396,7 +385,16 @@ def _lerobot_demos(key: str, value: dict, base: Path, where: str) -> LeRobotDemo
                 f"{where}: '{key}' needs '{req}' (e.g. {{lerobot: path/to/dataset, camera: "
                 f"observation.images.top}})"
             )
-    root = _one_path(value["lerobot"], f"{key}.lerobot", base, where)
+    raw = value["lerobot"]
+    if not isinstance(raw, str) or not raw.strip():
+        raise InputError(f"{where}: '{key}.lerobot' must be a dataset folder, got {_kind(raw)}")
+    root = Path(raw).expanduser()
+    root = Path(os.path.abspath(root if root.is_absolute() else base / root))
+    if not root.exists():
+        raise InputError(
+            f"{where}: '{key}.lerobot' dataset '{raw}' not found (resolved to '{root}'): check "
+            f"the path, which is relative to the task file's folder"
+        )
     if not root.is_dir():
         raise InputError(
             f"{where}: '{key}.lerobot' '{value['lerobot']}' is not a folder: give a LeRobot "

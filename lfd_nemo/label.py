@@ -173,17 +173,22 @@ def label_dataset(
         on_start(sum(ep.length for ep in eps))
     tick = on_frames or (lambda n: None)
     tables, resumed = [], 0
-    for ep in eps:
-        part = parts / f"episode_{ep.index:06d}.parquet"
-        table = _read_part(part, ep.length)
-        if table is not None:
-            resumed += 1
-            tick(ep.length)
-        else:
-            table = _episode_table(rf, ep, ds.fps, max(1, int(batch)), tick)
-            with atomic_target(part, what="label part") as tmp:
-                pq.write_table(table, tmp)
-        tables.append(table)
+    try:
+        for ep in eps:
+            part = parts / f"episode_{ep.index:06d}.parquet"
+            table = _read_part(part, ep.length)
+            if table is not None:
+                resumed += 1
+                tick(ep.length)
+            else:
+                table = _episode_table(rf, ep, ds.fps, max(1, int(batch)), tick)
+                with atomic_target(part, what="label part") as tmp:
+                    pq.write_table(table, tmp)
+            tables.append(table)
+    except InputError:
+        if not any(parts_dir(out).rglob("*.parquet")):  # nothing to resume: leave no folder
+            shutil.rmtree(parts_dir(out), ignore_errors=True)
+        raise
     _write_sidecar(tables, out, spec_path, ds, camera)
     shutil.rmtree(parts_dir(out), ignore_errors=True)
     n = sum(t.num_rows for t in tables)
@@ -260,6 +265,10 @@ def write_labelled_copy(dataset: str | Path, sidecar: str | Path, out: str | Pat
     out = Path(out)
     if out.exists():
         raise InputError(f"dataset copy '{out}' exists: give a new folder for the labelled copy")
+    if out.resolve().is_relative_to(ds.root):
+        raise InputError(
+            f"dataset copy '{out}' lies inside the dataset '{ds.root}': choose a folder outside it"
+        )
     cols = next_columns(pq.read_table(sidecar))
     lookup = {int(i): k for k, i in enumerate(cols["index"])}
     check_folder(out.parent, what="dataset copy folder")

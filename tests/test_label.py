@@ -217,6 +217,7 @@ def test_cli_label_v21_h264_and_errors(spec, tmp_path, capsys):
         (["--camera", CAMERA, "--episodes", "3"], "no episode 3"),
         (["--camera", CAMERA, "--episodes", "0", "--into-dataset", str(tmp_path / "c")], "every"),
         (["--camera", CAMERA, "-o", str(spec)], "also an input"),
+        (["--camera", CAMERA, "-o", str(out), "--into-dataset", str(root / "copy")], "inside"),
     ]
     for extra, message in bad:
         assert main(["-q", "label", str(spec), str(root), *extra]) == 2
@@ -228,3 +229,4 @@ def test_cli_label_v21_h264_and_errors(spec, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cannot be" in err[0]
     assert pq.read_table(out).num_rows == 126  # the previous sidecar is untouched
+    assert not parts_dir(out).exists()  # nothing finished, nothing left behind

@@ -118,7 +118,6 @@ def test_task_file_reads_a_dataset_beside_videos(datasets, tmp_path):
     task = TaskConfig.load(_task(tmp_path, [str(DEMOS[1]), entry]))
     assert task.demonstrations == [DEMOS[1]]
     assert len(task.datasets) == 1 and task.datasets[0].episodes == [2, 0]
-    assert task.num_demonstrations == 3
     demos, size = read_demo_ends(task.demonstrations, datasets=task.datasets)
     assert (size.width, size.height) == (320, 240) and len(demos) == 3
     assert demos[0].episode is None
