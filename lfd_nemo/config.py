@@ -346,29 +346,13 @@ class TaskConfig:
 
 
 def _check_dataset(src: LeRobotDemos) -> tuple[tuple[int, int], Path]:
-    """Open a LeRobot source, check camera and episodes, decode one frame of each episode's file.
-
-    Returns:
-        ``((width, height), where)``: the frame size and the video it was read from.
-    """
-    from lfd_nemo.lerobot import LeRobotDataset, first_frame
+    """``((width, height), video)`` of a LeRobot source, every episode's file decoded once."""
+    from lfd_nemo.lerobot import LeRobotDataset
 
     try:
-        ds = LeRobotDataset.open(src.dataset)
-        episodes = ds.episodes(src.camera, src.episodes)
-        if not episodes:
-            raise InputError(f"LeRobot dataset '{src.dataset}' has no episodes")
-        seen: set[Path] = set()
-        size = None
-        for ep in episodes:
-            if ep.video in seen:
-                continue
-            seen.add(ep.video)
-            f = first_frame(ep, ds.fps, what=f"LeRobot dataset '{src.dataset}'")
-            size = size or (int(f.shape[1]), int(f.shape[0]))
+        return LeRobotDataset.open(src.dataset).probe(src.camera, src.episodes)
     except InputError as err:
         raise InputError(f"'{src.key}': {err}") from None
-    return size, episodes[0].video
 
 
 def _lerobot_demos(key: str, value: dict, base: Path, where: str) -> LeRobotDemos:

@@ -173,6 +173,31 @@ class LeRobotDataset:
                 )
         return chosen
 
+    def probe(
+        self, camera: str, indices: Sequence[int] | None = None
+    ) -> tuple[tuple[int, int], Path]:
+        """Check camera and episodes and decode frame 0 of the first episode in each video file.
+
+        Returns:
+            ``((width, height), video)``: the frame size and the first episode's file.
+
+        Raises:
+            InputError: See `episodes`; no episodes; a stream that cannot be decoded.
+        """
+        episodes = self.episodes(camera, indices)
+        if not episodes:
+            raise InputError(f"LeRobot dataset '{self.root}' has no episodes")
+        seen: set[Path] = set()
+        size: tuple[int, int] | None = None
+        for ep in episodes:
+            if ep.video in seen:
+                continue
+            seen.add(ep.video)
+            f = first_frame(ep, self.fps, what=f"LeRobot dataset '{self.root}'")
+            size = size or (int(f.shape[1]), int(f.shape[0]))
+        assert size is not None
+        return size, episodes[0].video
+
     def _video_path(self, camera: str, **fields: int) -> Path:
         try:
             rel = self.info["video_path"].format(video_key=camera, **fields)
