@@ -203,3 +203,29 @@ def test_atomic_write_leaves_no_temp_and_keeps_old_on_failure(tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert p.stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's private 0600
+
+
+def test_lerobot_demo_entry_round_trip_and_errors():
+    import dataclasses
+
+    from lfd_nemo.spec import EpisodeRef
+
+    g = make_goal()
+    ref = EpisodeRef(dataset="data/ds", episode_index=3, camera="observation.images.top")
+    cow = g.objects["cow"]
+    demo = dataclasses.replace(cow.demos[0], video="data/ds/episode_000003", lerobot=ref)
+    g = dataclasses.replace(
+        g, objects={**g.objects, "cow": dataclasses.replace(cow, demos=[demo, *cow.demos[1:]])}
+    )
+    assert GoalSpec.from_json(g.to_json()) == g
+    d = json.loads(g.to_json())
+    entry = d["objects"]["cow"]["demos"][0]
+    assert entry["lerobot"] == {
+        "dataset": "data/ds",
+        "episode_index": 3,
+        "camera": "observation.images.top",
+    }
+    assert "lerobot" not in d["objects"]["cow"]["demos"][1]  # written only when set
+    entry["lerobot"]["episode_index"] = -1
+    with pytest.raises(InputError, match="lerobot.episode_index"):
+        GoalSpec.from_dict(d)
