@@ -434,7 +434,8 @@ def read_extent(
     The centre is the part's probability-weighted centroid and the box the part's extent
     (`object_part`). Where the head finds no part at the peak (a frame unlike the training
     video), the 3x3 cells around the peak say where the box and centroid are (the head's
-    regression outputs, `ExtentHead`).
+    regression outputs, `ExtentHead`), clipped to the frame (the box) and to the box (the
+    centre).
 
     Args:
         logits: ``(N, h, w)`` location logits.
@@ -475,7 +476,9 @@ def read_extent(
             edges = np.array(
                 [(x - d[0]).mean(), (y - d[1]).mean(), (x + d[2]).mean(), (y + d[3]).mean()]
             )
-            xy = np.array([(x + o[5]).mean(), (y + o[6]).mean()])
+            # the regression extrapolates; the object the detector sees is in the frame
+            edges = np.clip(edges, 0, [w, h, w, h])
+            xy = np.clip([(x + o[5]).mean(), (y + o[6]).mean()], edges[:2], edges[2:])
         box[i] = edges * 2 / scale - 1
         centre[i] = xy * 2 / scale[:2] - 1
     return centre, box, found

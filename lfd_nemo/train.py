@@ -14,6 +14,7 @@ from positive vs negative frames.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import logging
 import math
@@ -25,6 +26,7 @@ import numpy as np
 import torch
 
 from lfd_nemo import __version__
+from lfd_nemo.agreement import AGREEMENT_MIN, motion_agreement, redraw_seed
 from lfd_nemo.batches import TrainingData
 from lfd_nemo.detector import Detector
 from lfd_nemo.errors import InputError
@@ -382,7 +384,9 @@ def train_detector(
 
     Returns:
         The trained `Detector`; its metadata holds the config, loss curves, validation
-        losses, seconds, calibration and library version.
+        losses, seconds, calibration, library version and the draws trained
+        (`lfd_nemo.agreement`: a draw whose centre disagrees with motion is trained again
+        with another seed, at most ``config.redraws`` times).
 
     Raises:
         InputError: Missing or undecodable videos, a positive video shorter than
@@ -395,7 +399,6 @@ def train_detector(
     if not negatives:
         raise InputError("no negative video given: pass at least one video without the object")
     t0 = time.perf_counter()
-    precision = resolve_precision(cfg.precision)
     original = positive.original_size if isinstance(positive, Video) else video_size(positive)
     size = cfg.input_size(original)
     pos = _load(positive, size, "positive video")
@@ -409,6 +412,86 @@ def train_detector(
                 f"negative video '{name}' has the same content as the positive video: "
                 f"pass a video without the object"
             )
+    return _best_draw(pos, negs, size, original, cfg, on_step, t0)
+
+
+def _or(value: float | None, default: float) -> float:
+    return default if value is None else value
+
+
+def _best_draw(
+    pos: Video,
+    negs: list[Video],
+    size: tuple[int, int],
+    original: tuple[int, int],
+    cfg: TrainConfig,
+    on_step: StepCallback | None,
+    t0: float,
+) -> Detector:
+    """Train draws (seeds, `redraw_seed`) until one agrees with motion (`motion_agreement`
+    >= `AGREEMENT_MIN`) or ``cfg.redraws`` more were tried; the one that agrees best.
+    ``t0``: when training began (`time.perf_counter`), for the time budget and seconds."""
+    draws: list[Detector] = []
+    steps_before = 0
+    for k in range(cfg.redraws + 1):
+        budget = cfg.time_budget
+        if budget is not None:
+            budget -= time.perf_counter() - t0
+            if budget <= 0 and draws:
+                break
+            budget = max(budget, 1e-3)  # the first draw validates at least once
+        draw_cfg = dataclasses.replace(cfg, seed=redraw_seed(cfg.seed, k), time_budget=budget)
+
+        def offset(step: int, total: int, losses: dict[str, float], before=steps_before) -> None:
+            if on_step is not None:
+                on_step(before + step, before + total, losses)
+
+        try:
+            det = _train_draw(pos, negs, size, original, draw_cfg, offset)
+        except KeyboardInterrupt:
+            if not draws:
+                raise
+            logger.warning("interrupted: keeping the draws finished before (%d)", len(draws))
+            break
+        draws.append(det)
+        steps_before += det.metadata.pop("schedule_steps")
+        agreement = det.metadata["agreement"]
+        if det.metadata["interrupted"] or det.metadata["out_of_time"]:
+            break
+        if agreement is None or agreement >= AGREEMENT_MIN or k == cfg.redraws:
+            break
+        logger.warning(
+            "draw %d (seed %d): the detected centre lies on the moving object in only %.0f %% "
+            "of held-out frames; training another draw",
+            k,
+            draw_cfg.seed,
+            100 * agreement,
+        )
+    best = max(draws, key=lambda d: _or(d.metadata["agreement"], -1.0))
+    best.metadata.update(
+        config=cfg.to_dict(),
+        seconds=round(time.perf_counter() - t0, 3),
+        draw=draws.index(best),
+        draws=[
+            {"seed": d.metadata["config"]["seed"], "agreement": d.metadata["agreement"]}
+            for d in draws
+        ],
+    )
+    return best
+
+
+def _train_draw(
+    pos: Video,
+    negs: list[Video],
+    size: tuple[int, int],
+    original: tuple[int, int],
+    cfg: TrainConfig,
+    on_step: StepCallback | None,
+) -> Detector:
+    """One draw: restarts by successive halving, then distillation, the extent head and the
+    presence calibration, all seeded by ``cfg.seed`` (module docstring)."""
+    t0 = time.perf_counter()
+    precision = resolve_precision(cfg.precision)
     data = TrainingData(pos, negs, cfg)
     gen = seed_everything(cfg.seed)
     val_batches = [data.batch(data.valid, cfg.batch_size, gen) for _ in range(cfg.val_batches)]
@@ -516,6 +599,11 @@ def train_detector(
     neg_frames = np.concatenate([v.frames[evenly(len(v), max(1, 300 // len(negs)))] for v in negs])
     neg_conf = detector.detect(neg_frames).confidence
     detector.threshold, balanced = calibrate_threshold(pos_conf, neg_conf)
+    agreement = None
+    if not interrupted:
+        agreement = motion_agreement(
+            detector, data.pos.numpy(), [n.numpy() for n in data.negs], data.val
+        )
 
     seconds = time.perf_counter() - t0
     detector.metadata.update(
@@ -546,6 +634,9 @@ def train_detector(
         },
         input_size=list(size),
         original_size=list(original),
+        # share of held-out positive frames whose centre lies on what moves (None: no verdict)
+        agreement=None if agreement is None else round(agreement, 4),
+        schedule_steps=done,  # optimiser steps of this draw (`_best_draw`'s progress offset)
     )
     logger.info(
         "trained in %.1f s (best restart %d at step %d, val %.4f, threshold %.3f)",

@@ -59,6 +59,7 @@ class TrainConfig:
     extent: bool = True  # fit the extent head: report the object's centre and box (issue 13)
     w_extent: float = 1.0  # weight of the extent loss while training (0: head fitted after only)
     seed: int = 0  # seeds initialisation and minibatch sampling
+    redraws: int = 2  # more draws (seeds) while a draw's centre disagrees with motion; 0: off
 
     def __post_init__(self) -> None:
         self.validate()
@@ -158,6 +159,8 @@ class TrainConfig:
             raise bad("precision", "use 'auto', 'bf16' or 'fp32'")
         if not is_int(self.seed):
             raise bad("seed", "use an integer")
+        if not is_int(self.redraws) or self.redraws < 0:
+            raise bad("redraws", "use an integer >= 0 (0: keep the first draw)")
 
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> TrainConfig:

@@ -94,6 +94,21 @@ def test_read_extent_without_a_part_reads_the_regression_at_the_peak():
     assert [a.shape for a in empty] == [(0, 2), (0, 4), (0,)]
 
 
+def test_read_extent_keeps_the_regression_inside_the_frame():
+    # a real-clip draw whose head found no part read a person 700 px above the frame
+    logits = torch.zeros(1, 10, 12)
+    logits[0, 1, 2] = 5.0
+    out = torch.zeros(1, 7, 10, 12)
+    out[:, 0] = -10.0  # no mask anywhere: the regression of the 3x3 cells at the peak
+    out[:, 1:5] = torch.tensor([1.0, 20.0, 1.0, 1.0]).log()[None, :, None, None]
+    out[:, 6] = -10.0  # centroid 10 cells above each cell
+    centre, box, found = ex.read_extent(logits, out)
+    assert not found[0]
+    # cells of the window: centres x 1.5-3.5, y 0.5-2.5; the top edge and the centre clipped
+    np.testing.assert_allclose(box[0], [2 * 1.5 / 12 - 1, -1, 2 * 3.5 / 12 - 1, 2 * 2.5 / 10 - 1])
+    np.testing.assert_allclose(centre[0], [2 * 2.5 / 12 - 1, -1], atol=1e-6)
+
+
 def test_box_to_pixels_of_whole_cells():
     # cells 4-7 x 3-5 of a 12x10 map in a 120x100 frame are pixels 40-79 x 30-59
     box = np.array([[2 * 4 / 12 - 1, 2 * 3 / 10 - 1, 2 * 8 / 12 - 1, 2 * 6 / 10 - 1]])

@@ -1,0 +1,77 @@
+"""Does a trained draw agree with motion? The label-free check that rejects bad draws.
+
+Training is a draw: on some seeds the location map locks onto something that is not the
+object (the wall behind a person), and neither the validation loss nor the presence
+calibration can tell (docs/method.md, "Rejecting a bad draw"). Motion can: in the positive
+video the object is what differs from the negatives' background (`lfd_nemo.motion`), so the
+centre a good detector reports lies on that foreground. `motion_agreement` is the share of
+held-out positive frames with any foreground where the reported centre lies within
+`TOLERANCE` cells of it.
+
+Measured on the 18 detectors of issue 13's seed records (tabletop objects and the real
+clip's splits, seeds 0 and 1; `benchmarks/studies/agreement.py`): every good draw agrees on
+at least 0.88 of its held-out frames, the one bad draw (the real clip's split 2,5, seed 1,
+43 % of test detections inside the person) on 0.36. `train_detector` trains another draw
+(`redraw_seed`) while a draw's agreement is below `AGREEMENT_MIN`, at most
+``TrainConfig.redraws`` times, and keeps the draw that agrees best; a good first draw costs
+one detection pass and is returned unchanged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lfd_nemo.motion import background, evenly, foreground
+
+AGREEMENT_MIN = 0.8  # a draw agreeing on fewer held-out frames is redrawn
+AGREEMENT_FRAMES = 600  # held-out positive frames checked (evenly spaced)
+MIN_FRAMES = 20  # fewer held-out frames with any foreground: no verdict (None)
+TOLERANCE = 1  # cells between the reported centre and the foreground
+REDRAW_SEED_STEP = 1000  # draw k trains with seed + k * REDRAW_SEED_STEP
+
+
+def redraw_seed(seed: int, k: int) -> int:
+    """The seed of draw `k` (0: the configured seed), far from the seeds users try next."""
+    return seed + k * REDRAW_SEED_STEP
+
+
+def centre_on_foreground(xy: np.ndarray, fg: np.ndarray, tolerance: int = TOLERANCE) -> np.ndarray:
+    """``(N,) bool``: each frame's centre ``xy`` (``(N, 2)`` network pixels, x = column)
+    lies within `tolerance` cells of that frame's ``(N, h, w) bool`` foreground; a centre
+    outside the frame or not finite is not on it."""
+    n, h, w = fg.shape
+    on = np.zeros(n, dtype=bool)
+    for i in range(n):
+        if not np.all(np.isfinite(xy[i])):
+            continue
+        c, r = int(np.floor(xy[i, 0])), int(np.floor(xy[i, 1]))
+        if 0 <= r < h and 0 <= c < w:
+            window = fg[i, max(0, r - tolerance) : r + tolerance + 1]
+            on[i] = window[:, max(0, c - tolerance) : c + tolerance + 1].any()
+    return on
+
+
+def motion_agreement(
+    detector, positive: np.ndarray, negatives: list[np.ndarray], held_out: np.ndarray
+) -> float | None:
+    """Share of held-out positive frames whose reported centre lies on the moving foreground.
+
+    Args:
+        detector: A `lfd_nemo.detector.Detector`.
+        positive: ``(N, h, w, 3) uint8`` positive frames at the network's input size.
+        negatives: Each negative video's frames at the same size.
+        held_out: ``(N,) bool``, the frames no training pair touched.
+
+    Returns:
+        The share in [0, 1], or None where fewer than `MIN_FRAMES` checked frames show any
+        foreground (a moving camera, no negative of the same view): no verdict.
+    """
+    frames = np.flatnonzero(held_out)
+    frames = frames[evenly(len(frames), AGREEMENT_FRAMES)]
+    fg = foreground(positive[frames], background(positive, negatives))
+    moving = fg.reshape(len(fg), -1).any(axis=1)
+    if moving.sum() < MIN_FRAMES:
+        return None
+    h, w = fg.shape[1:]
+    xy = detector.detect(positive[frames][moving], (w, h)).xy
+    return float(centre_on_foreground(xy, fg[moving]).mean())
