@@ -288,9 +288,9 @@ def _cmd_reward(args: argparse.Namespace) -> int:
     from lfd_nemo.reward import RewardFunction
     from lfd_nemo.streams import reward_chunks
 
-    rf = RewardFunction.from_spec(args.spec)
+    rf = RewardFunction.from_spec(args.spec, backend=args.backend, graph=args.graph)
     if args.output is not None:
-        inputs = [args.spec, args.video]
+        inputs = [args.spec, args.video, *([rf.graph.path] if rf.graph is not None else [])]
         for rel in rf.spec.detectors.values():
             det = args.spec.parent / rel
             inputs += [det, metadata_path(det)]
@@ -305,6 +305,15 @@ def _cmd_reward(args: argparse.Namespace) -> int:
                 n += 1
     if args.output is not None:
         logger.info("wrote the reward of %d frames to %s", n, args.output)
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from lfd_nemo.export import export
+
+    logger.info("exporting %s to ONNX (takes a few seconds per detector)", args.source)
+    done = export(args.source, args.output)
+    logger.info("wrote %s graph of %s to %s", done.kind, ", ".join(done.objects), done.path)
     return 0
 
 
@@ -434,7 +443,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("spec", type=Path, metavar="reward.json")
     p.add_argument("video", type=Path, metavar="VIDEO")
     p.add_argument("-o", "--output", type=Path, metavar="CSV", help="default: stdout")
+    p.add_argument(
+        "--backend",
+        choices=("torch", "onnx"),
+        default="torch",
+        help="run the detectors with torch (default) or their exported graph with onnxruntime",
+    )
+    p.add_argument(
+        "--graph",
+        type=Path,
+        metavar="reward.onnx",
+        help="the onnx backend's graph (default: the spec's name with .onnx)",
+    )
     p.set_defaults(func=_cmd_reward)
+
+    p = sub.add_parser(
+        "export", help="a detector or a reward's detectors as an ONNX graph (onnxruntime)"
+    )
+    p.add_argument("source", type=Path, metavar="DET.pt|reward.json")
+    p.add_argument("-o", "--output", required=True, type=Path, metavar="OUT.onnx")
+    p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser("render-demos", help="re-render the bundled demo videos (MuJoCo)")
     p.add_argument(
@@ -506,6 +534,7 @@ _INTERRUPTED = {
     "train": "no detector was written (--keep-interrupted writes the best model so far)",
     "detect": "no output was written",
     "reward": "no output was written",
+    "export": "no graph was written",
     "render-demos": "finished videos are kept",
 }
 

@@ -447,11 +447,29 @@ def read_extent(
         ``(centre (N, 2), box (N, 4), found (N,) bool)`` in z: the centre ``(u, v)``, the box
         edges ``(u0, v0, u1, v1)``, and whether a mask part was found at the peak.
     """
-    n, h, w = logits.shape
+    n = logits.shape[0]
+    peak = logits.reshape(n, -1).argmax(dim=1).numpy() if n else np.zeros(0, dtype=np.int64)
+    return read_extent_at(peak, out.float().numpy(), weak_level, size)
+
+
+def read_extent_at(
+    peak: np.ndarray,
+    out: np.ndarray,
+    weak_level: float = MASK_LEVEL,
+    size: tuple[float, float] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`read_extent` given the location map's strongest cells: the numpy half that the
+    torch and ONNX backends share (`lfd_nemo.onnx_backend`).
+
+    Args:
+        peak: ``(N,)`` int, the strongest cell of each location map, ``row * w + col``.
+        out: ``(N, 7, h, w)`` float32 `ExtentHead` outputs.
+        weak_level, size: As `read_extent`.
+    """
+    n, _, h, w = out.shape
     if n == 0:
         return np.zeros((0, 2)), np.zeros((0, 4)), np.zeros(0, dtype=bool)
-    peak = logits.reshape(n, -1).argmax(dim=1).numpy()
-    out = out.float().numpy()
+    out = np.asarray(out, dtype=np.float32)
     prob = 1 / (1 + np.exp(-out[:, 0]))  # (N, h, w)
     rows, cols = np.mgrid[0:h, 0:w] + 0.5  # cell centres, in cell units from the top-left edge
     scale = np.array([w, h, w, h], dtype=np.float64)

@@ -83,12 +83,13 @@ def unmirror(out: torch.Tensor, flip_x: bool, flip_y: bool) -> torch.Tensor:
     The maps flip back, and mirroring swaps left with right (top with bottom) and negates the
     centroid's offset along that axis.
     """
+    # a product with +-1, not an in-place negation, so that the ONNX exporter can trace it
     if flip_x:
-        out = out.flip(-1)[:, [0, 3, 2, 1, 4, 5, 6]]
-        out[:, 5] = -out[:, 5]
+        sign = torch.tensor([1.0, 1, 1, 1, 1, -1, 1], dtype=out.dtype, device=out.device)
+        out = out.flip(-1)[:, [0, 3, 2, 1, 4, 5, 6]] * sign.view(1, OUTPUTS, 1, 1)
     if flip_y:
-        out = out.flip(-2)[:, [0, 1, 4, 3, 2, 5, 6]]
-        out[:, 6] = -out[:, 6]
+        sign = torch.tensor([1.0, 1, 1, 1, 1, 1, -1], dtype=out.dtype, device=out.device)
+        out = out.flip(-2)[:, [0, 1, 4, 3, 2, 5, 6]] * sign.view(1, OUTPUTS, 1, 1)
     return out
 
 
@@ -187,7 +188,8 @@ def local_soft_argmax(logits: torch.Tensor, radius: int = 2) -> torch.Tensor:
     b, h, w = logits.shape
     logits = logits.float()
     flat = logits.reshape(b, -1).argmax(dim=1)
-    row, col = flat // w, flat % w  # (B,)
+    row = flat // w  # (B,)
+    col = flat - row * w  # not `flat % w`: the ONNX exporter has no remainder by a dynamic w
     rows = torch.arange(h, device=logits.device).view(1, h, 1)
     cols = torch.arange(w, device=logits.device).view(1, 1, w)
     window = ((rows - row.view(b, 1, 1)).abs() <= radius) & (

@@ -32,7 +32,8 @@ from lfd_nemo.errors import InputError
 from lfd_nemo.spec import FrameSize, GoalSpec, RewardSpec, RewardTerm
 
 if TYPE_CHECKING:
-    from lfd_nemo.detector import Detector
+    from lfd_nemo.detector import Detections, Detector
+    from lfd_nemo.onnx_backend import OnnxGraph
 
 logger = logging.getLogger(__name__)
 
@@ -159,29 +160,70 @@ class RewardFunction:
     ``(H, W, 3) uint8`` RGB image; ``rf.rewards``, ``rf.terms_batch``, ``rf.success_batch``
     and ``rf.evaluate`` for ``(N, H, W, 3)``. Images of another size than the spec's
     ``frame_size`` are fine: locations are mapped to the demo frame's pixels.
+
+    Two backends give the same values: ``"torch"`` (the `Detector` objects) and ``"onnx"``
+    (one exported graph run by onnxruntime, `lfd_nemo.onnx_backend`; see `from_spec`).
+
+    Args:
+        spec: The reward spec.
+        detectors: Object -> its detector (torch backend); may be empty with `graph`.
+        graph: An exported reward graph holding every term's detector (onnx backend).
     """
 
-    def __init__(self, spec: RewardSpec, detectors: Mapping[str, Detector]) -> None:
-        missing = [t.object for t in spec.terms if t.object not in detectors]
+    def __init__(
+        self,
+        spec: RewardSpec,
+        detectors: Mapping[str, Detector],
+        graph: OnnxGraph | None = None,
+    ) -> None:
+        have = detectors if graph is None else graph.detectors
+        missing = [t.object for t in spec.terms if t.object not in have]
         if missing:
             raise InputError(f"no detector given for reward term '{missing[0]}'")
         self.spec = spec
         self.detectors = dict(detectors)
+        self.graph = graph
+        self.backend = "torch" if graph is None else "onnx"
         self._means = {t.object: np.array(t.mean, dtype=np.float64) for t in spec.terms}
         self._covs = {t.object: np.array(t.cov, dtype=np.float64) for t in spec.terms}
         self._weights = {t.object: float(t.weight) for t in spec.terms}
 
     @classmethod
-    def from_spec(cls, path: str | Path) -> RewardFunction:
+    def from_spec(
+        cls,
+        path: str | Path,
+        backend: str = "torch",
+        *,
+        graph: str | Path | None = None,
+        threads: int | None = None,
+    ) -> RewardFunction:
         """Load reward.json and the detectors it names (paths relative to its folder).
 
+        Args:
+            path: The reward spec.
+            backend: ``"torch"``: the detectors' ``.pt`` files; ``"onnx"``: the graph that
+                ``lfd-nemo export reward.json -o reward.onnx`` wrote, run by onnxruntime
+                (``pip install 'lfd-nemo[onnx]'``); both give the same rewards.
+            graph: The onnx backend's graph; default the spec's name with ``.onnx``
+                (``reward.json`` -> ``reward.onnx``).
+            threads: The onnx backend's onnxruntime threads (None: its default).
+
         Raises:
-            InputError: Missing or invalid spec, missing detector file.
+            InputError: Missing or invalid spec, missing detector file or graph, a graph
+                exported from other detectors, onnxruntime missing, an unknown backend.
         """
+        p = Path(path)
+        if backend not in ("torch", "onnx"):
+            raise InputError(f"reward backend must be 'torch' or 'onnx', got {backend!r}")
+        if graph is not None and backend != "onnx":
+            raise InputError(f"an ONNX graph ('{graph}') is for backend='onnx', not {backend!r}")
+        spec = RewardSpec.load(p)
+        if backend == "onnx":
+            from lfd_nemo.onnx_backend import load_reward_graph
+
+            return cls(spec, {}, load_reward_graph(p, spec, graph, threads))
         from lfd_nemo.detector import Detector
 
-        p = Path(path)
-        spec = RewardSpec.load(p)
         detectors = {}
         for t in spec.terms:
             det_path = p.parent / spec.detectors[t.object]
@@ -264,15 +306,28 @@ class RewardFunction:
             )
         sx = self.spec.frame_size.width / w
         sy = self.spec.frame_size.height / h
+        found = self._detect(imgs)
         xy, present = {}, {}
         for name in self.objects:
-            det = self.detectors[name]
-            parts = [det.detect(imgs[i : i + BATCH]) for i in range(0, len(imgs), BATCH)]
+            parts = found[name]
             p = np.concatenate([d.xy for d in parts]).astype(np.float64)  # (N, 2) image px
             # Pixel centres scale about the frame's corner: x' + 0.5 = (x + 0.5) * W' / W.
             xy[name] = np.stack([(p[:, 0] + 0.5) * sx - 0.5, (p[:, 1] + 0.5) * sy - 0.5], axis=1)
             present[name] = np.concatenate([d.present for d in parts]).astype(bool)
         return self.from_locations(xy, present)
+
+    def _detect(self, imgs: np.ndarray) -> dict[str, list[Detections]]:
+        """Object -> its detections of `imgs`, `BATCH` frames at a time, on this backend."""
+        found: dict[str, list[Detections]] = {k: [] for k in self.objects}
+        for i in range(0, len(imgs), BATCH):
+            chunk = imgs[i : i + BATCH]
+            if self.graph is not None:  # one run of the graph detects every object
+                dets = self.graph.detect(chunk)
+            else:
+                dets = {k: self.detectors[k].detect(chunk) for k in self.objects}
+            for k in self.objects:
+                found[k].append(dets[k])
+        return found
 
     def _one(self, image: np.ndarray, batched: str) -> RewardResult:
         """`evaluate` of exactly one ``(H, W, 3)`` image; a batch is an error, not frame 0."""

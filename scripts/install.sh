@@ -25,5 +25,5 @@ python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 # torch first, pinned: a bare `torch` requirement would pull a multi-GB CUDA build.
 .venv/bin/python -m pip install -q "torch==2.13.0"
-.venv/bin/python -m pip install -q -e ".[sim,dev]"
+.venv/bin/python -m pip install -q -e ".[sim,dev,onnx]"
 echo "install.sh: ready: $(.venv/bin/lfd-nemo --version)"
