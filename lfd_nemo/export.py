@@ -252,6 +252,9 @@ def _write(
         name: {0: batch, 1: torch.export.Dim(f"height_{i}"), 2: torch.export.Dim(f"width_{i}")}
         for i, name in enumerate(inputs)
     }
+    shapes: tuple[Any, ...] = tuple(dynamic[name] for name in inputs)
+    if isinstance(graph, RewardGraph):  # forward(*frames): the varargs are one tuple input
+        shapes = (shapes,)
     with _quiet(), torch.no_grad():
         program = torch.onnx.export(
             graph,
@@ -260,7 +263,7 @@ def _write(
             opset_version=OPSET,
             input_names=inputs,
             output_names=outputs,
-            dynamic_shapes=tuple(dynamic[name] for name in inputs),
+            dynamic_shapes=shapes,
             verbose=False,
         )
     model = program.model_proto

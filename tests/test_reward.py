@@ -307,3 +307,87 @@ def test_wrapper_add_mode_and_bad_setup(reward_dir):
         LearnedReward(SquareEnv(render_mode=None), rf, frame_source="render")
     with pytest.raises(InputError, match="mode must be one of"):
         LearnedReward(SquareEnv(), rf, mode="multiply")
+
+
+# ------------------------------------------------------------------ the ONNX backend
+
+
+@pytest.fixture(scope="module")
+def reward_graph(reward_dir, tmp_path_factory):
+    """reward_dir's reward exported with `lfd-nemo export` (tests/test_export.py: detectors)."""
+    pytest.importorskip("onnxruntime", reason="the 'onnx' extra (pip install 'lfd-nemo[onnx]')")
+    from lfd_nemo.cli import main
+
+    graph = tmp_path_factory.mktemp("onnx") / "reward.onnx"
+    assert main(["-q", "export", str(reward_dir / "reward.json"), "-o", str(graph)]) == 0
+    return graph
+
+
+def path_frames(scale: int) -> np.ndarray:
+    """The square on a path from far away through the goal, ``(12, H * s, W * s, 3)``."""
+    bg = background()
+    xs = np.linspace(110, 10, 12)
+    ys = np.linspace(80, 12, 12)
+    return np.stack([draw(bg, (x, y), scale) for x, y in zip(xs, ys, strict=True)])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scale", [1, 2])
+def test_onnx_reward_equals_torch(reward_dir, reward_graph, scale):
+    torch_rf = RewardFunction.from_spec(reward_dir / "reward.json")
+    for det in torch_rf.detectors.values():
+        det.precision = "fp32"  # the graph is fp32; a bf16 CPU would autocast the torch side
+    onnx_rf = RewardFunction.from_spec(
+        reward_dir / "reward.json", backend="onnx", graph=reward_graph, threads=1
+    )
+    assert onnx_rf.backend == "onnx" and onnx_rf.graph.kind == "reward"
+    imgs = path_frames(scale)
+    want, got = torch_rf.evaluate(imgs), onnx_rf.evaluate(imgs)
+    assert want.success.any() and not want.success.all()  # the path reaches the goal
+    np.testing.assert_allclose(got.reward, want.reward, atol=1e-4)
+    np.testing.assert_allclose(got.terms["red"], want.terms["red"], atol=1e-4)
+    np.testing.assert_array_equal(got.success, want.success)
+    np.testing.assert_array_equal(got.present["red"], want.present["red"])
+    assert np.abs(got.xy["red"] - want.xy["red"]).max() < 0.5
+    # the one-image calls and a batch caller's calls work the same on both backends
+    assert onnx_rf(imgs[-1]) == pytest.approx(torch_rf(imgs[-1]), abs=1e-4)
+    np.testing.assert_allclose(onnx_rf.rewards(imgs), want.reward, atol=1e-4)
+    assert onnx_rf.terms(imgs[0]).keys() == {"red"}
+
+
+@pytest.mark.slow
+def test_onnx_reward_cli_matches_torch(reward_dir, reward_graph, tmp_path):
+    from lfd_nemo.cli import main
+
+    write_frames(tmp_path / "clip", path_frames(1))
+    spec, clip = str(reward_dir / "reward.json"), str(tmp_path / "clip")
+    assert main(["-q", "reward", spec, clip, "-o", str(tmp_path / "t.csv")]) == 0
+    args = ["--backend", "onnx", "--graph", str(reward_graph)]
+    assert main(["-q", "reward", spec, clip, *args, "-o", str(tmp_path / "o.csv")]) == 0
+    t = np.genfromtxt(tmp_path / "t.csv", delimiter=",", names=True)
+    o = np.genfromtxt(tmp_path / "o.csv", delimiter=",", names=True)
+    assert t.dtype.names == o.dtype.names and len(t) == 12
+    np.testing.assert_allclose(o["reward"], t["reward"], atol=1e-4)
+    np.testing.assert_array_equal(o["success"], t["success"])
+
+
+@pytest.mark.slow
+def test_onnx_reward_refuses_a_missing_or_stale_graph(reward_dir, reward_graph, tmp_path):
+    import shutil
+
+    import torch
+
+    from lfd_nemo.detector import Detector
+
+    shutil.copytree(reward_dir / "detectors", tmp_path / "detectors")
+    shutil.copy(reward_dir / "reward.json", tmp_path / "reward.json")
+    with pytest.raises(InputError, match=r"reward.onnx' not found: write it with 'lfd-nemo export"):
+        RewardFunction.from_spec(tmp_path / "reward.json", backend="onnx")
+    with pytest.raises(InputError, match="backend must be 'torch' or 'onnx'"):
+        RewardFunction.from_spec(tmp_path / "reward.json", backend="tensorrt")
+    det = Detector.load(tmp_path / "detectors" / "red.pt")  # retrained, say
+    with torch.no_grad():
+        det.model.head.bias += 1.0
+    det.save(tmp_path / "detectors" / "red.pt")
+    with pytest.raises(InputError, match="exported from another detector of object 'red'"):
+        RewardFunction.from_spec(tmp_path / "reward.json", backend="onnx", graph=reward_graph)
