@@ -18,7 +18,7 @@ _EXPORTS = {
     "InputError": "lfd_nemo.errors",
     "Video": "lfd_nemo.video",
     "read_video": "lfd_nemo.video",
-    "Detections": "lfd_nemo.detector",
+    "Detections": "lfd_nemo.detections",
     "Detector": "lfd_nemo.detector",
     "TrainConfig": "lfd_nemo.train",
     "train_detector": "lfd_nemo.train",
@@ -47,7 +47,8 @@ __all__ = [
 
 if TYPE_CHECKING:
     from lfd_nemo.config import TaskConfig
-    from lfd_nemo.detector import Detections, Detector
+    from lfd_nemo.detections import Detections
+    from lfd_nemo.detector import Detector
     from lfd_nemo.errors import InputError
     from lfd_nemo.pipeline import extract
     from lfd_nemo.reward import RewardFunction

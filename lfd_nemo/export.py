@@ -51,12 +51,13 @@ import torch
 from torch import nn
 
 from lfd_nemo import __version__
-from lfd_nemo.detector import MIRRORS, Detector
+from lfd_nemo.detector import MIRRORS, Detector, metadata_path
 from lfd_nemo.errors import InputError
 from lfd_nemo.extent import readout_level, typical_size
 from lfd_nemo.fileio import check_output, write_bytes_atomic
 from lfd_nemo.model import local_soft_argmax, soft_argmax, spatial_softmax, unmirror
 from lfd_nemo.onnx_backend import EXTRA, METADATA_KEY, SCHEMA, weights_digest
+from lfd_nemo.reward import RewardFunction
 
 logger = logging.getLogger(__name__)
 
@@ -173,10 +174,16 @@ def detector_entry(detector: Detector, path: Path, frames: str, prefix: str) -> 
 
 @dataclass(frozen=True)
 class Exported:
-    """What `export` wrote: the graph file, its kind and the detectors in it."""
+    """What `export` wrote.
+
+    Attributes:
+        path: The ``.onnx`` file.
+        kind: ``"detector"`` or ``"reward"``.
+        objects: The objects whose detectors the graph holds, in its outputs' order.
+    """
 
     path: Path
-    kind: str  # "detector" or "reward"
+    kind: str
     objects: list[str]
 
 
@@ -199,8 +206,6 @@ def export(source: str | Path, output: str | Path) -> Exported:
 
 def export_detector(path: str | Path, output: str | Path) -> Exported:
     """Write ``output``: the graph of the detector ``path`` (inputs ``frames``)."""
-    from lfd_nemo.detector import metadata_path
-
     path, output = Path(path), Path(output)
     require_exporter()
     det = Detector.load(path)
@@ -214,12 +219,14 @@ def export_detector(path: str | Path, output: str | Path) -> Exported:
 
 def export_reward(spec_path: str | Path, output: str | Path) -> Exported:
     """Write ``output``: one graph with every detector that the reward spec needs."""
-    from lfd_nemo.detector import metadata_path
-    from lfd_nemo.reward import RewardFunction
-
     spec_path, output = Path(spec_path), Path(output)
     require_exporter()
     rf = RewardFunction.from_spec(spec_path)
+    if not rf.objects:
+        raise InputError(
+            f"reward spec '{spec_path}' has no terms (no relevant object): there is no "
+            f"detector to export"
+        )
     paths = {k: spec_path.parent / rel for k, rel in rf.spec.detectors.items()}
     inputs = [spec_path, *paths.values(), *(metadata_path(p) for p in paths.values())]
     check_output(output, inputs=inputs, what="ONNX graph")

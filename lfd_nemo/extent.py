@@ -12,9 +12,9 @@ from the positive video's motion masks (`lfd_nemo.motion`):
 2. **After training** (`fit_extent_head`): the head is fitted again on the trained, frozen
    trunk, to the motion masks under the trained map's peak, and its readout's hysteresis
    level is calibrated on held-out frames (`choose_weak_level`).
-3. **Readout** (`read_extent`): the object is the connected part of the head's mask at the
-   location map's peak (`object_part`); its probability-weighted centroid is the location
-   (the centre) and its extent the box.
+3. **Readout** (`read_extent`, its numpy half in `lfd_nemo.extent_readout`): the object is
+   the connected part of the head's mask at the location map's peak (`object_part`); its
+   probability-weighted centroid is the location (the centre) and its extent the box.
 
 All maps are at the network's input size ``(h, w)``; `model.z_to_pixels` /
 `model.box_to_pixels` take the results to original pixels.
@@ -25,24 +25,28 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from lfd_nemo.extent_readout import (  # noqa: F401 (re-exported: the readout lives there)
+    GROWTH_LIMIT,
+    MASK_LEVEL,
+    SEARCH_RADIUS,
+    object_part,
+    read_extent_at,
+)
 from lfd_nemo.model import OUTPUTS, ExtentHead, autocast, to_input
 from lfd_nemo.motion import background, evenly, foreground, mask_box, object_masks
 
 logger = logging.getLogger(__name__)
 
-MASK_LEVEL = 0.5  # the head's probability above which a cell belongs to the object
-WEAK_LEVEL = 0.3  # ... and above which it does when connected to such cells (hysteresis)
+WEAK_LEVEL = 0.3  # the mask level above which a cell joins the object's part (hysteresis;
+# the part's seed is above extent_readout.MASK_LEVEL)
 # candidates of the level that held-out frames prefer (`choose_weak_level`); the readout
 # uses it where it is lower than WEAK_LEVEL (`readout_level`)
 WEAK_LEVELS = (0.5, 0.4, 0.3, 0.2, 0.1)
-SEARCH_RADIUS = 2  # cells around the location map's peak searched for the object's mask
-GROWTH_LIMIT = 1.5  # hysteresis may grow the part up to this times the object's typical size
 
 
 # --------------------------------------------------------------------------------------------
@@ -374,55 +378,6 @@ def choose_weak_level(prob: np.ndarray, peaks: np.ndarray, masks: np.ndarray) ->
     return best
 
 
-def object_part(
-    prob: np.ndarray,
-    peak: tuple[int, int],
-    weak_level: float = MASK_LEVEL,
-    size: tuple[float, float] | None = None,
-) -> np.ndarray | None:
-    """The object's cells in the head's mask: hysteresis from the peak.
-
-    The part of ``prob > MASK_LEVEL`` at the peak (or the one with the most probability
-    within `SEARCH_RADIUS` cells of it) is the seed; the object is the connected part of
-    ``prob > weak_level`` that holds it, so clothes the head is less sure of (they match the
-    wall) still join the head and legs it is sure of.
-
-    Args:
-        prob: ``(h, w)`` the head's mask probabilities.
-        peak: ``(row, col)`` of the location map's strongest cell.
-        weak_level: The hysteresis level (`readout_level`); `MASK_LEVEL`: none.
-        size: The object's typical ``(rows, cols)`` (`ExtentFit.box_cells`): a part grown
-            beyond `GROWTH_LIMIT` times it falls back to the seed; None: no limit.
-
-    Returns:
-        ``(h, w) bool``, or None when no seed is found.
-    """
-    count, labels = cv2.connectedComponents((prob > MASK_LEVEL).astype(np.uint8), 8)
-    if count <= 1:
-        return None
-    r, c = peak
-    k = int(labels[r, c])
-    if k == 0:
-        win = np.s_[
-            max(0, r - SEARCH_RADIUS) : r + SEARCH_RADIUS + 1,
-            max(0, c - SEARCH_RADIUS) : c + SEARCH_RADIUS + 1,
-        ]
-        near, p = labels[win].ravel(), prob[win].ravel()
-        if not (near > 0).any():
-            return None
-        k = int(np.bincount(near, weights=p * (near > 0)).argmax())
-    seed = labels == k
-    if weak_level >= MASK_LEVEL:
-        return seed
-    _, weak = cv2.connectedComponents((prob > weak_level).astype(np.uint8), 8)
-    grown = weak == weak[seed][0]
-    if size is not None and size[0] > 0:
-        r0, c0, r1, c1 = mask_box(grown)
-        if r1 - r0 + 1 > GROWTH_LIMIT * size[0] or c1 - c0 + 1 > GROWTH_LIMIT * size[1]:
-            return seed  # grown onto a neighbour or a shadow: larger than the object ever is
-    return grown
-
-
 def read_extent(
     logits: torch.Tensor,
     out: torch.Tensor,
@@ -450,50 +405,3 @@ def read_extent(
     n = logits.shape[0]
     peak = logits.reshape(n, -1).argmax(dim=1).numpy() if n else np.zeros(0, dtype=np.int64)
     return read_extent_at(peak, out.float().numpy(), weak_level, size)
-
-
-def read_extent_at(
-    peak: np.ndarray,
-    out: np.ndarray,
-    weak_level: float = MASK_LEVEL,
-    size: tuple[float, float] | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`read_extent` given the location map's strongest cells: the numpy half that the
-    torch and ONNX backends share (`lfd_nemo.onnx_backend`).
-
-    Args:
-        peak: ``(N,)`` int, the strongest cell of each location map, ``row * w + col``.
-        out: ``(N, 7, h, w)`` float32 `ExtentHead` outputs.
-        weak_level, size: As `read_extent`.
-    """
-    n, _, h, w = out.shape
-    if n == 0:
-        return np.zeros((0, 2)), np.zeros((0, 4)), np.zeros(0, dtype=bool)
-    out = np.asarray(out, dtype=np.float32)
-    prob = 1 / (1 + np.exp(-out[:, 0]))  # (N, h, w)
-    rows, cols = np.mgrid[0:h, 0:w] + 0.5  # cell centres, in cell units from the top-left edge
-    scale = np.array([w, h, w, h], dtype=np.float64)
-    centre = np.empty((n, 2))
-    box = np.empty((n, 4))
-    found = np.zeros(n, dtype=bool)
-    for i in range(n):
-        r, c = divmod(int(peak[i]), w)
-        part = object_part(prob[i], (r, c), weak_level, size)
-        if part is not None:
-            weight = prob[i][part] / prob[i][part].sum()  # (K,)
-            xy = np.array([(cols[part] * weight).sum(), (rows[part] * weight).sum()])
-            r0, c0, r1, c1 = mask_box(part)
-            edges = np.array([c0, r0, c1 + 1, r1 + 1], dtype=np.float64)
-            found[i] = True
-        else:
-            win = np.s_[max(0, r - 1) : r + 2, max(0, c - 1) : c + 2]
-            o = out[i][:, win[0], win[1]]  # (7, <=3, <=3)
-            x, y = cols[win], rows[win]
-            d = np.exp(o[1:5])  # left, top, right, bottom
-            edges = np.array(
-                [(x - d[0]).mean(), (y - d[1]).mean(), (x + d[2]).mean(), (y + d[3]).mean()]
-            )
-            xy = np.array([(x + o[5]).mean(), (y + o[6]).mean()])
-        box[i] = edges * 2 / scale - 1
-        centre[i] = xy * 2 / scale[:2] - 1
-    return centre, box, found

@@ -6,8 +6,9 @@ soft-argmax) is the location and its maximum logit the confidence.
 
 Coordinates: inside the network a location is ``z = (u, v) in [-1, 1]^2``, ``u`` horizontal,
 ``v`` vertical, pixel-centre aligned: cell ``j`` of ``w`` columns has ``u = (2 j + 1) / w - 1``.
-`z_to_pixels` / `pixels_to_z` are the one place where ``z`` meets original-frame pixels
-(``x`` = column, ``y`` = row, origin at the centre of the top-left pixel).
+`z_to_pixels` / `pixels_to_z` (defined in `lfd_nemo.coords`, imported here) are the one place
+where ``z`` meets original-frame pixels (``x`` = column, ``y`` = row, origin at the centre of
+the top-left pixel).
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from lfd_nemo.coords import box_to_pixels, pixels_to_z, z_to_pixels  # noqa: F401 (re-exported)
 
 logger = logging.getLogger(__name__)
 
@@ -197,48 +200,6 @@ def local_soft_argmax(logits: torch.Tensor, radius: int = 2) -> torch.Tensor:
     )  # (B, h, w)
     masked = logits.masked_fill(~window, float("-inf"))
     return soft_argmax(spatial_softmax(masked))
-
-
-def z_to_pixels(z: np.ndarray | torch.Tensor, size: tuple[int, int]) -> np.ndarray:
-    """Normalised network coordinates to original-frame pixels.
-
-    Args:
-        z: ``(N, 2)`` ``(u, v)`` in ``[-1, 1]``.
-        size: ``(width, height)`` of the original frame in pixels.
-
-    Returns:
-        ``(N, 2)`` float64 ``(x, y)``: x = column, y = row, origin at the top-left pixel centre.
-    """
-    if isinstance(z, torch.Tensor):
-        z = z.detach().float().cpu().numpy()
-    z = np.asarray(z, dtype=np.float64)
-    wh = np.asarray(size, dtype=np.float64)
-    return (z + 1.0) / 2.0 * wh - 0.5
-
-
-def box_to_pixels(box: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Normalised box edges to original-frame pixel boxes.
-
-    Args:
-        box: ``(N, 4)`` ``(u0, v0, u1, v1)``: the left, top, right and bottom edges in z
-            (a box of whole cells has ``u0 = 2 j0 / w - 1`` and ``u1 = 2 (j1 + 1) / w - 1``).
-        size: ``(width, height)`` of the original frame in pixels.
-
-    Returns:
-        ``(N, 4)`` float64 ``(x0, y0, x1, y1)``: the outermost pixels inside the box
-        (inclusive, as a segmentation's bounding box), x = column, y = row.
-    """
-    box = np.asarray(box, dtype=np.float64).reshape(-1, 4)
-    lo = z_to_pixels(box[:, :2], size) + 0.5  # an edge is half a pixel before the first centre
-    hi = z_to_pixels(box[:, 2:], size) - 0.5
-    return np.concatenate([lo, hi], axis=1)
-
-
-def pixels_to_z(xy: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Inverse of `z_to_pixels`: ``(N, 2)`` pixels of a ``(width, height)`` frame to z."""
-    xy = np.asarray(xy, dtype=np.float64)
-    wh = np.asarray(size, dtype=np.float64)
-    return (xy + 0.5) / wh * 2.0 - 1.0
 
 
 def bf16_supported() -> bool:

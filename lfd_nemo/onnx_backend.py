@@ -4,7 +4,8 @@
 it holds in a batch of frames of any size: the frames are resized to each detector's input
 size as `Detector` does (cv2 ``INTER_AREA``), the graph gives the point readout, confidence
 and presence, and for a detector with an extent head the object's centre and box are read
-from the graph's maps by the same numpy code as the torch backend (`extent.read_extent_at`).
+from the graph's maps by the same numpy code as the torch backend (`extent_readout.read_extent_at`).
+No torch module is imported: a runtime with numpy, cv2 and onnxruntime runs it.
 
 ``RewardFunction.from_spec(spec, backend="onnx")`` runs a reward's graph through this.
 """
@@ -19,10 +20,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from lfd_nemo.detector import Detections
+from lfd_nemo.coords import box_to_pixels, z_to_pixels
+from lfd_nemo.detections import Detections
 from lfd_nemo.errors import InputError
-from lfd_nemo.extent import read_extent_at
-from lfd_nemo.model import box_to_pixels, z_to_pixels
+from lfd_nemo.extent_readout import read_extent_at
 from lfd_nemo.video import resize_frames
 
 if TYPE_CHECKING:

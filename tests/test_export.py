@@ -193,3 +193,11 @@ def test_bad_graph_files(tmp_path):
     onnx.save(other, tmp_path / "future.onnx")
     with pytest.raises(InputError, match="schema must be 'lfd-nemo/onnx/1'"):
         OnnxGraph(tmp_path / "future.onnx")
+
+
+def test_export_of_a_reward_without_terms_is_one_line(tmp_path, capsys):
+    from lfd_nemo.spec import FrameSize, RewardSpec
+
+    RewardSpec("none", FrameSize(64, 48), {}, [], min_std_px=2.0).save(tmp_path / "reward.json")
+    assert main(["export", str(tmp_path / "reward.json"), "-o", str(tmp_path / "r.onnx")]) == 2
+    assert "has no terms (no relevant object)" in capsys.readouterr().err

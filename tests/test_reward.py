@@ -391,3 +391,32 @@ def test_onnx_reward_refuses_a_missing_or_stale_graph(reward_dir, reward_graph, 
     det.save(tmp_path / "detectors" / "red.pt")
     with pytest.raises(InputError, match="exported from another detector of object 'red'"):
         RewardFunction.from_spec(tmp_path / "reward.json", backend="onnx", graph=reward_graph)
+
+
+@pytest.mark.slow
+def test_onnx_reward_runs_without_torch(reward_dir, reward_graph, tmp_path):
+    """The onnx backend imports no torch module: a robot with numpy, cv2 and onnxruntime
+    runs it (torch blocked in a fresh interpreter)."""
+    import subprocess
+    import sys
+
+    np.save(tmp_path / "frames.npy", path_frames(1))
+    script = tmp_path / "robot.py"
+    script.write_text(
+        "import sys\n"
+        "sys.modules['torch'] = None  # import torch now fails\n"
+        "import numpy as np\n"
+        "from lfd_nemo.reward import RewardFunction\n"
+        "spec, graph, frames, out = sys.argv[1:]\n"
+        "rf = RewardFunction.from_spec(spec, backend='onnx', graph=graph, threads=1)\n"
+        "np.save(out, rf.rewards(np.load(frames)))\n"
+        "assert not [m for m in sys.modules if m.split('.')[0] == 'torch' and sys.modules[m]]\n"
+    )
+    args = [reward_dir / "reward.json", reward_graph, tmp_path / "frames.npy", tmp_path / "r.npy"]
+    cmd = [sys.executable, str(script), *map(str, args)]
+    subprocess.run(cmd, check=True, timeout=120)
+    torch_rf = RewardFunction.from_spec(reward_dir / "reward.json")
+    for det in torch_rf.detectors.values():
+        det.precision = "fp32"
+    want = torch_rf.rewards(path_frames(1))
+    np.testing.assert_allclose(np.load(tmp_path / "r.npy"), want, atol=1e-4)

@@ -16,7 +16,7 @@ frames:
 Settings: the tabletop test video (error = distance to the true centre, % of the diagonal)
 and the real clip on every split of `benchmarks.real_study.SPLITS` (distance to the
 silhouette's centroid). ``--weak`` overrides the hysteresis level (`extent.readout_level`),
-``--no-limit`` lets it grow beyond the object's typical size (`extent.GROWTH_LIMIT`).
+``--no-limit`` lets it grow beyond the object's typical size (`extent_readout.GROWTH_LIMIT`).
 
 One-off (not in ``run_all``); the records it made are in ``benchmarks/studies/extent_readout/``
 (see docs/method.md, "Choosing the extent readout")::
@@ -48,6 +48,7 @@ from benchmarks.baselines import load_ground_truth
 from benchmarks.real_clip import REAL_CLIP, inside_box, label_clip
 from benchmarks.real_study import SPLITS, box_iou
 from lfd_nemo import extent as ex
+from lfd_nemo import extent_readout
 from lfd_nemo.batches import val_mask
 from lfd_nemo.detector import Detector
 from lfd_nemo.model import (
@@ -159,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     if args.no_limit:
-        ex.GROWTH_LIMIT = float("inf")
+        extent_readout.GROWTH_LIMIT = float("inf")  # object_part reads it from there
     cfg = TrainConfig.from_dict({"seed": args.seed, "w_extent": args.w_extent})
     rows = []
     if args.setting == "real":

@@ -1,0 +1,114 @@
+"""The extent head's readout in numpy: the object's centre and box from the head's maps.
+
+The half of `lfd_nemo.extent.read_extent` that needs no torch, so that the torch and ONNX
+backends (`lfd_nemo.onnx_backend`) read boxes with the same code: the object is the
+connected part of the head's mask at the location map's peak (`object_part`); its
+probability-weighted centroid is the centre and its extent the box (`read_extent_at`).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from lfd_nemo.motion import mask_box
+
+MASK_LEVEL = 0.5  # the head's probability above which a cell belongs to the object
+SEARCH_RADIUS = 2  # cells around the location map's peak searched for the object's mask
+GROWTH_LIMIT = 1.5  # hysteresis may grow the part up to this times the object's typical size
+
+
+def object_part(
+    prob: np.ndarray,
+    peak: tuple[int, int],
+    weak_level: float = MASK_LEVEL,
+    size: tuple[float, float] | None = None,
+) -> np.ndarray | None:
+    """The object's cells in the head's mask: hysteresis from the peak.
+
+    The part of ``prob > MASK_LEVEL`` at the peak (or the one with the most probability
+    within `SEARCH_RADIUS` cells of it) is the seed; the object is the connected part of
+    ``prob > weak_level`` that holds it, so clothes the head is less sure of (they match the
+    wall) still join the head and legs it is sure of.
+
+    Args:
+        prob: ``(h, w)`` the head's mask probabilities.
+        peak: ``(row, col)`` of the location map's strongest cell.
+        weak_level: The hysteresis level (`readout_level`); `MASK_LEVEL`: none.
+        size: The object's typical ``(rows, cols)`` (`ExtentFit.box_cells`): a part grown
+            beyond `GROWTH_LIMIT` times it falls back to the seed; None: no limit.
+
+    Returns:
+        ``(h, w) bool``, or None when no seed is found.
+    """
+    count, labels = cv2.connectedComponents((prob > MASK_LEVEL).astype(np.uint8), 8)
+    if count <= 1:
+        return None
+    r, c = peak
+    k = int(labels[r, c])
+    if k == 0:
+        win = np.s_[
+            max(0, r - SEARCH_RADIUS) : r + SEARCH_RADIUS + 1,
+            max(0, c - SEARCH_RADIUS) : c + SEARCH_RADIUS + 1,
+        ]
+        near, p = labels[win].ravel(), prob[win].ravel()
+        if not (near > 0).any():
+            return None
+        k = int(np.bincount(near, weights=p * (near > 0)).argmax())
+    seed = labels == k
+    if weak_level >= MASK_LEVEL:
+        return seed
+    _, weak = cv2.connectedComponents((prob > weak_level).astype(np.uint8), 8)
+    grown = weak == weak[seed][0]
+    if size is not None and size[0] > 0:
+        r0, c0, r1, c1 = mask_box(grown)
+        if r1 - r0 + 1 > GROWTH_LIMIT * size[0] or c1 - c0 + 1 > GROWTH_LIMIT * size[1]:
+            return seed  # grown onto a neighbour or a shadow: larger than the object ever is
+    return grown
+
+
+def read_extent_at(
+    peak: np.ndarray,
+    out: np.ndarray,
+    weak_level: float = MASK_LEVEL,
+    size: tuple[float, float] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`read_extent` given the location map's strongest cells: the numpy half that the
+    torch and ONNX backends share (`lfd_nemo.onnx_backend`).
+
+    Args:
+        peak: ``(N,)`` int, the strongest cell of each location map, ``row * w + col``.
+        out: ``(N, 7, h, w)`` float32 `ExtentHead` outputs.
+        weak_level, size: As `read_extent`.
+    """
+    n, _, h, w = out.shape
+    if n == 0:
+        return np.zeros((0, 2)), np.zeros((0, 4)), np.zeros(0, dtype=bool)
+    out = np.asarray(out, dtype=np.float32)
+    prob = 1 / (1 + np.exp(-out[:, 0]))  # (N, h, w)
+    rows, cols = np.mgrid[0:h, 0:w] + 0.5  # cell centres, in cell units from the top-left edge
+    scale = np.array([w, h, w, h], dtype=np.float64)
+    centre = np.empty((n, 2))
+    box = np.empty((n, 4))
+    found = np.zeros(n, dtype=bool)
+    for i in range(n):
+        r, c = divmod(int(peak[i]), w)
+        part = object_part(prob[i], (r, c), weak_level, size)
+        if part is not None:
+            weight = prob[i][part] / prob[i][part].sum()  # (K,)
+            xy = np.array([(cols[part] * weight).sum(), (rows[part] * weight).sum()])
+            r0, c0, r1, c1 = mask_box(part)
+            edges = np.array([c0, r0, c1 + 1, r1 + 1], dtype=np.float64)
+            found[i] = True
+        else:
+            win = np.s_[max(0, r - 1) : r + 2, max(0, c - 1) : c + 2]
+            o = out[i][:, win[0], win[1]]  # (7, <=3, <=3)
+            x, y = cols[win], rows[win]
+            d = np.exp(o[1:5])  # left, top, right, bottom
+            edges = np.array(
+                [(x - d[0]).mean(), (y - d[1]).mean(), (x + d[2]).mean(), (y + d[3]).mean()]
+            )
+            xy = np.array([(x + o[5]).mean(), (y + o[6]).mean()])
+        box[i] = edges * 2 / scale - 1
+        centre[i] = xy * 2 / scale[:2] - 1
+    return centre, box, found
