@@ -17,7 +17,7 @@ Inputs and outputs (``N`` frames, ``h x w`` any size, normally the network's inp
 - ``frames`` (one detector) or ``frames_<h>x<w>`` (a reward: one input per input size its
   detectors use): ``(N, h, w, 3) uint8`` RGB.
 - ``<object>/location``: ``(N, 2) float32`` the map's point readout ``z = (u, v)`` in
-  ``[-1, 1]``, pixel-centre aligned (`lfd_nemo.model`); pixels of a ``W x H`` frame are
+  ``[-1, 1]``, pixel-centre aligned (`lfd_nemo.coords`); pixels of a ``W x H`` frame are
   ``x = (u + 1) / 2 W - 0.5``. A detector without an extent head reports exactly this.
 - ``<object>/confidence``: ``(N,) float32`` the maximum logit; ``<object>/present``:
   ``(N,) bool``, ``confidence >= threshold``.
@@ -28,11 +28,13 @@ Inputs and outputs (``N`` frames, ``h x w`` any size, normally the network's inp
 A one-detector graph names its outputs without the ``<object>/`` prefix. The graph's
 metadata (``metadata_props["lfd_nemo"]``, JSON) says what each input and output is.
 
-Exporter: torch's dynamo exporter (``torch.onnx.export(..., dynamo=True)``, the default
-since torch 2.9; it needs ``onnxscript``) at opset 18, with the batch, height and width
-dynamic (`torch.export.Dim`). The TorchScript exporter is deprecated and traces shapes into
-constants unless every one is marked; the dynamo exporter keeps ``h`` and ``w`` symbolic,
-so the soft-argmax grid is computed from the runtime shape.
+Exporter: torch's dynamo exporter (``torch.onnx.export(..., dynamo=True)``, the default in
+torch 2.13; it needs ``onnxscript``) at opset 18 (`OPSET`), with the batch, height and width
+dynamic (`torch.export.Dim`): ``torch.export`` keeps ``h`` and ``w`` symbolic, so the
+soft-argmax grid (``arange(w)``) is computed from the runtime shape. The TorchScript
+exporter (``dynamo=False``) is deprecated in torch 2.13. Two lines of `lfd_nemo.model`
+are written for the exporter: ``flat - row * w`` instead of ``flat % w`` (it has no remainder
+by a dynamic ``w``) and `unmirror`'s sign flip as a product, not an in-place negation.
 """
 
 from __future__ import annotations
@@ -61,7 +63,9 @@ from lfd_nemo.reward import RewardFunction
 
 logger = logging.getLogger(__name__)
 
-OPSET = 18  # onnxruntime >= 1.14 runs it; the dynamo exporter's own default in torch 2.13
+# torch 2.13's dynamo exporter defaults to opset 20; 18 is asked for because every op here
+# exists there and older runtimes (onnxruntime 1.14 and later) run it
+OPSET = 18
 
 
 def require_exporter() -> None:
