@@ -19,6 +19,9 @@ almost anything succeeds. So with at least `MIN_DEMOS_FOR_OUTLIERS` last locatio
 whose distance from their median exceeds both `OUTLIER_SIGMAS` robust standard deviations
 and `OUTLIER_SIGMAS` times the reward's smallest goal std (`min_std_px`) is marked
 ``outlier`` and left out of the goal and the motion, with a note. It stays in the spec.
+
+Goal frames (issue 15): each relevant object's goal is then put in the frame where the demos
+agree most, the image or another object (`lfd_nemo.frames`).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from lfd_nemo.frames import choose_frames
 from lfd_nemo.reward import default_min_std
 from lfd_nemo.spec import (
     DemoEntry,
@@ -340,5 +344,8 @@ def goal_spec(
         objects[name] = object_goal(rows, relevance_px, floor)
         logger.debug("goal of %s: %s", name, objects[name])
     return GoalSpec(
-        task=task, frame_size=frame_size, relevance_px=float(relevance_px), objects=objects
+        task=task,
+        frame_size=frame_size,
+        relevance_px=float(relevance_px),
+        objects=choose_frames(objects, floor),
     )

@@ -368,19 +368,33 @@ def _fmt_xy(v: tuple[float, float] | None, digits: int = 1) -> str:
 
 
 def summary_table(goal: GoalSpec) -> str:
-    """A markdown table, per object: relevant, motion, goal mean +- 3-sigma, notes."""
+    """A markdown table, per object: relevant, motion, goal frame, goal mean +- 3-sigma, notes.
+
+    The goal is given in its frame: image pixels, or the offset (px) from the reference
+    object's detection (``frame`` = ``cube`` for ``{"relative_to": "cube"}``).
+    """
     rows = [
-        ("object", "relevant", "motion px", "goal mean (x, y) px", "+- 3 sigma (x, y) px", "notes"),
+        (
+            "object",
+            "relevant",
+            "motion px",
+            "frame",
+            "goal mean (x, y) px",
+            "+- 3 sigma (x, y) px",
+            "notes",
+        ),
     ]
     for name, o in goal.objects.items():
         notes = "; ".join(o.notes) if o.notes else ""
+        g = o.frame_goal
         rows.append(
             (
                 name,
                 "yes" if o.relevant else "no",
                 "-" if o.motion_px is None else f"{o.motion_px:.1f}",
-                _fmt_xy(o.goal.mean if o.goal else None),
-                _fmt_xy(o.goal.three_sigma if o.goal else None),
+                "image" if o.relative_to is None else f"{o.relative_to} (offset)",
+                _fmt_xy(g.mean if g else None),
+                _fmt_xy(g.three_sigma if g else None),
                 notes,
             )
         )
@@ -491,7 +505,7 @@ def extract(
     goal = dataclasses.replace(goal, detector_fingerprints=fingerprints)
     reward = build_reward_spec(goal, {n: f"detectors/{n}.pt" for n in task.objects})
     reward = dataclasses.replace(
-        reward, detector_fingerprints={t.object: fingerprints[t.object] for t in reward.terms}
+        reward, detector_fingerprints={n: fingerprints[n] for n in reward.detectors}
     )
 
     progress.stage("writing outputs")

@@ -10,6 +10,11 @@ image (mapped to the demo frame size)::
     reward = sum_i w_i r_i / sum_i w_i                # in [0, 1]
     success = all_i (detected_i and d_i <= 3)
 
+A goal relative to a reference object ``ref_i`` (issue 15, `lfd_nemo.frames`) scores the
+offset instead: ``p_i`` above is ``p_i - p_ref_i``, both detected in the same image, ``mu_i``
+and ``S_i`` are the demos' offsets' mean and (floored) covariance, and the term is 0 and
+success false when either object is not detected.
+
 ``r_i`` is the (unnormalised) Gaussian likelihood of the location under the *3-sigma*
 covariance ``9 S_i``: 1 at the goal mean, exp(-1/2) = 0.61 on the 3-sigma ellipse, smooth
 everywhere and bounded in [0, 1]. The floor keeps the reward informative when every
@@ -21,7 +26,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -107,7 +112,8 @@ def build_reward_spec(
     floor = default_min_std(goal.frame_size) if min_std_px is None else float(min_std_px)
     terms = []
     for name in goal.relevant_objects:
-        g = goal.objects[name].goal
+        o = goal.objects[name]
+        g = o.frame_goal  # the image-frame goal, or the offsets to the reference
         if g is None:  # relevant implies both ends were found somewhere, so g exists
             continue
         cov = floor_cov(np.array(g.cov), floor)
@@ -117,18 +123,25 @@ def build_reward_spec(
                 mean=g.mean,
                 cov=((float(cov[0, 0]), float(cov[0, 1])), (float(cov[0, 1]), float(cov[1, 1]))),
                 weight=1.0,
+                relative_to=o.relative_to,
             )
         )
     if not terms:
         logger.warning("task %s has no relevant object: its reward is 0 everywhere", goal.task)
+    needed = list(dict.fromkeys([t.object for t in terms] + reference_objects(terms)))
     return RewardSpec(
         task=goal.task,
         frame_size=goal.frame_size,
-        detectors={t.object: detectors[t.object] for t in terms},
+        detectors={n: detectors[n] for n in needed},
         terms=terms,
         min_std_px=floor,
         sigma=REWARD_SIGMA,
     )
+
+
+def reference_objects(terms: Sequence[RewardTerm]) -> list[str]:
+    """The reference objects of relative terms, in term order, each once."""
+    return list(dict.fromkeys(t.relative_to for t in terms if t.relative_to is not None))
 
 
 @dataclass(frozen=True)
@@ -139,9 +152,11 @@ class RewardResult:
         reward: ``(N,) float64`` in [0, 1].
         terms: Object -> ``(N,) float64`` term ``r_i`` in [0, 1].
         success: ``(N,) bool``.
-        xy: Object -> ``(N, 2) float64`` detected location in demo-frame pixels.
-        present: Object -> ``(N,) bool``.
-        distance: Object -> ``(N,) float64`` Mahalanobis distance to the goal (std units).
+        xy: Object -> ``(N, 2) float64`` detected location in demo-frame pixels (the terms'
+            objects, then their reference objects).
+        present: Object -> ``(N,) bool`` (the same objects).
+        distance: Object -> ``(N,) float64`` Mahalanobis distance to the goal (std units;
+            of the offset to the reference for a relative term).
     """
 
     reward: np.ndarray
@@ -162,7 +177,7 @@ class RewardFunction:
     """
 
     def __init__(self, spec: RewardSpec, detectors: Mapping[str, Detector]) -> None:
-        missing = [t.object for t in spec.terms if t.object not in detectors]
+        missing = [n for n in self._needed(spec) if n not in detectors]
         if missing:
             raise InputError(f"no detector given for reward term '{missing[0]}'")
         self.spec = spec
@@ -170,6 +185,13 @@ class RewardFunction:
         self._means = {t.object: np.array(t.mean, dtype=np.float64) for t in spec.terms}
         self._covs = {t.object: np.array(t.cov, dtype=np.float64) for t in spec.terms}
         self._weights = {t.object: float(t.weight) for t in spec.terms}
+        self._refs = {t.object: t.relative_to for t in spec.terms}
+
+    @staticmethod
+    def _needed(spec: RewardSpec) -> list[str]:
+        """Every object the reward detects: the terms' objects, then their references."""
+        objs = [t.object for t in spec.terms]
+        return list(dict.fromkeys(objs + reference_objects(spec.terms)))
 
     @classmethod
     def from_spec(cls, path: str | Path) -> RewardFunction:
@@ -183,23 +205,23 @@ class RewardFunction:
         p = Path(path)
         spec = RewardSpec.load(p)
         detectors = {}
-        for t in spec.terms:
-            det_path = p.parent / spec.detectors[t.object]
+        for name in cls._needed(spec):
+            det_path = p.parent / spec.detectors[name]
             if not det_path.is_file():
                 raise InputError(
-                    f"reward spec '{p}': detector '{det_path}' of object '{t.object}' not found: "
-                    f"run 'lfd-nemo extract' again or fix 'detectors.{t.object}'"
+                    f"reward spec '{p}': detector '{det_path}' of object '{name}' not found: "
+                    f"run 'lfd-nemo extract' again or fix 'detectors.{name}'"
                 )
             det = Detector.load(det_path)
-            want = spec.detector_fingerprints.get(t.object)
+            want = spec.detector_fingerprints.get(name)
             have = det.metadata.get("fingerprint")
             if want is not None and have != want:
                 raise InputError(
                     f"reward spec '{p}' was made with detector {str(want)[:12]} of object "
-                    f"'{t.object}' but '{det_path}' is detector {str(have)[:12]}: the folder "
+                    f"'{name}' but '{det_path}' is detector {str(have)[:12]}: the folder "
                     f"mixes two runs; run 'lfd-nemo extract' again"
                 )
-            detectors[t.object] = det
+            detectors[name] = det
         return cls(spec, detectors)
 
     @property
@@ -213,8 +235,8 @@ class RewardFunction:
         """The reward of detected locations (already in demo-frame pixels).
 
         Args:
-            xy: Object -> ``(N, 2)`` px.
-            present: Object -> ``(N,)`` bool.
+            xy: Object -> ``(N, 2)`` px, for the terms' objects and their references.
+            present: Object -> ``(N,)`` bool, the same objects.
         """
         n = len(next(iter(present.values()))) if present else 0
         terms, dist = {}, {}
@@ -222,7 +244,12 @@ class RewardFunction:
         success = np.ones(n, dtype=bool) if self.spec.terms else np.zeros(n, dtype=bool)
         for name in self.objects:
             pres = np.asarray(present[name], dtype=bool)
-            dist[name] = mahalanobis(xy[name], self._means[name], self._covs[name])
+            p = np.asarray(xy[name], dtype=np.float64).reshape(-1, 2)
+            ref = self._refs[name]
+            if ref is not None:  # the offset from the reference, detected in the same image
+                pres = pres & np.asarray(present[ref], dtype=bool)
+                p = p - np.asarray(xy[ref], dtype=np.float64).reshape(-1, 2)
+            dist[name] = mahalanobis(p, self._means[name], self._covs[name])
             terms[name] = term_value(dist[name], pres)
             total += self._weights[name] * terms[name]
             success &= pres & (dist[name] <= self.spec.sigma)
@@ -232,8 +259,8 @@ class RewardFunction:
             reward=reward,
             terms=terms,
             success=success,
-            xy={k: np.asarray(xy[k], dtype=np.float64) for k in self.objects},
-            present={k: np.asarray(present[k], dtype=bool) for k in self.objects},
+            xy={k: np.asarray(xy[k], dtype=np.float64) for k in self._needed(self.spec)},
+            present={k: np.asarray(present[k], dtype=bool) for k in self._needed(self.spec)},
             distance=dist,
         )
 
@@ -265,7 +292,7 @@ class RewardFunction:
         sx = self.spec.frame_size.width / w
         sy = self.spec.frame_size.height / h
         xy, present = {}, {}
-        for name in self.objects:
+        for name in self._needed(self.spec):
             det = self.detectors[name]
             parts = [det.detect(imgs[i : i + BATCH]) for i in range(0, len(imgs), BATCH)]
             p = np.concatenate([d.xy for d in parts]).astype(np.float64)  # (N, 2) image px

@@ -292,6 +292,13 @@ class ObjectGoal:
         notes: Human-readable remarks (fallback frames used, never detected).
         box_size: Mean ``(width, height)`` px of the object's boxes at the demos' ends
             (extension, issue 13: written when the detector reports boxes), or None.
+        relative_to: The goal's frame (extension, issue 15): None for the image frame, else
+            the reference object's name; written as ``"frame": "image"`` or
+            ``"frame": {"relative_to": "cube"}``.
+        relative_goal: With `relative_to`: statistics of the offsets ``last(object) -
+            last(reference)`` over the demos (px); `goal` keeps the image-frame statistics.
+        frame_scores: For a relevant object, the score of every admissible frame
+            (``"image"`` and each reference; px^2, smaller is tighter; `lfd_nemo.frames`).
     """
 
     relevant: bool
@@ -301,6 +308,14 @@ class ObjectGoal:
     demos: list[DemoEntry]
     notes: list[str] = field(default_factory=list)
     box_size: Vec2 | None = None
+    relative_to: str | None = None
+    relative_goal: GoalStats | None = None
+    frame_scores: dict[str, float] | None = None
+
+    @property
+    def frame_goal(self) -> GoalStats | None:
+        """The goal in its own frame: `relative_goal` when relative, else `goal`."""
+        return self.relative_goal if self.relative_to is not None else self.goal
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {
@@ -308,8 +323,13 @@ class ObjectGoal:
             "motion_px": self.motion_px,
             "start": None if self.start is None else self.start.to_dict(),
             "goal": None if self.goal is None else self.goal.to_dict(),
-            "demos": [e.to_dict() for e in self.demos],
+            "frame": "image" if self.relative_to is None else {"relative_to": self.relative_to},
         }
+        if self.relative_goal is not None:
+            d["relative_goal"] = self.relative_goal.to_dict()
+        if self.frame_scores is not None:
+            d["frame_scores"] = dict(self.frame_scores)
+        d["demos"] = [e.to_dict() for e in self.demos]
         if self.box_size is not None:
             d["box_size"] = {"mean": _list2(self.box_size)}
         if self.notes:
@@ -345,6 +365,24 @@ class ObjectGoal:
                 r.get(r.mapping(box_size, f"{key}.box_size"), "mean", f"{key}.box_size."),
                 f"{key}.box_size.mean",
             )
+        relative_to = _read_frame(d.get("frame", "image"), r, f"{key}.frame")
+        rel = d.get("relative_goal")
+        if relative_to is not None and (rel is None or not relevant):
+            why = (
+                "the object is not relevant"
+                if rel is not None
+                else f"{key}.relative_goal is missing"
+            )
+            raise InputError(
+                f"{r.what}: field '{key}.frame' is relative to '{relative_to}' but {why}: "
+                f"regenerate the spec with 'lfd-nemo extract'"
+            )
+        scores = d.get("frame_scores")
+        if scores is not None:
+            scores = {
+                r.string(k, f"{key}.frame_scores"): r.number(v, f"{key}.frame_scores.{k}")
+                for k, v in r.mapping(scores, f"{key}.frame_scores").items()
+            }
         return cls(
             relevant=relevant,
             motion_px=motion,
@@ -353,7 +391,21 @@ class ObjectGoal:
             demos=[DemoEntry.from_dict(e, r, f"{key}.demos[{i}]") for i, e in enumerate(demos)],
             notes=[r.string(n, f"{key}.notes[{i}]") for i, n in enumerate(notes)],
             box_size=box_size,
+            relative_to=relative_to,
+            relative_goal=None
+            if relative_to is None
+            else GoalStats.from_dict(rel, r, f"{key}.relative_goal"),
+            frame_scores=scores,
         )
+
+
+def _read_frame(v: Any, r: _Reader, key: str) -> str | None:
+    """``"image"`` -> None; ``{"relative_to": name}`` -> name."""
+    if v == "image":
+        return None
+    if isinstance(v, Mapping) and set(v) == {"relative_to"} and isinstance(v["relative_to"], str):
+        return v["relative_to"]
+    raise r.fail(key, '"image" or {"relative_to": "<object>"}', v)
 
 
 @dataclass(frozen=True)
@@ -396,14 +448,23 @@ class GoalSpec:
         d = r.mapping(d, "<top level>")
         _check_schema(r, d, GOAL_SCHEMA)
         objects = r.mapping(r.get(d, "objects", ""), "objects")
+        parsed = {
+            r.string(k, "objects"): ObjectGoal.from_dict(v, r, f"objects.{k}")
+            for k, v in objects.items()
+        }
+        for k, o in parsed.items():
+            ref = o.relative_to
+            if ref is not None and (ref == k or ref not in parsed or parsed[ref].goal is None):
+                raise InputError(
+                    f"{what}: field 'objects.{k}.frame' is relative to {ref!r}, which is "
+                    f"{'the object itself' if ref == k else 'not an object with a goal'}: "
+                    f'name another object of the task or "image"'
+                )
         return cls(
             task=r.string(r.get(d, "task", ""), "task"),
             frame_size=FrameSize.from_dict(r.get(d, "frame_size", ""), r),
             relevance_px=r.number(r.get(d, "relevance_px", ""), "relevance_px"),
-            objects={
-                r.string(k, "objects"): ObjectGoal.from_dict(v, r, f"objects.{k}")
-                for k, v in objects.items()
-            },
+            objects=parsed,
             detector_fingerprints=_read_fingerprints(d, r),
         )
 
@@ -436,9 +497,14 @@ REWARD_FORMULA = (
     "with d_i^2 = (p_i - mean_i)^T cov_i^-1 (p_i - mean_i) the squared Mahalanobis distance of "
     "the detected location p_i (px) under the term's covariance (the goal covariance with its "
     "standard deviations floored at min_std_px); r_i = 0 when object i is not detected. "
-    "r_i is 1 at the goal mean and exp(-1/2) = 0.61 on the 3-sigma ellipse."
+    "r_i is 1 at the goal mean and exp(-1/2) = 0.61 on the 3-sigma ellipse. A term with "
+    "relative_to scores the offset p_i - p_ref of object i from its reference, detected in the "
+    "same image, and is 0 when either is not detected."
 )
-SUCCESS_RULE = "every relevant object is detected and inside its sigma-ellipse (d_i <= sigma)"
+SUCCESS_RULE = (
+    "every relevant object (and its reference, for a relative term) is detected and inside its "
+    "sigma-ellipse (d_i <= sigma)"
+)
 
 
 @dataclass(frozen=True)
@@ -451,20 +517,27 @@ class RewardTerm:
         cov: Covariance (px^2) that the reward and success use: the goal covariance of the
             demonstrations with every standard deviation floored at `RewardSpec.min_std_px`.
         weight: Weight of the term in the normalised sum (> 0).
+        relative_to: The reference object (extension, issue 15): `mean` and `cov` are then
+            of the offset ``p_object - p_reference`` (px), both detected in the same image;
+            None: of the image location (written only when set).
     """
 
     object: str
     mean: Vec2
     cov: Mat2
     weight: float = 1.0
+    relative_to: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        d: dict[str, Any] = {
             "object": self.object,
             "mean": _list2(self.mean),
             "cov": [_list2(self.cov[0]), _list2(self.cov[1])],
             "weight": self.weight,
         }
+        if self.relative_to is not None:
+            d["relative_to"] = self.relative_to
+        return d
 
     @classmethod
     def from_dict(cls, d: Any, r: _Reader, key: str) -> RewardTerm:
@@ -476,11 +549,13 @@ class RewardTerm:
         det = cov[0][0] * cov[1][1] - cov[0][1] * cov[1][0]
         if cov[0][0] <= 0 or det <= 0 or cov[0][1] != cov[1][0]:
             raise r.fail(f"{key}.cov", "symmetric positive definite", [list(c) for c in cov])
+        ref = d.get("relative_to")
         return cls(
             object=r.string(r.get(d, "object", f"{key}."), f"{key}.object"),
             mean=r.vec2(r.get(d, "mean", f"{key}."), f"{key}.mean"),
             cov=cov,
             weight=weight,
+            relative_to=None if ref is None else r.string(ref, f"{key}.relative_to"),
         )
 
 
@@ -548,6 +623,17 @@ class RewardSpec:
                     f"(the reward would count it twice): keep one term per object"
                 )
             seen[t.object] = i
+            if t.relative_to is not None and (
+                t.relative_to == t.object or t.relative_to not in detectors
+            ):
+                raise InputError(
+                    f"{what}: terms[{i}].relative_to is {t.relative_to!r} but "
+                    + (
+                        "that is the term's own object: name another object"
+                        if t.relative_to == t.object
+                        else "'detectors' has no entry for it: add its detector path"
+                    )
+                )
         for k, v in detectors.items():
             r.string(k, "detectors")
             if not isinstance(v, str) or not v.strip() or Path(v).suffix != ".pt":

@@ -18,11 +18,16 @@ Entities (2-D locations in original-frame pixels; Rerun draws pixel ``(i, j)`` o
   ``.../demos`` (arrows from each demo's first to its last location), ``.../mean`` (goal
   mean) and ``.../label`` (the motion and the relevance threshold); per not-relevant object,
   ``goal/image/<object>/where`` (a small marker where it is in that frame) and a grey label.
+  A goal relative to another object (issue 15) also gets ``.../relative_goal``: its 3-sigma
+  ellipse of offsets drawn around the reference's detection in that frame; its label says
+  ``goal relative to <reference>`` and sits there.
 - ``demos/<demo>/first/image`` and ``demos/<demo>/last/image``: the end frames (JPEG). Under
   each, ``<object>``: the detection there, its ``label`` the object's name when present
   (confidence >= the detector's calibrated threshold) and ``<name> absent`` in grey when not;
   confidence, threshold and the spec's entry on hover; ``<object>/box`` when the detection has
-  a box; ``<object>/used`` a ring where the spec found it instead (the fallback frame).
+  a box; ``<object>/used`` a ring where the spec found it instead (the fallback frame);
+  in the last frame, ``<object>/relative_goal`` for a relative goal: its 3-sigma ellipse
+  around the reference's detection in that demo.
   ``heatmaps/<object>``: the detector's spatial-softmax map (PNG with alpha, at network size,
   scaled onto the frame), a semi-transparent layer one can hide.
 - ``training/<object>/<term>``: every loss term (weighted, so they add up to ``total``), the
@@ -278,6 +283,8 @@ def _log_demos(
                         rr.AnyValues(used_frame=[int(entry.frame)], note=[entry.note or ""]),
                         static=True,
                     )
+                if end == "last":
+                    _log_relative_goal(rec, f"{ent}/relative_goal", goal, n, i, c + 1)
                 if det is not None and det.heatmaps is not None:
                     hm = det.heatmaps[row]
                     _log_heatmap(rec, f"{base}/heatmaps/{_entity(n)}", hm, frames[0], colors[n])
@@ -290,6 +297,43 @@ def _log_demos(
             )
             for (ent, cls, anchor, text, color), spot in zip(labels, spots, strict=True):
                 _log_label(rec, ent, anchor, spot, text, cls, color)
+
+
+def relative_goal_centre(goal: GoalSpec, name: str, demo: int) -> tuple[float, float] | None:
+    """Where a relative goal lies in demo `demo`'s last frame: the reference object's
+    last location there plus the goal's mean offset (px); None for an image-frame goal or
+    when the reference was not found there."""
+    o = goal.objects[name]
+    ref = o.relative_to
+    if ref is None or o.relative_goal is None or demo >= len(goal.objects[ref].demos):
+        return None
+    at = goal.objects[ref].demos[demo].last.xy
+    if at is None:
+        return None
+    m = o.relative_goal.mean
+    return (at[0] + m[0], at[1] + m[1])
+
+
+def _log_relative_goal(
+    rec: rr.RecordingStream, ent: str, goal: GoalSpec, name: str, demo: int, class_id: int
+) -> None:
+    """A relative goal's 3-sigma ellipse around its reference's detection in one demo."""
+    centre = relative_goal_centre(goal, name, demo)
+    if centre is None:
+        return
+    rel = goal.objects[name].relative_goal
+    assert rel is not None
+    rec.log(
+        ent,
+        rr.LineStrips2D(
+            [_px(ellipse_points(centre, np.array(rel.cov)))],
+            radii=1.2,
+            class_ids=[class_id],
+            show_labels=False,
+        ),
+        rr.AnyValues(frame=[f"relative to {goal.objects[name].relative_to}"]),
+        static=True,
+    )
 
 
 def _log_detection(
@@ -414,7 +458,7 @@ def _log_goal(
             ),
             static=True,
         )
-        if n in terms and reward is not None:
+        if n in terms and reward is not None and o.relative_to is None:
             t = terms[n]
             if not np.allclose(np.array(t.cov), np.array(g.cov), rtol=0.05, atol=1.0):
                 rec.log(
@@ -449,7 +493,13 @@ def _log_goal(
             static=True,
         )
         text = f"{n}: moved {motion} \u2265 {goal.relevance_px:g}"
-        labels.append((ent, c + 1, g.mean, text, colors[n]))
+        anchor = g.mean
+        if o.relative_to is not None:
+            # the goal is next to the reference: drawn around it in the backdrop (demo 0)
+            _log_relative_goal(rec, f"{ent}/relative_goal", goal, n, 0, c + 1)
+            anchor = relative_goal_centre(goal, n, 0) or g.mean
+            text += f", goal relative to {o.relative_to}"
+        labels.append((ent, c + 1, anchor, text, colors[n]))
     size = (goal.frame_size.width, goal.frame_size.height)
     spots = place_labels(
         [a for _, _, a, _, _ in labels], [t for *_, t, _ in labels], size, GOAL_VIEW_PX / size[0]

@@ -101,6 +101,13 @@ def all_jobs() -> list[VideoJob]:
             scripts.bin_sweep_video(BIN_OBJECT_SECONDS),
         )
     add("bin/test/sweep.mp4", SceneSpec("bin", bin_), scripts.bin_sweep_video(BIN_TEST_SECONDS))
+    # appended last: the seeds of the videos above stay as they were (a seed is the job index)
+    for i in range(NUM_DEMOS):
+        add(
+            f"cow_right_of_cube/demo_{i + 1:02d}.mp4",
+            SceneSpec("tabletop", top),
+            scripts.cow_right_of_cube_demo(),
+        )
     return jobs
 
 

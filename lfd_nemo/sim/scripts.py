@@ -169,6 +169,43 @@ def cow_top_demo() -> Script:
     return script
 
 
+# The relational task: the cow goes this far to the right of the cube, wherever the cube is.
+COW_RIGHT_OF_CUBE = np.array([0.12, 0.0])  # m on the table: the true relation
+CUBE_REGION_X = (-0.21, 0.07)  # m, where the cube stands (room for the cow on its right)
+CUBE_REGION_Y = (-0.08, 0.24)  # m
+
+
+def cow_right_of_cube_demo() -> Script:
+    """Demonstration: put the cow `COW_RIGHT_OF_CUBE` to the right of the cube; the cube
+    stands somewhere else in every demo and is not moved, nor is anything else."""
+
+    def script(world: World, rng: np.random.Generator) -> Frames:
+        for name in world.spec.objects:
+            world.place(name, (5.0 + 0.5 * len(name), 5.0), 0.0)
+        cube = np.array([rng.uniform(*CUBE_REGION_X), rng.uniform(*CUBE_REGION_Y)])
+        world.place("cube", (cube[0], cube[1]), rng.uniform(-np.pi, np.pi))
+        goal = cube + COW_RIGHT_OF_CUBE
+        p = motion.free_spot(
+            world, "cow", rng, keep_clear=[goal], accept=lambda q: np.linalg.norm(q - goal) > 0.16
+        )
+        world.place("cow", (p[0], p[1]), rng.uniform(-np.pi, np.pi))
+        for name in world.spec.objects:
+            if name not in ("cow", "cube"):
+                q = motion.free_spot(world, name, rng, keep_clear=[goal])
+                world.place(name, (q[0], q[1]), rng.uniform(-np.pi, np.pi))
+        world.settle(0.4)
+        target = goal + rng.normal(0.0, COW_TARGET_SPREAD, size=2)
+        yield from motion.hold(world, rng.uniform(0.5, 0.9))
+        yield from motion.pick(world, "cow", rng, speed=rng.uniform(0.25, 0.32), descent=0.4)
+        yield from motion.carry_and_place(
+            world, target, rng, _vias(rng, 1), speed=rng.uniform(0.2, 0.26), descent=0.4
+        )
+        yield from motion.withdraw(world, rng, speed=0.32)
+        yield from motion.hold(world, rng.uniform(0.5, 0.9))
+
+    return script
+
+
 def _in_top_left(p: np.ndarray) -> bool:
     return bool(p[0] < 0.0 and p[1] > 0.12)
 
