@@ -16,7 +16,7 @@ import pytest
 
 from lfd_nemo.config import TaskConfig
 from lfd_nemo.pipeline import extract
-from lfd_nemo.reward import RewardFunction
+from lfd_nemo.reward import RewardFunction, floor_cov, mahalanobis
 from lfd_nemo.video import read_video
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,3 +96,77 @@ def test_second_run_trains_nothing(tmp_path, cache):
     extract(task, tmp_path / "a", cache_dir=cache)
     again = extract(task, tmp_path / "b", cache_dir=cache)
     assert again.trained == [] and sorted(again.cached) == sorted(task.objects)
+
+
+# ------------------------------------------------------------------ relational goal (issue 15)
+RELATION_TOLERANCE_PX = 4.0
+FAR_FROM_DEMOS_PX = 40.0  # the probe's cube is at least this far from every demo's cube
+
+
+def _probe_frame(layout: dict[str, tuple[float, float]], seed: int = 5):
+    """One rendered tabletop frame (not a demo) with `layout`'s objects placed there (table
+    metres), the others at random free spots, the hand out of view; and the true pixels."""
+    pytest.importorskip("mujoco")
+    from lfd_nemo.sim.env import TabletopEnv
+
+    env = TabletopEnv()
+    try:
+        frame, info = env.reset(seed=seed, options={"layout": layout})
+    finally:
+        env.close()
+    return frame, info["objects_xy"]
+
+
+def _table_point(pixel: np.ndarray, name: str) -> tuple[float, float]:
+    """Where `name`, resting, appears at `pixel` under the un-jittered camera (m)."""
+    from lfd_nemo.sim.render import pixels_to_table
+    from lfd_nemo.sim.scene import REST_Z, SceneSpec
+    from lfd_nemo.sim.world import World
+
+    world = World(SceneSpec("tabletop", (name,)))
+    x, y = pixels_to_table(world, np.asarray(pixel, float)[None], z=REST_Z[name])[0]
+    return float(x), float(y)
+
+
+def check_relational(result, task: TaskConfig) -> None:
+    """Issue 15's "done when" on the bundled relational task and on two probe scenes."""
+    from lfd_nemo.sim.scripts import COW_RIGHT_OF_CUBE
+
+    goal = result.goal
+    assert goal.relevant_objects == ["cow"], {k: o.motion_px for k, o in goal.objects.items()}
+    cow = goal.objects["cow"]
+    assert cow.relative_to == "cube", cow.frame_scores
+    assert all(goal.objects[n].relative_to is None for n in goal.objects if n != "cow")
+    truths = [json.loads(v.with_suffix(".json").read_text()) for v in task.demonstrations]
+    true_offset = np.mean([t["relation"]["last_offset_px"] for t in truths], axis=0)
+    err = np.hypot(*(np.array(cow.relative_goal.mean) - true_offset))
+    assert err <= RELATION_TOLERANCE_PX, (cow.relative_goal.mean, true_offset)
+    rf = RewardFunction.from_spec(result.paths["reward"])
+    assert rf.spec.terms[0].relative_to == "cube" and sorted(rf.detectors) == ["cow", "cube"]
+    for video in task.demonstrations:
+        res = rf.evaluate(read_video(video).frames[[0, -1]])
+        assert res.success.tolist() == [False, True], (video.name, res.distance["cow"])
+
+    demo_cubes = np.array([t["objects"]["cube"]["xy"][-1] for t in truths])  # (D, 2) px
+    # 1. the relation holds, the cube stands where no demo had it: success
+    cube = (-0.22, 0.29)
+    frame, true_px = _probe_frame({"cube": cube, "cow": tuple(np.add(cube, COW_RIGHT_OF_CUBE))})
+    assert np.linalg.norm(demo_cubes - true_px["cube"], axis=1).min() > FAR_FROM_DEMOS_PX
+    assert rf.success(frame), rf.evaluate(frame).distance
+    # 2. the cow where the demos put it on average in the image, the cube elsewhere: no success
+    cow_at = _table_point(np.array(cow.goal.mean), "cow")
+    frame, true_px = _probe_frame({"cow": cow_at, "cube": (cow_at[0] + 0.13, cow_at[1])})
+    assert np.hypot(*(true_px["cow"] - np.array(cow.goal.mean))) < 6.0  # really there
+    res = rf.evaluate(frame)
+    assert res.present["cow"][0] and res.present["cube"][0]
+    assert not res.success[0], res.distance
+    image_cov = floor_cov(np.array(cow.goal.cov), rf.spec.min_std_px)
+    assert mahalanobis(res.xy["cow"], np.array(cow.goal.mean), image_cov)[0] <= 3.0  # an
+    # image-frame goal would have called this done
+
+
+def test_cow_right_of_cube(tmp_path, cache):
+    task = _task("cow_right_of_cube")
+    result = extract(task, tmp_path / "cow_right_of_cube", cache_dir=cache)
+    assert result.trained == []  # the detectors of the tasks above (same fingerprints)
+    check_relational(result, task)

@@ -47,12 +47,15 @@ class VideoJob:
         scene: scene kind and the objects in it.
         script: what the hand/robot does (see `scripts.py`).
         index: stable number of the job, part of its seed.
+        relation: for a relational task, ``(object, reference, offset (2,) m on the table)``:
+            the demo puts `object` that far from `reference` (written into the ground truth).
     """
 
     path: str
     scene: SceneSpec
     script: scripts.Script
     index: int
+    relation: tuple[str, str, tuple[float, float]] | None = None
 
     @property
     def name(self) -> str:
@@ -69,8 +72,8 @@ def all_jobs() -> list[VideoJob]:
     top, bin_ = TABLETOP_OBJECTS, BIN_OBJECTS
     jobs: list[VideoJob] = []
 
-    def add(path: str, scene: SceneSpec, script: scripts.Script) -> None:
-        jobs.append(VideoJob(path, scene, script, len(jobs)))
+    def add(path: str, scene: SceneSpec, script: scripts.Script, relation=None) -> None:
+        jobs.append(VideoJob(path, scene, script, len(jobs), relation))
 
     for name in top:
         add(
@@ -107,6 +110,7 @@ def all_jobs() -> list[VideoJob]:
             f"cow_right_of_cube/demo_{i + 1:02d}.mp4",
             SceneSpec("tabletop", top),
             scripts.cow_right_of_cube_demo(),
+            ("cow", "cube", tuple(float(v) for v in scripts.COW_RIGHT_OF_CUBE)),
         )
     return jobs
 
@@ -258,10 +262,27 @@ def render_video(
         },
         "hand": {"xy": hand_xy},
     }
+    if job.relation is not None:
+        gt["relation"] = _relation(job, world, xy, objs)
     json_path = mp4.with_suffix(".json")
     write_text_atomic(json_path, json.dumps(gt, separators=(",", ":")) + "\n")
     logger.debug("rendered %s: %d frames, seed %d", job.path, n, seed)
     return json_path
+
+
+def _relation(job: VideoJob, world: World, xy: list, objs: Sequence[str]) -> dict:
+    """The true relation of a relational demo: the script's offset and where it ended up."""
+    assert job.relation is not None
+    obj, ref, offset = job.relation
+    a, b = objs.index(obj), objs.index(ref)
+    table = world.object_pos(obj)[:2] - world.object_pos(ref)[:2]
+    return {
+        "object": obj,
+        "relative_to": ref,
+        "offset_m": [round(v, 6) for v in offset],  # what the hand aims for, table x / y
+        "last_offset_m": [round(float(v), 4) for v in table],  # where it was put
+        "last_offset_px": [round(xy[a][-1][k] - xy[b][-1][k], 3) for k in (0, 1)],
+    }
 
 
 def render_demos(

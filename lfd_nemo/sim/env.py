@@ -63,7 +63,11 @@ class TabletopEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """A new random layout (as in the demos), hand out of view."""
+        """A new random layout (as in the demos), hand out of view.
+
+        ``options={"layout": {"cube": (x, y), "cow": (x, y, heading)}}`` puts those objects
+        there (table metres, radians) and the others at random free spots.
+        """
         super().reset(seed=seed)
         rng = self.np_random
         offset = np.concatenate(
@@ -75,7 +79,11 @@ class TabletopEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
         self.world = World(SceneSpec("tabletop", self.objects), camera_offset=offset)
-        scripts.random_layout(self.world, rng)
+        layout = (options or {}).get("layout")
+        if layout:
+            scripts.given_layout(self.world, rng, dict(layout))
+        else:
+            scripts.random_layout(self.world, rng)
         self._renderer = SceneRenderer(self.world)
         self._steps = 0
         self._frame = self._renderer.rgb()

@@ -41,6 +41,26 @@ def random_layout(world: World, rng: np.random.Generator, accept: object = None)
     world.settle(0.4)
 
 
+def given_layout(
+    world: World, rng: np.random.Generator, placed: dict[str, tuple[float, ...]]
+) -> None:
+    """Place the objects of `placed` (name -> ``(x, y)`` or ``(x, y, heading)``, m and rad on
+    the table) there and every other object at a random free spot clear of them."""
+    unknown = sorted(set(placed) - set(world.spec.objects))
+    if unknown:
+        raise ValueError(f"layout names objects not in the scene: {', '.join(unknown)}")
+    for name in world.spec.objects:
+        world.place(name, (5.0 + 0.5 * len(name), 5.0), 0.0)
+    for name, pose in placed.items():
+        heading = float(pose[2]) if len(pose) > 2 else 0.0
+        world.place(name, (float(pose[0]), float(pose[1])), heading)
+    for name in world.spec.objects:
+        if name not in placed:
+            p = motion.free_spot(world, name, rng)
+            world.place(name, (p[0], p[1]), rng.uniform(-np.pi, np.pi))
+    world.settle(0.4)
+
+
 def _vias(rng: np.random.Generator, k_max: int) -> list[np.ndarray]:
     return [motion.random_table_point(rng, 0.03) for _ in range(int(rng.integers(0, k_max + 1)))]
 
