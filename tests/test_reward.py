@@ -307,3 +307,93 @@ def test_wrapper_add_mode_and_bad_setup(reward_dir):
         LearnedReward(SquareEnv(render_mode=None), rf, frame_source="render")
     with pytest.raises(InputError, match="mode must be one of"):
         LearnedReward(SquareEnv(), rf, mode="multiply")
+
+
+# ------------------------------------------------------------- relative goals (issue 15)
+
+
+def _relational_goal() -> GoalSpec:
+    from test_frames import FLOOR, _world
+
+    from lfd_nemo.frames import choose_frames
+
+    objects = choose_frames(_world(8, 0, relation=True), FLOOR)
+    return GoalSpec(task="rel", frame_size=FrameSize(320, 240), relevance_px=10.0, objects=objects)
+
+
+def _relational_reward() -> RewardFunction:
+    dets = {n: f"detectors/{n}.pt" for n in ("cow", "cube", "marker")}
+    spec = build_reward_spec(_relational_goal(), dets, min_std_px=8.0)
+    return RewardFunction(spec, {"cow": object(), "cube": object()})
+
+
+def test_relative_term_in_the_spec():
+    goal = _relational_goal()
+    spec = build_reward_spec(goal, {n: f"detectors/{n}.pt" for n in goal.objects}, 8.0)
+    (term,) = spec.terms
+    assert term.object == "cow" and term.relative_to == "cube"
+    assert term.mean == goal.objects["cow"].relative_goal.mean  # the offset, not a pixel
+    assert spec.detectors == {"cow": "detectors/cow.pt", "cube": "detectors/cube.pt"}
+    assert RewardSpec.from_json(spec.to_json()) == spec
+    assert GoalSpec.from_json(goal.to_json()) == goal
+    assert '"relative_to": "cube"' in spec.to_json()
+
+
+def test_relative_reward_scores_the_offset_wherever_the_reference_is():
+    rf = _relational_reward()
+    mean = np.array(rf.spec.terms[0].mean)
+    cube = np.array([[20.0, 200.0], [300.0, 30.0], [20.0, 200.0], [150.0, 120.0]])
+    cow = cube + mean
+    cow[3] = rf_image_mean = np.array(_relational_goal().objects["cow"].goal.mean)
+    present = {"cow": np.ones(4, bool), "cube": np.array([True, True, False, True])}
+    res = rf.from_locations({"cow": cow, "cube": cube}, present)
+    # far corners, never a demo's cube: the relation holds -> success
+    assert res.success.tolist() == [True, True, False, False]
+    np.testing.assert_allclose(res.terms["cow"][:2], 1.0)
+    assert res.terms["cow"][2] == 0.0  # the reference not detected: term 0, no success
+    # the cow at the demos' mean image location, the cube elsewhere: far from the goal
+    assert res.distance["cow"][3] > 3.0, rf_image_mean
+    assert sorted(res.xy) == ["cow", "cube"]
+
+
+class _FixedDetector:
+    """Says every image shows the object at one pixel (for the reward's plumbing only)."""
+
+    def __init__(self, xy, present=True):
+        self.xy, self.present = xy, present
+
+    def detect(self, images):
+        from lfd_nemo.detector import Detections
+
+        n = len(images)
+        return Detections(
+            xy=np.tile(np.asarray(self.xy, np.float32), (n, 1)),
+            confidence=np.ones(n, np.float32),
+            present=np.full(n, self.present),
+        )
+
+
+def test_relative_reward_detects_the_reference_in_the_same_image():
+    spec = _relational_reward().spec
+    mean = np.array(spec.terms[0].mean)
+    images = np.zeros((2, 240, 320, 3), np.uint8)
+    cube = np.array([60.0, 180.0])
+    rf = RewardFunction(spec, {"cow": _FixedDetector(cube + mean), "cube": _FixedDetector(cube)})
+    assert rf.success_batch(images).tolist() == [True, True]
+    rf = RewardFunction(
+        spec, {"cow": _FixedDetector(cube + mean), "cube": _FixedDetector(cube, present=False)}
+    )
+    assert rf.rewards(images).tolist() == [0.0, 0.0]
+    with pytest.raises(InputError, match="no detector given for reward term 'cube'"):
+        RewardFunction(spec, {"cow": _FixedDetector(cube)})
+
+
+@pytest.mark.parametrize(
+    ("ref", "message"),
+    [("cow", "that is the term's own object"), ("phone", "'detectors' has no entry for it")],
+)
+def test_relative_term_validation(ref, message):
+    d = _relational_reward().spec.to_dict()
+    d["terms"][0]["relative_to"] = ref
+    with pytest.raises(InputError, match=message):
+        RewardSpec.from_dict(d)

@@ -170,6 +170,33 @@ def test_all_top_left_demos_move_everything_to_the_top_left() -> None:
 
 
 @needs_demos
+def test_cow_right_of_cube_demos_put_the_cow_next_to_the_cube_wherever_it_stands() -> None:
+    demos = _demo_files("cow_right_of_cube")
+    assert len(demos) >= 8
+    cubes, offsets = [], []
+    for gt in demos:
+        # the tall cow put down in front of another object may hide a strip of it (demo_05:
+        # the phone 84 % visible); the cow and the cube are always whole
+        _assert_clean_ends(gt, last_fraction=0.8)
+        for name in ("cow", "cube"):
+            assert gt["objects"][name]["visible_fraction"][-1] > 0.95, name
+        for name in gt["objects"]:
+            xy = _xy(gt, name)
+            motion = np.linalg.norm(xy[-1] - xy[0])
+            assert motion > 40 if name == "cow" else motion < 1.0, name
+        rel = gt["relation"]
+        assert (rel["object"], rel["relative_to"]) == ("cow", "cube")
+        cow, cube = _xy(gt, "cow")[-1], _xy(gt, "cube")[-1]
+        np.testing.assert_allclose(rel["last_offset_px"], cow - cube, atol=0.002)
+        np.testing.assert_allclose(rel["last_offset_m"], rel["offset_m"], atol=0.012)
+        cubes.append(cube)
+        offsets.append(cow - cube)
+    assert np.asarray(cubes).std(axis=0).min() > 15  # the cube stands somewhere else each time
+    assert np.asarray(offsets).std(axis=0).max() < 5  # ... and the cow right of it (px)
+    assert (np.asarray(offsets)[:, 0] > 30).all()
+
+
+@needs_demos
 def test_rearrange_moves_every_object() -> None:
     gt = _load("test/rearrange.json")
     assert len(gt["objects"]) == 5
@@ -241,6 +268,7 @@ def _scripted(gt: dict) -> dict:
     ("name", "physics"),
     [
         ("cow_top/demo_01", True),
+        ("cow_right_of_cube/demo_01", True),
         pytest.param("all_top_left/demo_03", True, marks=pytest.mark.slow),
         # contact-rich physics: the objects fall into the bin and collide before the first
         # frame, and the last digits of a CPU's rounding grow through the collisions (on an

@@ -203,3 +203,37 @@ def test_atomic_write_leaves_no_temp_and_keeps_old_on_failure(tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert p.stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's private 0600
+
+
+# ------------------------------------------------------------- goal frames (issue 15)
+
+
+def test_goal_frame_is_written_and_old_files_read_as_image():
+    d = make_goal().to_dict()
+    assert d["objects"]["cow"]["frame"] == "image"
+    del d["objects"]["cow"]["frame"]  # a goal.json of an earlier version
+    assert GoalSpec.from_dict(d).objects["cow"].relative_to is None
+
+
+@pytest.mark.parametrize(
+    ("frame", "message"),
+    [
+        ("cube", 'must be "image" or {"relative_to"'),
+        ({"relative_to": "cow"}, "the object itself"),
+        ({"relative_to": "ghost"}, "not an object with a goal"),
+        ({"relative_to": "nobody"}, "not an object with a goal"),
+    ],
+)
+def test_bad_goal_frame_is_named(frame, message):
+    d = make_goal().to_dict()
+    d["objects"]["cow"]["frame"] = frame
+    d["objects"]["cow"]["relative_goal"] = d["objects"]["cow"]["goal"]
+    with pytest.raises(InputError, match=message):
+        GoalSpec.from_dict(d)
+
+
+def test_relative_frame_needs_its_goal():
+    d = make_goal().to_dict()
+    d["objects"]["cow"]["frame"] = {"relative_to": "cow"}
+    with pytest.raises(InputError, match="relative_goal is missing"):
+        GoalSpec.from_dict(d)
