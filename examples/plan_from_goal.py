@@ -8,6 +8,11 @@ mean of the demonstrations (with its 3-sigma tolerance), FROM is where the objec
 found by its detector (``detectors/<object>.pt`` next to goal.json) in ``--frame``, or, without
 a frame, the mean start location of the demonstrations. Objects that are not relevant stay
 where they are. All locations are pixels of the demo frames (x = column, y = row).
+
+A goal relative to another object (``"frame": {"relative_to": "cube"}`` in goal.json) is
+placed at that object's location plus the demonstrated offset: the reference is detected in
+``--frame`` too (without a frame: its mean start), so the plan follows the cube wherever it
+stands; the tolerance is that of the offset.
 """
 
 from __future__ import annotations
@@ -33,7 +38,8 @@ def current_locations(goal_path: Path, frame_path: Path, goal: GoalSpec) -> dict
     h, w = rgb.shape[:2]
     sx, sy = goal.frame_size.width / w, goal.frame_size.height / h
     out = {}
-    for name in goal.relevant_objects:
+    refs = [goal.objects[n].relative_to for n in goal.relevant_objects]
+    for name in dict.fromkeys(goal.relevant_objects + [r for r in refs if r is not None]):
         det = Detector.load(goal_path.parent / "detectors" / f"{name}.pt").detect(rgb[None])
         x, y = det.xy[0]
         out[name] = ((x + 0.5) * sx - 0.5, (y + 0.5) * sy - 0.5) if det.present[0] else None
@@ -43,17 +49,30 @@ def current_locations(goal_path: Path, frame_path: Path, goal: GoalSpec) -> dict
 def plan(goal: GoalSpec, now: dict[str, tuple] | None = None) -> list[dict]:
     """One pick-and-place step per relevant object (task order)."""
     steps = []
+
+    def where(name: str) -> tuple | None:
+        if now is not None:
+            return now.get(name)
+        start = goal.objects[name].start
+        return start.mean if start else None
+
     for name in goal.relevant_objects:
         o = goal.objects[name]
         source = "detected now" if now is not None else "mean start of the demos"
-        frm = now.get(name) if now is not None else (o.start.mean if o.start else None)
+        frm = where(name)
+        to, ref = o.goal.mean, o.relative_to
+        if ref is not None:  # the reference's location now plus the demonstrated offset
+            at, off = where(ref), o.relative_goal.mean
+            to = None if at is None else (float(at[0] + off[0]), float(at[1] + off[1]))
         steps.append(
             {
                 "object": name,
                 "from": None if frm is None else (float(frm[0]), float(frm[1])),
                 "from_source": source,
-                "to": o.goal.mean,
-                "tolerance": o.goal.three_sigma,
+                "to": to,
+                "tolerance": o.frame_goal.three_sigma,
+                "relative_to": ref,
+                "offset": None if ref is None else o.relative_goal.mean,
             }
         )
     return steps
@@ -76,9 +95,13 @@ def main(argv: list[str] | None = None) -> int:
     for i, s in enumerate(steps, 1):
         frm = "(not found)" if s["from"] is None else f"({s['from'][0]:.1f}, {s['from'][1]:.1f})"
         to, tol = s["to"], s["tolerance"]
+        dest = "(reference not found)" if to is None else f"({to[0]:.1f}, {to[1]:.1f})"
+        if s["relative_to"] is not None:
+            off = s["offset"]
+            dest += f" = {s['relative_to']} + ({off[0]:.1f}, {off[1]:.1f})"
         print(
             f"  {i}. pick {s['object']} at {frm} [{s['from_source']}] -> place at "
-            f"({to[0]:.1f}, {to[1]:.1f}) +- ({tol[0]:.1f}, {tol[1]:.1f})"
+            f"{dest} +- ({tol[0]:.1f}, {tol[1]:.1f})"
         )
     if not steps:
         print("  nothing to do: no object is task-relevant")

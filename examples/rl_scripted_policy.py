@@ -9,6 +9,11 @@ camera frame, runs the relevant objects' detectors and scores their locations ag
 demonstrated goal. A scripted (privileged) policy carries each relevant object to its goal
 mean; a random policy acts for as many steps. The learned reward should climb for the first
 and `success` turn true; for the second it should stay low.
+
+A relative term (``relative_to`` in reward.json, e.g. ``cow_right_of_cube``) has no fixed
+pixel: the scripted policy carries the object to where the reward's own detector finds the
+reference in the current frame plus the demonstrated offset, so each episode's random layout
+gives another target.
 """
 
 from __future__ import annotations
@@ -23,16 +28,28 @@ from lfd_nemo.reward import RewardFunction
 from lfd_nemo.wrappers import LearnedReward
 
 
+def target_pixel(rf: RewardFunction, frame: np.ndarray, term) -> np.ndarray:
+    """Where a term's object should go in this frame (px): its goal mean, or for a relative
+    term the reference's detection plus the goal's mean offset."""
+    if term.relative_to is None:
+        return np.array(term.mean)
+    res = rf.evaluate(frame)
+    if not res.present[term.relative_to][0]:
+        raise RuntimeError(f"the reference '{term.relative_to}' is not detected in the frame")
+    return res.xy[term.relative_to][0] + np.array(term.mean)
+
+
 def run_scripted(env: LearnedReward, seed: int, max_steps: int) -> tuple[list[float], list[bool]]:
-    """Carry every relevant object to its goal mean, one after the other."""
+    """Carry every relevant object to its goal, one after the other."""
     from lfd_nemo.sim.env import CarryPolicy
 
-    _, info = env.reset(seed=seed)
+    frame, info = env.reset(seed=seed)
     rewards, successes = [info["learned_reward"]], [info["success"]]
     for term in env.reward_fn.spec.terms:
-        policy = CarryPolicy(env.unwrapped, term.object, np.array(term.mean))
+        target = target_pixel(env.reward_fn, frame, term)
+        policy = CarryPolicy(env.unwrapped, term.object, target)
         while not policy.done and len(rewards) <= max_steps:
-            _, r, _, trunc, info = env.step(policy())
+            frame, r, _, trunc, info = env.step(policy())
             rewards.append(float(r))
             successes.append(info["success"])
             if trunc:

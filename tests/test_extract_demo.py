@@ -165,8 +165,37 @@ def check_relational(result, task: TaskConfig) -> None:
     # image-frame goal would have called this done
 
 
+def check_relational_clients(result, tmp_path: Path) -> None:
+    """The planner example and the Gymnasium env on the relational task: the target follows
+    the cube of the current frame."""
+    import cv2
+
+    from examples.plan_from_goal import current_locations, plan
+    from examples.rl_scripted_policy import run_scripted
+    from lfd_nemo.sim.env import TabletopEnv
+    from lfd_nemo.wrappers import LearnedReward
+
+    frame, true_px = _probe_frame({"cube": (-0.20, 0.28), "cow": (0.10, -0.05)})
+    cv2.imwrite(str(tmp_path / "scene.png"), cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+    goal_path = Path(result.paths["goal"])
+    now = current_locations(goal_path, tmp_path / "scene.png", result.goal)
+    (step,) = plan(result.goal, now)
+    assert step["relative_to"] == "cube"
+    offset = np.array(result.goal.objects["cow"].relative_goal.mean)
+    assert np.hypot(*(np.array(step["to"]) - true_px["cube"] - offset)) < 6.0
+
+    rf = RewardFunction.from_spec(result.paths["reward"])
+    env = LearnedReward(TabletopEnv(max_steps=301), rf)
+    try:
+        _, successes = run_scripted(env, seed=0, max_steps=300)
+    finally:
+        env.close()
+    assert not successes[0] and successes[-1]
+
+
 def test_cow_right_of_cube(tmp_path, cache):
     task = _task("cow_right_of_cube")
     result = extract(task, tmp_path / "cow_right_of_cube", cache_dir=cache)
     assert result.trained == []  # the detectors of the tasks above (same fingerprints)
     check_relational(result, task)
+    check_relational_clients(result, tmp_path)
