@@ -44,6 +44,7 @@ logger = logging.getLogger(__name__)
 IMAGE = "image"  # the name of the image frame in `ObjectGoal.frame_scores`
 RELATION_MARGIN = 4.0  # a relation must shrink the image-frame score by this factor
 MIN_DEMOS_FOR_RELATION = 4  # fewer demos than this: the goal stays in the image frame
+RELATION_NOTE = "goal relative to"  # how the note on a relative goal starts
 
 
 def score(points: np.ndarray, min_std_px: float) -> float:
@@ -124,6 +125,14 @@ def best_reference(scores: Mapping[str, float], allowed: set[str]) -> str | None
     return ref if s * RELATION_MARGIN <= scores[IMAGE] else None
 
 
+def _undecided(goal: ObjectGoal) -> ObjectGoal:
+    """The object without a frame decision (image frame, no scores, no relation note)."""
+    notes = [t for t in goal.notes if not t.startswith(RELATION_NOTE)]
+    return dataclasses.replace(
+        goal, relative_to=None, relative_goal=None, frame_scores=None, notes=notes
+    )
+
+
 def choose_frames(objects: Mapping[str, ObjectGoal], min_std_px: float) -> dict[str, ObjectGoal]:
     """Each relevant object's goal frame, written into its `ObjectGoal` (see module doc).
 
@@ -136,6 +145,7 @@ def choose_frames(objects: Mapping[str, ObjectGoal], min_std_px: float) -> dict[
         relation wins, ``relative_to`` and ``relative_goal`` (mean, std, cov, 3-sigma of the
         offsets to the reference) and a note.
     """
+    objects = {n: _undecided(o) for n, o in objects.items()}  # a spec read back: decide anew
     relevant = [n for n, o in objects.items() if o.relevant and o.goal is not None]
     scores = {n: frame_scores(n, objects, min_std_px) for n in relevant}
 
@@ -154,7 +164,7 @@ def choose_frames(objects: Mapping[str, ObjectGoal], min_std_px: float) -> dict[
         if ref is not None:
             rel = stats(offsets(objects[n], objects[ref]))
             note = (
-                f"goal relative to {ref}: the offsets to {ref} agree "
+                f"{RELATION_NOTE} {ref}: the offsets to {ref} agree "
                 f"{scores[n][IMAGE] / scores[n][ref]:.1f}x more tightly than the image locations"
             )
             o = dataclasses.replace(o, relative_to=ref, relative_goal=rel, notes=[*o.notes, note])

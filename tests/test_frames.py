@@ -3,6 +3,8 @@ object, on synthetic per-demo locations (no detector)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -155,3 +157,15 @@ def test_independent_layouts_rarely_make_a_relation() -> None:
             trials += 1
     assert trials == 200
     assert false / trials < 0.05, false
+
+
+def test_a_decided_spec_is_decided_anew() -> None:
+    """Frames chosen on a spec read back (or a subset of its demos) start from nothing."""
+    decided = choose_frames(_world(8, 0, relation=True), FLOOR)
+    cow = decided["cow"]
+    shuffled = dict(decided)
+    shuffled["cow"] = dataclasses.replace(cow, demos=cow.demos[1:] + cow.demos[:1])
+    again = choose_frames(shuffled, FLOOR)["cow"]
+    assert again.relative_to is None and again.relative_goal is None
+    assert not any("relative to" in n for n in again.notes)
+    assert choose_frames(decided, FLOOR)["cow"] == cow
