@@ -310,3 +310,21 @@ def test_ctrl_c_keeps_finished_detectors(tmp_path, time_budget):
     assert [m["name"] for m in metas] == ["red"]  # the interrupted one is not cached
     again = run(task, tmp_path / "out", cache)
     assert again.cached == ["red"] and again.trained == ["blue"]
+
+
+def test_summary_table_names_the_goal_frame():
+    from test_spec import make_goal
+
+    from lfd_nemo.spec import GoalStats
+
+    goal = make_goal()
+    cow = goal.objects["cow"]
+    offset = GoalStats((50.25, -4.5), (2.0, 1.0), ((4.0, 0.0), (0.0, 1.0)), (6.0, 3.0))
+    rel = dataclasses.replace(cow, relative_to="ghost", relative_goal=offset)
+    table = summary_table(dataclasses.replace(goal, objects={**goal.objects, "cow": rel}))
+    lines = table.splitlines()
+    assert "| frame " in lines[0]
+    row = next(line for line in lines if line.startswith("| cow "))
+    assert "| ghost (offset) |" in row and "(50.2, -4.5)" in row and "(160.0, 40.1)" not in row
+    row = next(line for line in summary_table(goal).splitlines() if line.startswith("| cow "))
+    assert "| image " in row and "(160.0, 40.1)" in row

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
@@ -305,3 +306,35 @@ def test_training_title_without_metadata():
 def test_layout_without_demos_or_detectors():
     goal, _ = make_run()
     assert layout(goal, [], {}) is not None
+
+
+def test_relative_goal_drawn_around_the_reference(tmp_path):
+    """Issue 15: a goal relative to the cube is drawn around the cube's detection in the
+    backdrop and in every demo's last frame; the label says so."""
+    goal, demos = make_run()
+    cube_last = (10.0, 12.0)
+    cube = dataclasses.replace(
+        goal.objects["cube"],
+        demos=[
+            dataclasses.replace(e, last=EndDetection(cube_last, 2.0, 0))
+            for e in goal.objects["cube"].demos
+        ],
+    )
+    offset = GoalStats((10.0, -8.0), (1.0, 1.0), ((1.0, 0.0), (0.0, 1.0)), (3.0, 3.0))
+    cow = dataclasses.replace(goal.objects["cow"], relative_to="cube", relative_goal=offset)
+    goal = dataclasses.replace(goal, objects={"cow": cow, "cube": cube})
+    reward = build_reward_spec(goal, {"cow": "detectors/cow.pt", "cube": "detectors/cube.pt"})
+    path = write_recording(
+        tmp_path / "recording.rrd", goal, demos, reward=reward, detectors=records(), summary="#"
+    )
+    entities = recorded_entities(path)
+    assert "/goal/image/cow/relative_goal" in entities
+    assert "/goal/image/cow/success" not in entities  # the success region is in offset space
+    chunks = chunks_of(path)
+    for demo in ("d_01", "d_02"):
+        ent = f"/demos/{demo}/last/image/cow/relative_goal"
+        assert ent in entities
+        (strip,) = column(chunks, ent, "LineStrips2D:strips")[0]
+        centre = np.mean(np.array(strip)[:-1], axis=0)  # closed ring: last point = first
+        np.testing.assert_allclose(centre, np.add(cube_last, (10.0, -8.0)) + 0.5, atol=1e-3)
+    assert "/demos/d_01/first/image/cow/relative_goal" not in entities
