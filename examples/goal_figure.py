@@ -5,7 +5,9 @@
 The backdrop is the last frame of the first demonstration in goal.json. For a relevant object:
 each demonstration's first (black dot) and last (white dot) detection joined by a thin line,
 an arrow from the mean start to the goal mean, and the 3-sigma ellipse of the last locations
-(the goal), labelled with the mean motion. Every other object gets a small cross where it is
+(the goal), labelled with the mean motion. A goal relative to another object (issue 15) is
+drawn around that object's location in the backdrop (the image-frame ellipse thin, for
+comparison). Every other object gets a small cross where it is
 in the backdrop and a short grey label. One label per object, on a dark box so it reads on any
 table; colours as in the Rerun recording (`lfd_nemo.viz.goal_colors`). Uses OpenCV only.
 """
@@ -21,7 +23,7 @@ import numpy as np
 
 from lfd_nemo.spec import GoalSpec
 from lfd_nemo.video import read_frames, read_video
-from lfd_nemo.viz import ellipse_points, goal_colors
+from lfd_nemo.viz import ellipse_points, goal_colors, relative_goal_centre
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 GREY = (200, 200, 200)
@@ -79,14 +81,21 @@ def draw_goal(
                     cv2.line(img, px(d.first.xy), px(d.last.xy), color, 1, cv2.LINE_AA)
                     cv2.circle(img, px(d.first.xy), 3, (0, 0, 0), -1, cv2.LINE_AA)
                     cv2.circle(img, px(d.last.xy), 3, (255, 255, 255), -1, cv2.LINE_AA)
+            mean, cov, width = o.goal.mean, np.array(o.goal.cov), 2
+            text = f"{name}: moved {o.motion_px:.0f} px >= {goal.relevance_px:g} px"
+            centre = relative_goal_centre(goal, name, 0)
+            if centre is not None:  # relative: the image-frame ellipse thin, for comparison
+                pts = np.array([px(p) for p in ellipse_points(mean, cov)])
+                cv2.polylines(img, [pts.reshape(-1, 1, 2)], True, color, 1, cv2.LINE_AA)
+                mean, cov = centre, np.array(o.relative_goal.cov)
+                text += f", relative to {o.relative_to}"
             if o.start is not None:
                 cv2.arrowedLine(
-                    img, px(o.start.mean), px(o.goal.mean), color, 2, cv2.LINE_AA, tipLength=0.08
+                    img, px(o.start.mean), px(mean), color, 2, cv2.LINE_AA, tipLength=0.08
                 )
-            pts = np.array([px(p) for p in ellipse_points(o.goal.mean, np.array(o.goal.cov))])
-            cv2.polylines(img, [pts.reshape(-1, 1, 2)], True, color, 2, cv2.LINE_AA)
-            text = f"{name}: moved {o.motion_px:.0f} px >= {goal.relevance_px:g} px"
-            labels.append((text, px(o.goal.mean), color))
+            pts = np.array([px(p) for p in ellipse_points(mean, cov)])
+            cv2.polylines(img, [pts.reshape(-1, 1, 2)], True, color, width, cv2.LINE_AA)
+            labels.append((text, px(mean), color))
         else:
             # Not relevant: where it is in the backdrop (the first demo's last frame).
             last = o.demos[0].last.xy if o.demos else None
