@@ -97,3 +97,17 @@ def test_registered_id_makes_the_env() -> None:
         assert e.render().shape == (240, 320, 3)
     finally:
         e.close()
+
+
+def test_reset_with_a_layout_places_those_objects(env: TabletopEnv) -> None:
+    layout = {"cube": (-0.2, 0.28), "cow": (0.1, -0.05, 1.0)}
+    _, info = env.reset(seed=1, options={"layout": layout})
+    for name, pose in layout.items():
+        want = table_to_pixels(env.world, np.array(pose[:2]), z=REST_Z[name])[0]
+        assert np.hypot(*(info["objects_xy"][name] - want)) < 2.0, name  # settled in place
+    phone = env.world.object_pos("phone")[:2].copy()
+    env.reset(seed=2, options={"layout": layout})  # another seed: another camera jitter
+    np.testing.assert_allclose(env.world.object_pos("cube")[:2], layout["cube"], atol=0.003)
+    assert np.linalg.norm(env.world.object_pos("phone")[:2] - phone) > 0.01  # the rest random
+    with pytest.raises(ValueError, match="not in the scene: ghost"):
+        env.reset(seed=1, options={"layout": {"ghost": (0.0, 0.0)}})
