@@ -241,17 +241,19 @@ def load_reward_graph(
             f"'lfd-nemo export {p} -o {gp}'"
         )
     g = OnnxGraph(gp, threads)
-    for t in spec.terms:
-        entry = g.detectors.get(t.object)
+    from lfd_nemo.reward import needed_objects  # reward imports this module lazily
+
+    for name in needed_objects(spec):
+        entry = g.detectors.get(name)
         if entry is None:
-            raise InputError(f"ONNX graph '{gp}' has no detector of object '{t.object}': {again}")
-        want, have = spec.detector_fingerprints.get(t.object), entry.get("fingerprint")
-        pt = p.parent / spec.detectors[t.object]
+            raise InputError(f"ONNX graph '{gp}' has no detector of object '{name}': {again}")
+        want, have = spec.detector_fingerprints.get(name), entry.get("fingerprint")
+        pt = p.parent / spec.detectors[name]
         if (want is not None and have is not None and want != have) or (
             pt.is_file() and entry.get("weights_sha256") not in (None, weights_digest(pt))
         ):
             raise InputError(
                 f"ONNX graph '{gp}' was exported from another detector of object "
-                f"'{t.object}' than '{pt}': {again}"
+                f"'{name}' than '{pt}': {again}"
             )
     return g
