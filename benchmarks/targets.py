@@ -346,6 +346,10 @@ def markdown(records_dir: Path, command: str = "python -m benchmarks.run_all --s
         )
         + f". **{met} of {len(found)} targets met.**",
         "",
+    ]
+    if meta and meta.get("note"):  # how the records were made, where not in one run
+        lines += [f"*How these records were made:* {meta['note']}", ""]
+    lines += [
         "| target | measured | pass | runs |",
         "|---|---|---|---|",
     ]
