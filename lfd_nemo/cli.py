@@ -288,9 +288,9 @@ def _cmd_reward(args: argparse.Namespace) -> int:
     from lfd_nemo.reward import RewardFunction
     from lfd_nemo.streams import reward_chunks
 
-    rf = RewardFunction.from_spec(args.spec)
+    rf = RewardFunction.from_spec(args.spec, backend=args.backend, graph=args.graph)
     if args.output is not None:
-        inputs = [args.spec, args.video]
+        inputs = [args.spec, args.video, *([rf.graph.path] if rf.graph is not None else [])]
         for rel in rf.spec.detectors.values():
             det = args.spec.parent / rel
             inputs += [det, metadata_path(det)]
@@ -317,7 +317,7 @@ def _cmd_label(args: argparse.Namespace) -> int:
     from lfd_nemo.lerobot import LeRobotDataset
     from lfd_nemo.reward import RewardFunction
 
-    rf = RewardFunction.from_spec(args.spec)
+    rf = RewardFunction.from_spec(args.spec, backend=args.backend)
     ds = LeRobotDataset.open(args.dataset)
     episodes = ds.episodes(args.camera, args.episodes)  # bad camera / episode: exit 2 now
     output = args.output if args.output is not None else ds.root / DEFAULT_OUTPUT
@@ -380,6 +380,15 @@ def _episode_list(text: str) -> list[int]:
     if not out or any(e < 0 for e in out):
         raise argparse.ArgumentTypeError(f"'{text}' is not a list of episode indices like 0,1,2")
     return out
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from lfd_nemo.export import export
+
+    logger.info("exporting %s to ONNX (takes a few seconds per detector)", args.source)
+    done = export(args.source, args.output)
+    logger.info("wrote %s graph of %s to %s", done.kind, ", ".join(done.objects), done.path)
+    return 0
 
 
 def _cmd_render_demos(args: argparse.Namespace) -> int:
@@ -508,6 +517,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("spec", type=Path, metavar="reward.json")
     p.add_argument("video", type=Path, metavar="VIDEO")
     p.add_argument("-o", "--output", type=Path, metavar="CSV", help="default: stdout")
+    p.add_argument(
+        "--backend",
+        choices=("torch", "onnx"),
+        default="torch",
+        help="run the detectors with torch (default) or their exported graph with onnxruntime",
+    )
+    p.add_argument(
+        "--graph",
+        type=Path,
+        metavar="reward.onnx",
+        help="the onnx backend's graph (default: the spec's name with .onnx)",
+    )
     p.set_defaults(func=_cmd_reward)
 
     p = sub.add_parser(
@@ -538,7 +559,21 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="OUT",
         help="also write a copy of the dataset with next.reward/next.success/next.done columns",
     )
+    p.add_argument(
+        "--backend",
+        choices=("torch", "onnx"),
+        default="torch",
+        help="run the detectors with torch (default) or the reward's exported graph "
+        "(lfd-nemo export reward.json -o reward.onnx) with onnxruntime",
+    )
     p.set_defaults(func=_cmd_label)
+
+    p = sub.add_parser(
+        "export", help="a detector or a reward's detectors as an ONNX graph (onnxruntime)"
+    )
+    p.add_argument("source", type=Path, metavar="DET.pt|reward.json")
+    p.add_argument("-o", "--output", required=True, type=Path, metavar="OUT.onnx")
+    p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser("render-demos", help="re-render the bundled demo videos (MuJoCo)")
     p.add_argument(
@@ -611,6 +646,7 @@ _INTERRUPTED = {
     "detect": "no output was written",
     "reward": "no output was written",
     "label": "finished episodes are kept; run the same command again to finish",
+    "export": "no graph was written",
     "render-demos": "finished videos are kept",
 }
 

@@ -16,7 +16,7 @@ import pytest
 
 from lfd_nemo.config import TaskConfig
 from lfd_nemo.pipeline import extract
-from lfd_nemo.reward import RewardFunction
+from lfd_nemo.reward import RewardFunction, floor_cov, mahalanobis
 from lfd_nemo.video import read_video
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -152,3 +152,106 @@ def test_cow_top_from_a_lerobot_av1_dataset(tmp_path, cache):
         assert not truth.success[0] and truth.success[-1], video.name
         assert np.corrcoef(reward, truth.reward)[0, 1] > 0.98, video.name  # 0.998 measured
         assert (success == truth.success).mean() > 0.95, video.name  # 0.99 measured
+
+
+# ------------------------------------------------------------------ relational goal (issue 15)
+RELATION_TOLERANCE_PX = 4.0
+FAR_FROM_DEMOS_PX = 40.0  # the probe's cube is at least this far from every demo's cube
+
+
+def _probe_frame(layout: dict[str, tuple[float, float]], seed: int = 5):
+    """One rendered tabletop frame (not a demo) with `layout`'s objects placed there (table
+    metres), the others at random free spots, the hand out of view; and the true pixels."""
+    pytest.importorskip("mujoco")
+    from lfd_nemo.sim.env import TabletopEnv
+
+    env = TabletopEnv()
+    try:
+        frame, info = env.reset(seed=seed, options={"layout": layout})
+    finally:
+        env.close()
+    return frame, info["objects_xy"]
+
+
+def _table_point(pixel: np.ndarray, name: str) -> tuple[float, float]:
+    """Where `name`, resting, appears at `pixel` under the un-jittered camera (m)."""
+    from lfd_nemo.sim.render import pixels_to_table
+    from lfd_nemo.sim.scene import REST_Z, SceneSpec
+    from lfd_nemo.sim.world import World
+
+    world = World(SceneSpec("tabletop", (name,)))
+    x, y = pixels_to_table(world, np.asarray(pixel, float)[None], z=REST_Z[name])[0]
+    return float(x), float(y)
+
+
+def check_relational(result, task: TaskConfig) -> None:
+    """Issue 15's "done when" on the bundled relational task and on two probe scenes."""
+    from lfd_nemo.sim.scripts import COW_RIGHT_OF_CUBE
+
+    goal = result.goal
+    assert goal.relevant_objects == ["cow"], {k: o.motion_px for k, o in goal.objects.items()}
+    cow = goal.objects["cow"]
+    assert cow.relative_to == "cube", cow.frame_scores
+    assert all(goal.objects[n].relative_to is None for n in goal.objects if n != "cow")
+    truths = [json.loads(v.with_suffix(".json").read_text()) for v in task.demonstrations]
+    true_offset = np.mean([t["relation"]["last_offset_px"] for t in truths], axis=0)
+    err = np.hypot(*(np.array(cow.relative_goal.mean) - true_offset))
+    assert err <= RELATION_TOLERANCE_PX, (cow.relative_goal.mean, true_offset)
+    rf = RewardFunction.from_spec(result.paths["reward"])
+    assert rf.spec.terms[0].relative_to == "cube" and sorted(rf.detectors) == ["cow", "cube"]
+    for video in task.demonstrations:
+        res = rf.evaluate(read_video(video).frames[[0, -1]])
+        assert res.success.tolist() == [False, True], (video.name, res.distance["cow"])
+
+    demo_cubes = np.array([t["objects"]["cube"]["xy"][-1] for t in truths])  # (D, 2) px
+    # 1. the relation holds, the cube stands where no demo had it: success
+    cube = (-0.22, 0.29)
+    frame, true_px = _probe_frame({"cube": cube, "cow": tuple(np.add(cube, COW_RIGHT_OF_CUBE))})
+    assert np.linalg.norm(demo_cubes - true_px["cube"], axis=1).min() > FAR_FROM_DEMOS_PX
+    assert rf.success(frame), rf.evaluate(frame).distance
+    # 2. the cow where the demos put it on average in the image, the cube elsewhere: no success
+    cow_at = _table_point(np.array(cow.goal.mean), "cow")
+    frame, true_px = _probe_frame({"cow": cow_at, "cube": (cow_at[0] + 0.13, cow_at[1])})
+    assert np.hypot(*(true_px["cow"] - np.array(cow.goal.mean))) < 6.0  # really there
+    res = rf.evaluate(frame)
+    assert res.present["cow"][0] and res.present["cube"][0]
+    assert not res.success[0], res.distance
+    image_cov = floor_cov(np.array(cow.goal.cov), rf.spec.min_std_px)
+    assert mahalanobis(res.xy["cow"], np.array(cow.goal.mean), image_cov)[0] <= 3.0  # an
+    # image-frame goal would have called this done
+
+
+def check_relational_clients(result, tmp_path: Path) -> None:
+    """The planner example and the Gymnasium env on the relational task: the target follows
+    the cube of the current frame."""
+    import cv2
+
+    from examples.plan_from_goal import current_locations, plan
+    from examples.rl_scripted_policy import run_scripted
+    from lfd_nemo.sim.env import TabletopEnv
+    from lfd_nemo.wrappers import LearnedReward
+
+    frame, true_px = _probe_frame({"cube": (-0.20, 0.28), "cow": (0.10, -0.05)})
+    cv2.imwrite(str(tmp_path / "scene.png"), cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+    goal_path = Path(result.paths["goal"])
+    now = current_locations(goal_path, tmp_path / "scene.png", result.goal)
+    (step,) = plan(result.goal, now)
+    assert step["relative_to"] == "cube"
+    offset = np.array(result.goal.objects["cow"].relative_goal.mean)
+    assert np.hypot(*(np.array(step["to"]) - true_px["cube"] - offset)) < 6.0
+
+    rf = RewardFunction.from_spec(result.paths["reward"])
+    env = LearnedReward(TabletopEnv(max_steps=301), rf)
+    try:
+        _, successes = run_scripted(env, seed=0, max_steps=300)
+    finally:
+        env.close()
+    assert not successes[0] and successes[-1]
+
+
+def test_cow_right_of_cube(tmp_path, cache):
+    task = _task("cow_right_of_cube")
+    result = extract(task, tmp_path / "cow_right_of_cube", cache_dir=cache)
+    assert result.trained == []  # the detectors of the tasks above (same fingerprints)
+    check_relational(result, task)
+    check_relational_clients(result, tmp_path)
