@@ -230,3 +230,32 @@ def test_cli_label_v21_h264_and_errors(spec, tmp_path, capsys):
     assert len(err) == 1 and "cannot be" in err[0]
     assert pq.read_table(out).num_rows == 126  # the previous sidecar is untouched
     assert not parts_dir(out).exists()  # nothing finished, nothing left behind
+
+
+def test_label_with_the_onnx_backend_equals_torch(dataset, spec, tmp_path, capsys):
+    pytest.importorskip("onnxruntime", reason="the 'onnx' extra (pip install 'lfd-nemo[onnx]')")
+    graph = tmp_path / "reward.onnx"
+    assert main(["-q", "export", str(spec), "-o", str(graph)]) == 0
+    work = tmp_path / "spec"  # the onnx backend reads the graph next to the spec
+    work.mkdir()
+    for f in spec.parent.iterdir():
+        if f.is_file() or f.name == "detectors":
+            (work / f.name).symlink_to(f)
+    (work / "reward.onnx").symlink_to(graph)
+    out = {}
+    for backend, s in (("torch", spec), ("onnx", work / spec.name)):
+        out[backend] = tmp_path / f"{backend}.parquet"
+        args = ["-q", "label", str(s), str(dataset), "--camera", CAMERA, "--episodes", "0"]
+        assert main([*args, "-o", str(out[backend]), "--backend", backend]) == 0
+    t, o = (pq.read_table(out[k]) for k in ("torch", "onnx"))
+    # the graph is fp32; the torch CLI autocasts to bf16 where the CPU has it
+    from lfd_nemo.model import resolve_precision
+
+    atol = 1e-4 if resolve_precision("auto") == "fp32" else 2e-2
+    reward = {k: np.asarray(v.column("reward")) for k, v in (("torch", t), ("onnx", o))}
+    np.testing.assert_allclose(reward["onnx"], reward["torch"], atol=atol)
+    assert np.ptp(reward["torch"]) > 0
+    if atol < 1e-3:
+        np.testing.assert_array_equal(
+            np.asarray(o.column("success")), np.asarray(t.column("success"))
+        )
