@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import tempfile
 import time
 from collections.abc import Sequence
@@ -100,18 +99,9 @@ def measure(spec: Path, total: int, threads: Sequence[int]) -> dict[str, Any]:
 def machine() -> str:
     import onnxruntime
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return (
-        f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-        f"torch {torch.__version__}, onnxruntime {onnxruntime.__version__}"
-    )
+    from benchmarks.run_all import _machine
+
+    return f"{_machine()}, onnxruntime {onnxruntime.__version__}"
 
 
 def markdown(results: list[dict[str, Any]]) -> str:
