@@ -67,9 +67,11 @@ def motion_agreement(
         foreground (a moving camera, no negative of the same view): no verdict.
     """
     frames = np.flatnonzero(held_out)
+    if len(frames) < MIN_FRAMES:  # nothing held out (val_fraction 0, a short video)
+        return None
     frames = frames[evenly(len(frames), AGREEMENT_FRAMES)]
     fg = foreground(positive[frames], background(positive, negatives))
-    moving = fg.reshape(len(fg), -1).any(axis=1)
+    moving = fg.any(axis=(1, 2))
     if moving.sum() < MIN_FRAMES:
         return None
     h, w = fg.shape[1:]

@@ -189,8 +189,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_detect(args: argparse.Namespace) -> int:
-    from lfd_nemo.detector import Detector, metadata_path
-    from lfd_nemo.fileio import check_output
+    from lfd_nemo.detector import Detector
+    from lfd_nemo.fileio import check_output, metadata_path
     from lfd_nemo.streams import detect_chunks
 
     detector = Detector.load(args.detector)
@@ -283,8 +283,7 @@ def _cmd_extract(args: argparse.Namespace) -> int:
 
 
 def _cmd_reward(args: argparse.Namespace) -> int:
-    from lfd_nemo.detector import metadata_path
-    from lfd_nemo.fileio import check_output
+    from lfd_nemo.fileio import check_output, metadata_path
     from lfd_nemo.reward import RewardFunction
     from lfd_nemo.streams import reward_chunks
 
@@ -311,9 +310,8 @@ def _cmd_reward(args: argparse.Namespace) -> int:
 def _cmd_label(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from lfd_nemo.detector import metadata_path
-    from lfd_nemo.fileio import check_output
-    from lfd_nemo.label import DEFAULT_OUTPUT, label_dataset, write_labelled_copy
+    from lfd_nemo.fileio import check_output, metadata_path
+    from lfd_nemo.label import DEFAULT_OUTPUT, label_dataset, remove_parts, write_labelled_copy
     from lfd_nemo.lerobot import LeRobotDataset
     from lfd_nemo.reward import RewardFunction
 
@@ -325,6 +323,8 @@ def _cmd_label(args: argparse.Namespace) -> int:
     for rel in rf.spec.detectors.values():
         det = args.spec.parent / rel
         inputs += [det, metadata_path(det)]
+    if rf.graph is not None:
+        inputs.append(rf.graph.path)
     check_output(output, inputs=inputs, what="reward parquet")
     if args.into_dataset is not None and args.episodes is not None:
         raise InputError("--into-dataset needs every episode labelled: drop --episodes")
@@ -354,6 +354,7 @@ def _cmd_label(args: argparse.Namespace) -> int:
             rf=rf,
             on_start=start,
             on_frames=bar.update,
+            keep_parts=args.into_dataset is not None,  # until the copy is written
         )
     finally:
         bar.close()
@@ -367,6 +368,7 @@ def _cmd_label(args: argparse.Namespace) -> int:
     )
     if args.into_dataset is not None:
         write_labelled_copy(ds.root, result.output, args.into_dataset)
+        remove_parts(result.output)
         logger.info("wrote the dataset copy with next.reward/next.success to %s", args.into_dataset)
     return 0
 

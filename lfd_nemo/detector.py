@@ -33,7 +33,7 @@ from lfd_nemo import __version__
 from lfd_nemo.detections import Detections
 from lfd_nemo.errors import InputError
 from lfd_nemo.extent import read_extent, readout_level, typical_size
-from lfd_nemo.fileio import StagedFiles, output_error
+from lfd_nemo.fileio import StagedFiles, metadata_path, output_error
 from lfd_nemo.model import (
     OUTPUTS,
     SpatialEncoder,
@@ -106,11 +106,6 @@ def validate_metadata(meta: Any, path: str | Path) -> None:
     name = meta.get("name")
     if name is not None and not isinstance(name, str):
         raise bad("name", "a string or null", name)
-
-
-def metadata_path(path: str | Path) -> Path:
-    """``DET.json`` next to ``DET.pt``."""
-    return Path(path).with_suffix(".json")
 
 
 class Detector:

@@ -482,3 +482,8 @@ def file_lock(path: str | Path, on_wait: Callable[[], None] | None = None) -> It
         yield True
     finally:
         os.close(fd)  # releases the lock
+
+
+def metadata_path(path: str | Path) -> Path:
+    """``DET.json`` next to ``DET.pt`` (here, not in `lfd_nemo.detector`: no torch needed)."""
+    return Path(path).with_suffix(".json")

@@ -73,16 +73,25 @@ class LabelResult:
     resumed: int
 
 
-def run_key(spec_path: Path, dataset: Path, camera: str) -> str:
-    """A digest of what the labels depend on: reward spec, its detectors, dataset, camera."""
+def run_key(spec_path: Path, dataset: Path, camera: str, graph: Path | None = None) -> str:
+    """A digest of what the labels depend on: reward spec, its detectors (the ``.pt`` files
+    there are, and the ONNX `graph` of the onnx backend), dataset, camera."""
     from lfd_nemo.spec import RewardSpec
 
     h = hashlib.sha256()
     h.update(spec_path.read_bytes())
     for rel in sorted(RewardSpec.load(spec_path).detectors.values()):
-        h.update((spec_path.parent / rel).read_bytes())
+        if (spec_path.parent / rel).is_file():  # the onnx backend needs no .pt
+            h.update((spec_path.parent / rel).read_bytes())
+    if graph is not None:
+        h.update(Path(graph).read_bytes())
     h.update(str(dataset.resolve()).encode() + b"\0" + camera.encode())
     return h.hexdigest()[:16]
+
+
+def remove_parts(output: Path) -> None:
+    """Remove the finished episodes' part files of `output` (its labels are complete)."""
+    shutil.rmtree(parts_dir(output), ignore_errors=True)
 
 
 def parts_dir(output: Path) -> Path:
@@ -137,6 +146,7 @@ def label_dataset(
     rf: Any = None,
     on_start: Callable[[int], None] | None = None,
     on_frames: Callable[[int], None] | None = None,
+    keep_parts: bool = False,
 ) -> LabelResult:
     """Write the reward of every frame of a LeRobot dataset's episodes to a sidecar parquet.
 
@@ -150,6 +160,9 @@ def label_dataset(
         rf: A loaded `RewardFunction` for `spec_path` (default: loaded here).
         on_start: Called once with the total number of frames to go through.
         on_frames: Called with the number of frames just labelled (or kept from a part).
+        keep_parts: Keep the finished episodes' part files after writing the sidecar (a
+            caller with more to do, e.g. the dataset copy, removes them with `remove_parts`
+            when done, so that a Ctrl-C in between loses nothing).
 
     Returns:
         The `LabelResult`.
@@ -163,10 +176,13 @@ def label_dataset(
     _, pq = _pa()
     spec_path, root = Path(spec_path), Path(dataset)
     ds = LeRobotDataset.open(root)
-    eps = ds.episodes(camera, episodes)
+    if episodes is not None and len(set(episodes)) != len(episodes):
+        raise InputError(f"episodes {list(episodes)} name an episode twice: list each once")
+    eps = sorted(ds.episodes(camera, episodes), key=lambda ep: ep.index)  # episode, frame order
     out = Path(output) if output is not None else ds.root / DEFAULT_OUTPUT
     rf = rf if rf is not None else RewardFunction.from_spec(spec_path)
-    key = run_key(spec_path, ds.root, camera)
+    graph = getattr(getattr(rf, "graph", None), "path", None)
+    key = run_key(spec_path, ds.root, camera, graph)
     parts = parts_dir(out) / key
     check_folder(parts, what="label parts folder")
     if on_start is not None:
@@ -190,7 +206,8 @@ def label_dataset(
             shutil.rmtree(parts_dir(out), ignore_errors=True)
         raise
     _write_sidecar(tables, out, spec_path, ds, camera)
-    shutil.rmtree(parts_dir(out), ignore_errors=True)
+    if not keep_parts:
+        remove_parts(out)
     n = sum(t.num_rows for t in tables)
     logger.debug("labelled %d frames of %d episodes -> %s (%d kept)", n, len(eps), out, resumed)
     return LabelResult(output=out, frames=n, episodes=len(eps), resumed=resumed)

@@ -433,12 +433,13 @@ def _best_draw(
     ``t0``: when training began (`time.perf_counter`), for the time budget and seconds."""
     draws: list[Detector] = []
     steps_before = 0
+    interrupted = False  # Ctrl-C in any draw: the result is the best so far, not a finished one
     for k in range(cfg.redraws + 1):
         budget = cfg.time_budget
         if budget is not None:
             budget -= time.perf_counter() - t0
-            if budget <= 0 and draws:
-                break
+            if draws and budget < draws[-1].metadata["seconds"]:
+                break  # too little left to train another draw as long as the last one took
             budget = max(budget, 1e-3)  # the first draw validates at least once
         draw_cfg = dataclasses.replace(cfg, seed=redraw_seed(cfg.seed, k), time_budget=budget)
 
@@ -452,11 +453,13 @@ def _best_draw(
             if not draws:
                 raise
             logger.warning("interrupted: keeping the draws finished before (%d)", len(draws))
+            interrupted = True
             break
         draws.append(det)
         steps_before += det.metadata.pop("schedule_steps")
         agreement = det.metadata["agreement"]
         if det.metadata["interrupted"] or det.metadata["out_of_time"]:
+            interrupted = interrupted or det.metadata["interrupted"]
             break
         if agreement is None or agreement >= AGREEMENT_MIN or k == cfg.redraws:
             break
@@ -467,8 +470,16 @@ def _best_draw(
             draw_cfg.seed,
             100 * agreement,
         )
-    best = max(draws, key=lambda d: _or(d.metadata["agreement"], -1.0))
+    # a finished draw wins over one cut short (Ctrl-C, time budget); then the best agreement
+    best = max(
+        draws,
+        key=lambda d: (
+            not (d.metadata["interrupted"] or d.metadata["out_of_time"]),
+            _or(d.metadata["agreement"], -1.0),
+        ),
+    )
     best.metadata.update(
+        interrupted=interrupted,
         config=cfg.to_dict(),
         seconds=round(time.perf_counter() - t0, 3),
         draw=draws.index(best),
@@ -601,9 +612,13 @@ def _train_draw(
     detector.threshold, balanced = calibrate_threshold(pos_conf, neg_conf)
     agreement = None
     if not interrupted:
-        agreement = motion_agreement(
-            detector, data.pos.numpy(), [n.numpy() for n in data.negs], data.val
-        )
+        try:
+            agreement = motion_agreement(
+                detector, data.pos.numpy(), [n.numpy() for n in data.negs], data.val
+            )
+        except KeyboardInterrupt:  # keep the trained detector, as Ctrl-C does during training
+            interrupted = True
+            logger.warning("interrupted: keeping the trained detector without the motion check")
 
     seconds = time.perf_counter() - t0
     detector.metadata.update(

@@ -57,7 +57,7 @@ from lfd_nemo.viz_layout import (
     DEMO_VIEW_PX,
     ENDS,
     GOAL_VIEW_PX,
-    demo_name,
+    demo_names,
     layout,
     place_labels,
     training_curves,
@@ -253,11 +253,12 @@ def _log_demos(
     colors: Mapping[str, RGB],
 ) -> None:
     names = list(goal.objects)
+    entity = demo_names([d.video for d in demos])
     for i, d in enumerate(demos):
         for k, end in enumerate(ENDS):
             frames = d.first_frames if end == "first" else d.last_frames
             indices = d.first_indices if end == "first" else d.last_indices
-            base = f"demos/{demo_name(d.video)}/{end}/image"
+            base = f"demos/{entity[i]}/{end}/image"
             rec.log(base, _jpeg(frames[0]), static=True)
             row = k * len(demos) + i  # DetectorRecord rows: every first frame, then every last
             labels = []  # (entity, class id, anchor, text, colour)

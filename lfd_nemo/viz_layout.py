@@ -34,6 +34,23 @@ def demo_name(video: str) -> str:
     return _entity(Path(video).stem)
 
 
+def demo_names(videos: list[str]) -> list[str]:
+    """Entity names of the demonstrations, one each: the stem (`demo_name`), with its folder
+    where stems repeat (``a/demo_01``, ``b/demo_01``; LeRobot episodes of two datasets), and
+    a count where even that repeats (one episode seen by two cameras)."""
+    names = [demo_name(v) for v in videos]
+    names = [
+        _entity(f"{Path(v).parent.name}_{Path(v).stem}") if names.count(n) > 1 else n
+        for v, n in zip(videos, names, strict=True)
+    ]
+    seen: dict[str, int] = {}
+    out = []
+    for n in names:
+        seen[n] = seen.get(n, 0) + 1
+        out.append(n if names.count(n) == 1 else f"{n}_{seen[n]}")
+    return out
+
+
 LABEL_CHAR_PX = 7.0  # screen width of one character of a Rerun label
 LABEL_PAD_PX = 12.0  # the label box's padding, screen px
 LABEL_LINE_PX = 22.0  # screen height of a label box
@@ -168,8 +185,7 @@ def layout(
         visual_bounds=bounds,
     )
     views = []
-    for d in demos:
-        stem = demo_name(d.video)
+    for stem in demo_names([d.video for d in demos]):
         for end in ENDS:
             views.append(
                 rrb.Spatial2DView(

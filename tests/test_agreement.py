@@ -47,9 +47,11 @@ def test_motion_agreement_is_the_share_of_moving_frames_with_the_centre_on_them(
     assert ag.motion_agreement(_Fixed((17.5, 13.5)), pos, [neg], held) is None
 
 
-def test_motion_agreement_gives_no_verdict_without_motion():
+def test_motion_agreement_gives_no_verdict_without_motion_or_held_out_frames():
     pos, neg = _scene(n=40), _scene(n=40)
     assert ag.motion_agreement(_Fixed((5.5, 5.5)), pos, [neg], np.ones(40, bool)) is None
+    pos[:, 4:8, 4:8] = (20, 200, 20)
+    assert ag.motion_agreement(_Fixed((5.5, 5.5)), pos, [neg], np.zeros(40, bool)) is None
 
 
 def _agreements(monkeypatch, values):
@@ -90,3 +92,37 @@ def test_no_redraw_when_off_agreeing_or_without_a_verdict(
     cfg = TrainConfig(**TINY, redraws=redraws)
     det = train_detector(synthetic_clip.positive, [synthetic_clip.negative], cfg)
     assert det.metadata["draws"] == [{"seed": 0, "agreement": value}]
+
+
+def test_ctrl_c_in_a_redraw_says_interrupted(synthetic_clip, monkeypatch):
+    # the first draw disagrees; Ctrl-C while the second trains: the result is not a finished
+    # detector (extract does not cache it, train exits 130), though the first draw is kept
+    real = tr._train_draw
+    calls = []
+
+    def draw(*args):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args)
+
+    monkeypatch.setattr(tr, "_train_draw", draw)
+    _agreements(monkeypatch, [0.3])
+    det = train_detector(synthetic_clip.positive, [synthetic_clip.negative], TrainConfig(**TINY))
+    assert det.metadata["interrupted"] is True
+    assert det.metadata["draws"] == [{"seed": 0, "agreement": 0.3}]
+
+
+def test_a_finished_draw_beats_one_cut_short(synthetic_clip, monkeypatch):
+    real = tr._train_draw
+
+    def draw(*args):
+        det = real(*args)
+        det.metadata["out_of_time"] = args[4].seed != 0  # the redraw ran out of time
+        return det
+
+    monkeypatch.setattr(tr, "_train_draw", draw)
+    _agreements(monkeypatch, [0.3, 0.9])
+    det = train_detector(synthetic_clip.positive, [synthetic_clip.negative], TrainConfig(**TINY))
+    assert [d["agreement"] for d in det.metadata["draws"]] == [0.3, 0.9]
+    assert det.metadata["draw"] == 0 and det.metadata["interrupted"] is False

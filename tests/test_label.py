@@ -215,6 +215,7 @@ def test_cli_label_v21_h264_and_errors(spec, tmp_path, capsys):
     bad = [
         (["--camera", "observation.images.wrist"], "no video camera"),
         (["--camera", CAMERA, "--episodes", "3"], "no episode 3"),
+        (["--camera", CAMERA, "--episodes", "0,0"], "name an episode twice"),
         (["--camera", CAMERA, "--episodes", "0", "--into-dataset", str(tmp_path / "c")], "every"),
         (["--camera", CAMERA, "-o", str(spec)], "also an input"),
         (["--camera", CAMERA, "-o", str(out), "--into-dataset", str(root / "copy")], "inside"),

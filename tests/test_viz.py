@@ -338,3 +338,13 @@ def test_relative_goal_drawn_around_the_reference(tmp_path):
         centre = np.mean(np.array(strip)[:-1], axis=0)  # closed ring: last point = first
         np.testing.assert_allclose(centre, np.add(cube_last, (10.0, -8.0)) + 0.5, atol=1e-3)
     assert "/demos/d_01/first/image/cow/relative_goal" not in entities
+
+
+def test_demo_names_are_unique_in_the_recording():
+    from lfd_nemo.viz_layout import demo_names
+
+    assert demo_names(["d/demo_01.mp4", "d/demo_02.mp4"]) == ["demo_01", "demo_02"]
+    # same stems in two folders (two LeRobot datasets), one episode seen by two cameras
+    videos = ["a/demo_01.mp4", "b/demo_01.mp4", "ds/episode_000000", "ds/episode_000000"]
+    names = demo_names(videos)
+    assert len(set(names)) == 4 and names[:2] == ["a_demo_01", "b_demo_01"]
