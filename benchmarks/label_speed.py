@@ -11,6 +11,11 @@ is the real CLI in a fresh process; its peak resident memory is the kernel's ``r
 (``os.wait4``). The baseline in the same run: decoding alone (PyAV, the same frames) and the
 torch reward alone on frames already decoded (``RewardFunction.evaluate``, batches of 32).
 Figures are printed; nothing is asserted.
+
+``--backends`` instead compares `label`'s two backends on the same dataset: the reward's
+ONNX graph is exported next to the spec (``lfd-nemo export``, where ``--backend onnx`` looks
+for it), then ``label --backend torch`` and ``--backend onnx`` run in turn, twice each (so a
+load that changes during the run hits both alike), and the two sidecars are compared.
 """
 
 from __future__ import annotations
@@ -77,6 +82,7 @@ def main() -> None:
     ap.add_argument("--reward", type=Path, required=True, help="a cow_top reward.json")
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--work", type=Path, default=None)
+    ap.add_argument("--backends", action="store_true", help="torch vs onnx label (see above)")
     args = ap.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="label-bench-"))
     demos = sorted((ROOT / "demos" / "cow_top").glob("*.mp4"))
@@ -105,6 +111,9 @@ def main() -> None:
         f"{decoded_gb:.2f} GB decoded"
     )
 
+    if args.backends:
+        compare_backends(args.reward, root, work, frames)
+        return
     t0 = time.perf_counter()
     for ep in episodes:
         for _ in iter_episode(ep, ds.fps):
@@ -180,6 +189,41 @@ def main() -> None:
         f"sidecar identical to the one-run sidecar: {same}"
     )
     print(f"rerun's log: {said[-1] if said else '(no log line)'}")
+
+
+def compare_backends(reward: Path, root: Path, work: Path, frames: int) -> None:
+    """`label` with ``--backend torch`` and ``--backend onnx`` in turn (module docstring)."""
+    import pyarrow.parquet as pq
+
+    graph = reward.with_suffix(".onnx")
+    cli = [sys.executable, "-m", "lfd_nemo.cli", "-q"]
+    rss, secs, rc, err, _ = run([*cli, "export", str(reward), "-o", str(graph)])
+    if rc != 0:
+        sys.stderr.write(err)
+        raise SystemExit(rc)
+    print(f"exported {graph} in {secs:.1f} s")
+    rows: dict[str, list[tuple[float, float]]] = {"torch": [], "onnx": []}
+    for _ in range(2):
+        for backend in rows:
+            out = work / f"rewards_{backend}.parquet"
+            out.unlink(missing_ok=True)
+            cmd = [*cli, "label", str(reward), str(root), "--camera", CAMERA, "-o", str(out)]
+            rss, secs, rc, err, _ = run([*cmd, "--backend", backend])
+            if rc != 0:
+                sys.stderr.write(err)
+                raise SystemExit(rc)
+            rows[backend].append((frames / secs, rss))
+            fps = frames / secs
+            print(f"label --backend {backend}: {fps:.1f} frames/s, peak RSS {rss:.0f} MiB")
+    mean = {k: sum(f for f, _ in v) / len(v) for k, v in rows.items()}
+    t, o = (pq.read_table(work / f"rewards_{k}.parquet") for k in ("torch", "onnx"))
+    diff = np.abs(np.asarray(t.column("reward")) - np.asarray(o.column("reward"))).max()
+    agree = (np.asarray(t.column("success")) == np.asarray(o.column("success"))).mean()
+    print(
+        f"mean frames/s: torch {mean['torch']:.1f}, onnx {mean['onnx']:.1f} "
+        f"(onnx / torch {mean['onnx'] / mean['torch']:.2f}); sidecars: max |reward diff| "
+        f"{diff:.2g}, success agrees on {100 * agree:.1f} % of frames"
+    )
 
 
 if __name__ == "__main__":
