@@ -40,11 +40,11 @@ from lfd_nemo.model import (
     autocast,
     box_to_pixels,
     local_soft_argmax,
+    mirror_mean_maps,
     resolve_precision,
     soft_argmax,
     spatial_softmax,
     to_input,
-    unmirror,
     z_to_pixels,
 )
 from lfd_nemo.video import Video, read_video, resize_frames
@@ -176,19 +176,12 @@ class Detector:
             for i in range(0, frames.shape[0], self.batch_size):
                 chunk = resize_frames(frames[i : i + self.batch_size], self.input_size)
                 x = to_input(np.ascontiguousarray(chunk))  # (B, 3, h, w)
-                lsum = esum = None
-                for dims in views:  # a mirror is its own inverse: flip in, flip the maps back
-                    view = x.flip(dims).contiguous(memory_format=torch.channels_last) if dims else x
-                    f = self.model.features(view)  # (B, C, h, w)
-                    lg = self.model.head(f)[:, 0].float()  # (B, h, w)
-                    lg = lg.flip([d - 1 for d in dims]) if dims else lg
-                    lsum = lg if lsum is None else lsum + lg
-                    if extent is not None:
-                        e = unmirror(extent(f), 3 in dims, 2 in dims)  # (B, 7, h, w)
-                        esum = e if esum is None else esum + e
-                logits.append(lsum / len(views))
-                if esum is not None:
-                    outs.append(esum / len(views))
+                lg, e = mirror_mean_maps(
+                    self.model, x, views, extent is not None, channels_last=True
+                )
+                logits.append(lg)
+                if e is not None:
+                    outs.append(e)
         if not logits:
             empty = torch.zeros((0, *self.input_size))
             return empty, (torch.zeros((0, OUTPUTS, *self.input_size)) if extent else None)

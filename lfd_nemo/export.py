@@ -57,7 +57,7 @@ from lfd_nemo.detector import MIRRORS, Detector, metadata_path
 from lfd_nemo.errors import InputError
 from lfd_nemo.extent import readout_level, typical_size
 from lfd_nemo.fileio import check_output, write_bytes_atomic
-from lfd_nemo.model import local_soft_argmax, soft_argmax, spatial_softmax, unmirror
+from lfd_nemo.model import local_soft_argmax, mirror_mean_maps, soft_argmax, spatial_softmax
 from lfd_nemo.onnx_backend import EXTRA, METADATA_KEY, SCHEMA, weights_digest
 from lfd_nemo.reward import RewardFunction
 
@@ -98,20 +98,9 @@ class DetectorGraph(nn.Module):
 
     def maps(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """``(N, h, w, 3) uint8`` -> logits ``(N, h, w)`` and extent maps ``(N, 7, h, w)``
-        (None without a head): the mean over the mirror views, as `Detector._maps`."""
+        (None without a head): `model.mirror_mean_maps`, as `Detector` reads them."""
         x = frames.permute(0, 3, 1, 2)  # (N, 3, h, w)
-        extent = self.model.extent
-        lsum = esum = None
-        for dims in self.views:
-            f = self.model.features(x.flip(dims) if dims else x)  # (N, C, h, w)
-            lg = self.model.head(f)[:, 0].float()  # (N, h, w)
-            lg = lg.flip([d - 1 for d in dims]) if dims else lg
-            lsum = lg if lsum is None else lsum + lg
-            if extent is not None:
-                e = unmirror(extent(f), 3 in dims, 2 in dims)  # (N, 7, h, w)
-                esum = e if esum is None else esum + e
-        k = len(self.views)
-        return lsum / k, (None if esum is None else esum / k)
+        return mirror_mean_maps(self.model, x, self.views, self.model.extent is not None)
 
     def forward(self, frames: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """``(N, h, w, 3) uint8`` -> ``(location, confidence, present[, peak, extent])``."""

@@ -96,6 +96,33 @@ def unmirror(out: torch.Tensor, flip_x: bool, flip_y: bool) -> torch.Tensor:
     return out
 
 
+def mirror_mean_maps(
+    model: nn.Module,
+    x: torch.Tensor,
+    views: tuple[tuple[int, ...], ...],
+    extent: bool,
+    channels_last: bool = False,
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Location logits ``(N, h, w)`` and extent maps ``(N, 7, h, w)`` (None unless `extent`)
+    of network inputs ``x`` ``(N, 3, h, w)``: the means over the mirror `views` (dims to
+    flip; ``()`` the frame itself), each view's maps mirrored back (a mirror is its own
+    inverse). `lfd_nemo.detector.Detector` and the ONNX graph (`lfd_nemo.export`) share it."""
+    lsum = esum = None
+    for dims in views:
+        view = x.flip(dims) if dims else x
+        if dims and channels_last:
+            view = view.contiguous(memory_format=torch.channels_last)
+        f = model.features(view)  # (N, C, h, w)
+        lg = model.head(f)[:, 0].float()  # (N, h, w)
+        lg = lg.flip([d - 1 for d in dims]) if dims else lg
+        lsum = lg if lsum is None else lsum + lg
+        if extent:
+            e = unmirror(model.extent(f), 3 in dims, 2 in dims)  # (N, 7, h, w)
+            esum = e if esum is None else esum + e
+    k = len(views)
+    return lsum / k, (None if esum is None else esum / k)
+
+
 class SpatialEncoder(nn.Module):
     """Residual conv stack without striding or pooling, one output channel.
 
