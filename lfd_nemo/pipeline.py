@@ -30,7 +30,7 @@ import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from lfd_nemo.config import LeRobotDemos, TaskConfig
 from lfd_nemo.errors import InputError
@@ -47,6 +47,9 @@ from lfd_nemo.fileio import (
 from lfd_nemo.goals import FALLBACK_WINDOW, DemoEnds, end_indices, goal_spec, never_detected
 from lfd_nemo.reward import build_reward_spec
 from lfd_nemo.spec import EpisodeRef, FrameSize, GoalSpec, RewardSpec
+
+if TYPE_CHECKING:
+    from lfd_nemo.ray_backend import RayOptions
 
 logger = logging.getLogger(__name__)
 
@@ -151,7 +154,8 @@ class _Planned:
     fingerprint: str
     cached_pt: Path  # <cache>/detectors/<fingerprint>.pt
     detector: Any = None  # a readable cached Detector, None when it must be trained
-    error: str | None = None  # why it cannot be trained (no negatives)
+    error: str | None = None  # why it cannot be trained (no negatives, a failed Ray job)
+    trained: bool = False  # trained in this run before `_train_all` (on Ray), reported there
 
 
 @dataclass
@@ -239,7 +243,11 @@ def _train_all(
         try:
             if plan.error is not None:
                 raise InputError(plan.error)
-            det, status = plan.detector, "cached"
+            det, status = plan.detector, "trained" if plan.trained else "cached"
+            if plan.trained:  # on Ray: its progress was reported as the job finished
+                result.trained.append(name)
+                result.detectors[name], result.files[name] = det, plan.cached_pt
+                continue
             if det is None:
                 lock = plan.cached_pt.with_suffix(".lock")
 
@@ -303,6 +311,11 @@ def _train_one(plan: _Planned, cfg: Any, progress: ExtractProgress, train: Any) 
         # train_detector returns the best model so far on Ctrl-C; do not cache it as if it
         # were finished.
         raise KeyboardInterrupt
+    return cache_detector(det, plan)
+
+
+def cache_detector(det: Any, plan: _Planned) -> Any:
+    """Name a freshly trained detector after its plan, record its inputs, save it in the cache."""
     det.name = plan.name
     det.metadata.update(
         fingerprint=plan.fingerprint,
@@ -487,6 +500,7 @@ def extract(
     progress: ExtractProgress | None = None,
     *,
     recording: bool = True,
+    ray: RayOptions | None = None,
 ) -> ExtractResult:
     """Learn a task from its demonstrations: detectors, goal spec, reward spec, recording.
 
@@ -497,6 +511,8 @@ def extract(
         retrain: Train every detector even when the cache has it.
         progress: Callbacks for progress display.
         recording: Write ``recording.rrd``.
+        ray: Train the detectors that are not cached on Ray, one job each
+            (`lfd_nemo.ray_train`); None (default) trains here and never imports Ray.
 
     Returns:
         The `ExtractResult`.
@@ -507,10 +523,79 @@ def extract(
         ExtractError: An object was never detected in the demonstrations; the outputs were
             written (with ``null`` locations) and are in ``err.result``.
     """
-    t0 = time.perf_counter()
+    return extract_tasks([task], [out_dir], cache_dir, retrain, progress, recording, ray)[0]
+
+
+def extract_tasks(
+    tasks: Sequence[TaskConfig],
+    out_dirs: Sequence[str | Path | None] | None = None,
+    cache_dir: str | Path | None = None,
+    retrain: bool = False,
+    progress: ExtractProgress | None = None,
+    recording: bool = True,
+    ray: RayOptions | None = None,
+) -> list[ExtractResult]:
+    """`extract` of several tasks in one run: each detector is trained once.
+
+    Every task's outputs are checked and every detector fingerprinted before any training;
+    tasks over the same objects (same videos and config) share a detector: on Ray the jobs
+    are deduplicated by fingerprint before they are submitted, here a detector trained for
+    one task is reused by the next.
+
+    Args:
+        tasks: The validated tasks, each with its own output folder.
+        out_dirs: One output folder per task (None entries: ``out/<task name>``).
+        cache_dir, retrain, progress, recording, ray: As in `extract`.
+
+    Returns:
+        One `ExtractResult` per task, in order.
+
+    Raises:
+        InputError: Two tasks write one folder; or as `extract` (a failed detector stops
+            the run before any task's outputs are written).
+        ExtractError: Some task's object was never detected: the first such task's error,
+            raised after every task's outputs were written.
+    """
+    start = time.perf_counter()
     progress = progress or ExtractProgress()
-    out = Path(out_dir) if out_dir is not None else Path("out") / task.name
     cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
+    dirs = list(out_dirs) if out_dirs is not None else [None] * len(tasks)
+    outs = [_output_paths(t, d, recording) for t, d in zip(tasks, dirs, strict=True)]
+    _distinct_outputs(tasks, [o for o, _ in outs])
+    remove_stale_temps(cache / "detectors")
+    plans = [_plan(t, cache, retrain) for t in tasks]
+    if any(p.detector is None for ps in plans for p in ps):
+        check_folder(cache / "detectors", what="detector cache folder")
+    if ray is not None:
+        from lfd_nemo.ray_train import train_on_ray
+
+        train_on_ray(
+            [(t.train_config(), ps) for t, ps in zip(tasks, plans, strict=True)], progress, ray
+        )
+    done: dict[str, Any] = {}  # fingerprint -> detector trained or loaded for an earlier task
+    results, first_error = [], None
+    for k, (task, task_plans, (out, paths)) in enumerate(zip(tasks, plans, outs, strict=True)):
+        t0 = start if k == 0 else time.perf_counter()  # the first task's time includes Ray's
+        for plan in task_plans:
+            if plan.detector is None and plan.fingerprint in done:
+                plan.detector = done[plan.fingerprint]
+        dets = _train_all(task, task_plans, retrain, progress)
+        done.update({p.fingerprint: dets.detectors[p.name] for p in task_plans})
+        try:
+            results.append(_goal_and_outputs(task, dets, out, paths, progress, recording, t0))
+        except ExtractError as err:
+            results.append(err.result)
+            first_error = first_error or err
+    if first_error is not None:
+        raise first_error
+    return results
+
+
+def _output_paths(
+    task: TaskConfig, out_dir: str | Path | None, recording: bool
+) -> tuple[Path, dict[str, Path]]:
+    """A task's output folder and files, checked (before any training: a bad path fails now)."""
+    out = Path(out_dir) if out_dir is not None else Path("out") / task.name
     paths = {
         "goal": out / "goal.json",
         "reward": out / "reward.json",
@@ -520,15 +605,34 @@ def extract(
     paths.update({f"detector:{n}": out / "detectors" / f"{n}.pt" for n in task.objects})
     if not recording:
         paths.pop("recording")
-    _check_outputs(task, out, paths)  # before any training: a bad output path fails now
-    for folder in (out, out / "detectors", cache / "detectors"):
+    _check_outputs(task, out, paths)
+    for folder in (out, out / "detectors"):
         remove_stale_temps(folder)
+    return out, paths
 
-    plans = _plan(task, cache, retrain)
-    if any(p.detector is None for p in plans):
-        check_folder(cache / "detectors", what="detector cache folder")
-    dets = _train_all(task, plans, retrain, progress)
 
+def _distinct_outputs(tasks: Sequence[TaskConfig], outs: list[Path]) -> None:
+    seen: dict[Path, str] = {}
+    for task, out in zip(tasks, outs, strict=True):
+        key = out.resolve()
+        if key in seen:
+            raise InputError(
+                f"tasks '{seen[key]}' and '{task.name}' would both write '{out}': give the "
+                f"tasks different names (each writes out/<name>/)"
+            )
+        seen[key] = task.name
+
+
+def _goal_and_outputs(
+    task: TaskConfig,
+    dets: _Detectors,
+    out: Path,
+    paths: dict[str, Path],
+    progress: ExtractProgress,
+    recording: bool,
+    t0: float,
+) -> ExtractResult:
+    """From trained detectors to the task's goal, reward, recording and summary files."""
     progress.stage("reading demonstrations")
     demos, frame_size = read_demo_ends(task.demonstrations, datasets=task.datasets)
     progress.stage("detecting objects in the demonstrations")
@@ -604,6 +708,7 @@ __all__ = [
     "ExtractResult",
     "default_cache_dir",
     "extract",
+    "extract_tasks",
     "fingerprint",
     "read_demo_ends",
     "summary_table",

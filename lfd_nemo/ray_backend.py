@@ -1,0 +1,119 @@
+"""Connecting to Ray: the optional `ray` extra, its settings and the cluster connection.
+
+The single-machine path never imports this module's `ray`: `extract` and `label` import it
+only when they are given `RayOptions`. Without the extra, `import_ray` raises an `InputError`
+naming what to install (the CLI prints it as one line, exit code 2).
+
+Used by `lfd_nemo.ray_train` (one Ray task per detector) and `lfd_nemo.ray_label` (a Ray
+Data pipeline over a LeRobot dataset's episodes). docs/scaling.md shows a deployment.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+from lfd_nemo.errors import InputError
+
+INSTALL_HINT = "pip install 'lfd-nemo[ray]'"
+VIDEO_MODES = ("auto", "path", "store")
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RayOptions:
+    """How to run on Ray.
+
+    Attributes:
+        address: The cluster to connect to (``ray.init(address=...)``: ``"auto"`` for the
+            cluster this machine belongs to, ``"ray://head:10001"`` for Ray Client); None
+            starts a local Ray instance (or connects to ``$RAY_ADDRESS``). When Ray is
+            already initialised in this process, that instance is used as it is.
+        cpus: CPUs reserved per detector job (or per labelling actor); also its torch and
+            OpenMP threads, set inside the worker.
+        videos: How the videos reach the workers: ``"path"`` (the cluster shares storage:
+            each worker reads the driver's path and checks its digest), ``"store"`` (the
+            driver puts the bytes in Ray's object store once per video), or ``"auto"``
+            (``path`` when every node of the cluster is this machine, else ``store``).
+        retries: How often a job whose worker died is run again (Ray's ``max_retries``).
+        actors: Size of the labelling actor pool (None: the cluster's CPUs / `cpus`, at
+            most one per episode).
+    """
+
+    address: str | None = None
+    cpus: int = 1
+    videos: str = "auto"
+    retries: int = 3
+    actors: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.videos not in VIDEO_MODES:
+            raise InputError(
+                f"Ray video mode must be one of {', '.join(VIDEO_MODES)}, got {self.videos!r}"
+            )
+        if self.cpus < 1:
+            raise InputError(f"CPUs per Ray job must be at least 1, got {self.cpus}")
+        if self.retries < 0:
+            raise InputError(f"Ray retries must be 0 or more, got {self.retries}")
+        if self.actors is not None and self.actors < 1:
+            raise InputError(f"Ray actors must be at least 1, got {self.actors}")
+
+
+def import_ray() -> Any:
+    """The `ray` module, or an `InputError` saying how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise InputError(f"running on Ray needs the 'ray' extra: {INSTALL_HINT}") from None
+    return ray
+
+
+@contextlib.contextmanager
+def connect(options: RayOptions) -> Iterator[Any]:
+    """The `ray` module, connected: to `options.address`, or a local instance started here.
+
+    A Ray instance this process had already initialised is used and left running; one
+    started here is shut down on exit.
+    """
+    ray = import_ray()
+    started = False
+    if not ray.is_initialized():
+        kwargs: dict[str, Any] = {"logging_level": logging.WARNING}
+        if options.address is None and not os.environ.get("RAY_ADDRESS"):
+            kwargs["include_dashboard"] = False  # a throw-away local instance
+        try:
+            ray.init(address=options.address, **kwargs)
+        except ConnectionError as err:
+            raise InputError(
+                f"cannot connect to the Ray cluster at {options.address!r} ({err}): start it "
+                f"with 'ray up cluster.yaml' or check the address"
+            ) from None
+        started = True
+    try:
+        yield ray
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def set_threads(n: int) -> None:
+    """Inside a worker: `n` torch and OpenMP threads (Ray's defaults changed across versions)."""
+    import torch
+
+    os.environ["OMP_NUM_THREADS"] = str(n)
+    torch.set_num_threads(n)
+
+
+def single_machine(ray: Any) -> bool:
+    """Whether every alive node of the cluster is this machine (so paths are shared)."""
+    here = ray.util.get_node_ip_address()
+    nodes = [n for n in ray.nodes() if n.get("Alive")]
+    return bool(nodes) and all(n.get("NodeManagerAddress") == here for n in nodes)
+
+
+__all__ = ["INSTALL_HINT", "RayOptions", "connect", "import_ray", "set_threads", "single_machine"]
