@@ -211,74 +211,120 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_extract(args: argparse.Namespace) -> int:
+def _ray_options(args: argparse.Namespace):  # -> lfd_nemo.ray_backend.RayOptions | None
+    """`--ray [ADDRESS]` and its settings; None without `--ray` (Ray is then not imported)."""
+    if args.ray is None:
+        return None
+    from lfd_nemo.ray_backend import RayOptions
+
+    address = None if args.ray == _LOCAL_RAY else args.ray
+    if address is not None and Path(address).suffix in (".yaml", ".yml", ".json"):
+        raise InputError(
+            f"--ray took '{address}' as the Ray address: put --ray after the task files, "
+            f"or write --ray=ADDRESS"
+        )
+    return RayOptions(
+        address=address,
+        cpus=args.ray_cpus,
+        videos=getattr(args, "ray_videos", "auto"),
+        retries=getattr(args, "ray_retries", 3),
+        actors=getattr(args, "ray_actors", None),
+    )
+
+
+def _object_bars(quiet: bool):  # -> lfd_nemo.pipeline.ExtractProgress
+    """`extract`'s progress: one tqdm bar per object (several at once when jobs run on Ray)."""
     from tqdm import tqdm
-    from tqdm.contrib.logging import logging_redirect_tqdm
 
-    from lfd_nemo.config import TaskConfig
-    from lfd_nemo.pipeline import ExtractError, ExtractProgress, extract, summary_table
-
-    task = TaskConfig.load(args.task)  # every input checked before any training
+    from lfd_nemo.pipeline import ExtractProgress
 
     class Bars(ExtractProgress):
-        """One tqdm bar per object: training steps, or 'cached'."""
-
         def __init__(self) -> None:
-            self.bar: tqdm | None = None
+            self.bars: dict[str, tqdm] = {}
 
         def object_start(self, name: str, index: int, total: int, cached: bool) -> None:
-            if args.quiet:
+            if quiet:
                 return
             desc = f"[{index + 1}/{total}] {name}"
-            self.bar = tqdm(
+            self.bars[name] = tqdm(
                 total=1 if cached else None, desc=desc, unit="step", leave=True, dynamic_ncols=True
             )
 
         def train_step(self, name: str, step: int, total: int, losses: dict[str, float]) -> None:
-            if self.bar is None:
+            bar = self.bars.get(name)
+            if bar is None:
                 return
-            self.bar.total, self.bar.n = total, step
+            bar.total, bar.n = total, step
             if step % 5 == 0 or step == total:
-                self.bar.set_postfix(loss=f"{losses.get('total', float('nan')):.3f}", refresh=False)
-                self.bar.refresh()
+                bar.set_postfix(loss=f"{losses.get('total', float('nan')):.3f}", refresh=False)
+                bar.refresh()
 
         def object_done(self, name: str, status: str, seconds: float) -> None:
-            if self.bar is None:
+            bar = self.bars.pop(name, None)
+            if bar is None:
                 return
             if status == "cached":
-                self.bar.n = self.bar.total or 1
-            self.bar.set_postfix_str(f"{status} ({seconds:.1f} s)", refresh=False)
-            self.bar.close()
-            self.bar = None
+                bar.n = bar.total or 1
+            elif status == "trained" and not bar.total:  # on Ray: no per-step progress
+                bar.total = bar.n = 1
+            bar.set_postfix_str(f"{status} ({seconds:.1f} s)", refresh=False)
+            bar.close()
 
         def stage(self, message: str) -> None:
             logger.info("%s", message)
 
-    bars = Bars()
+        def close(self) -> None:
+            for bar in self.bars.values():
+                bar.close()
+            self.bars.clear()
+
+    return Bars()
+
+
+def _cmd_extract(args: argparse.Namespace) -> int:
+    from tqdm.contrib.logging import logging_redirect_tqdm
+
+    from lfd_nemo.config import TaskConfig
+    from lfd_nemo.pipeline import ExtractError, extract_tasks, summary_table
+
+    ray = _ray_options(args)
+    if len(args.task) > 1 and args.out is not None:
+        raise InputError(
+            f"--out names one task's output folder, but {len(args.task)} tasks were given: "
+            f"leave --out out (each task writes out/<name>/)"
+        )
+    tasks = [TaskConfig.load(t) for t in args.task]  # every input checked before training
+    bars = _object_bars(args.quiet)
     redirect = logging_redirect_tqdm() if not args.quiet else contextlib.nullcontext()
     try:
         with redirect:
-            result = extract(
-                task, args.out, cache_dir=args.cache_dir, retrain=args.retrain, progress=bars
+            results = extract_tasks(
+                tasks,
+                [args.out] * len(tasks),
+                cache_dir=args.cache_dir,
+                retrain=args.retrain,
+                progress=bars,
+                ray=ray,
             )
     except ExtractError as err:
-        print(summary_table(err.result.goal))
+        for result in err.results:
+            print(summary_table(result.goal))
         raise
     finally:
-        if bars.bar is not None:
-            bars.bar.close()
-    print(summary_table(result.goal))
-    logger.info(
-        "wrote %s (detectors trained: %s; from the cache: %s) in %.1f s",
-        result.out_dir,
-        ", ".join(result.trained) or "none",
-        ", ".join(result.cached) or "none",
-        result.seconds,
-    )
-    if args.spawn and "recording" in result.paths:
+        bars.close()
+    for result in results:
+        print(summary_table(result.goal))
+        logger.info(
+            "wrote %s (detectors trained: %s; from the cache: %s) in %.1f s",
+            result.out_dir,
+            ", ".join(result.trained) or "none",
+            ", ".join(result.cached) or "none",
+            result.seconds,
+        )
+    if args.spawn and "recording" in results[-1].paths:
         from lfd_nemo.viz import open_viewer
 
-        open_viewer(result.paths["recording"])
+        open_viewer(results[-1].paths["recording"])
     return 0
 
 
@@ -315,6 +361,7 @@ def _cmd_label(args: argparse.Namespace) -> int:
     from lfd_nemo.lerobot import LeRobotDataset
     from lfd_nemo.reward import RewardFunction
 
+    ray = _ray_options(args)
     rf = RewardFunction.from_spec(args.spec, backend=args.backend)
     ds = LeRobotDataset.open(args.dataset)
     episodes = ds.episodes(args.camera, args.episodes)  # bad camera / episode: exit 2 now
@@ -355,6 +402,7 @@ def _cmd_label(args: argparse.Namespace) -> int:
             on_start=start,
             on_frames=bar.update,
             keep_parts=args.into_dataset is not None,  # until the copy is written
+            ray=ray,
         )
     finally:
         bar.close()
@@ -422,6 +470,27 @@ def _cmd_render_demos(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------------------------------
 # parser
+
+
+_LOCAL_RAY = "local"  # `--ray` without an address
+
+
+def _ray_arguments(p: argparse.ArgumentParser, job: str) -> None:
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const=_LOCAL_RAY,
+        metavar="ADDRESS",
+        help="run on Ray (pip install 'lfd-nemo[ray]'): a cluster's address (auto, "
+        "ray://head:10001), or none for a local Ray instance (or $RAY_ADDRESS)",
+    )
+    p.add_argument(
+        "--ray-cpus",
+        type=int,
+        default=1,
+        metavar="N",
+        help=f"CPUs and torch threads per {job} on Ray (default 1)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -503,8 +572,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_detect)
 
     p = sub.add_parser("extract", help="from demonstrations to goal spec, reward and recording")
-    p.add_argument("task", type=Path, metavar="TASK.yaml")
-    p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default out/<name>/)")
+    p.add_argument(
+        "task",
+        type=Path,
+        nargs="+",
+        metavar="TASK.yaml",
+        help="one or more tasks; tasks over the same objects train each detector once",
+    )
+    p.add_argument(
+        "--out", type=Path, metavar="DIR", help="output folder (default out/<name>/; one task)"
+    )
     p.add_argument(
         "--cache-dir",
         type=Path,
@@ -513,6 +590,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--retrain", action="store_true", help="train every detector again")
     p.add_argument("--spawn", action="store_true", help="open the Rerun viewer on the result")
+    _ray_arguments(p, "detector job")
+    p.add_argument(
+        "--ray-videos",
+        choices=("auto", "path", "store"),
+        default="auto",
+        help="videos reach the Ray workers by path (shared storage) or through Ray's object "
+        "store; auto: path when the cluster is this machine (default)",
+    )
+    p.add_argument(
+        "--ray-retries",
+        type=int,
+        default=3,
+        metavar="N",
+        help="runs again a detector job whose worker died, up to N times (default 3)",
+    )
     p.set_defaults(func=_cmd_extract)
 
     p = sub.add_parser("reward", help="the learned reward of every frame of a video (CSV)")
@@ -567,6 +659,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="torch",
         help="run the detectors with torch (default) or the reward's exported graph "
         "(lfd-nemo export reward.json -o reward.onnx) with onnxruntime",
+    )
+    _ray_arguments(p, "labelling actor")
+    p.add_argument(
+        "--ray-actors",
+        type=int,
+        metavar="N",
+        help="labelling actors (default: the cluster's CPUs / --ray-cpus, one per episode at most)",
     )
     p.set_defaults(func=_cmd_label)
 

@@ -32,13 +32,16 @@ import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from lfd_nemo.errors import InputError
 from lfd_nemo.fileio import atomic_target, check_folder, output_error, write_text_atomic
 from lfd_nemo.lerobot import INSTALL_HINT, Episode, LeRobotDataset, iter_episode
+
+if TYPE_CHECKING:
+    from lfd_nemo.ray_backend import RayOptions
 
 logger = logging.getLogger(__name__)
 
@@ -122,6 +125,10 @@ def _episode_table(rf: Any, ep: Episode, fps: float, batch: int, on_frames: Call
     return pa.table(cols)
 
 
+def _part_path(parts: Path, ep: Episode) -> Path:
+    return parts / f"episode_{ep.index:06d}.parquet"
+
+
 def _read_part(path: Path, length: int):
     """A finished episode's part file, or None when it is missing or not whole."""
     _, pq = _pa()
@@ -147,6 +154,7 @@ def label_dataset(
     on_start: Callable[[int], None] | None = None,
     on_frames: Callable[[int], None] | None = None,
     keep_parts: bool = False,
+    ray: RayOptions | None = None,
 ) -> LabelResult:
     """Write the reward of every frame of a LeRobot dataset's episodes to a sidecar parquet.
 
@@ -163,6 +171,9 @@ def label_dataset(
         keep_parts: Keep the finished episodes' part files after writing the sidecar (a
             caller with more to do, e.g. the dataset copy, removes them with `remove_parts`
             when done, so that a Ctrl-C in between loses nothing).
+        ray: Label the episodes on Ray Data, an actor pool over episodes
+            (`lfd_nemo.ray_label`); the sidecar is the same. None (default): here, without
+            importing Ray.
 
     Returns:
         The `LabelResult`.
@@ -174,6 +185,10 @@ def label_dataset(
     from lfd_nemo.reward import RewardFunction
 
     _, pq = _pa()
+    if ray is not None:
+        from lfd_nemo.ray_backend import import_ray
+
+        import_ray()  # a missing extra fails now, before anything is labelled
     spec_path, root = Path(spec_path), Path(dataset)
     ds = LeRobotDataset.open(root)
     if episodes is not None and len(set(episodes)) != len(episodes):
@@ -188,27 +203,34 @@ def label_dataset(
     if on_start is not None:
         on_start(sum(ep.length for ep in eps))
     tick = on_frames or (lambda n: None)
-    tables, resumed = [], 0
+    tables: dict[int, Any] = {}
     try:
         for ep in eps:
-            part = parts / f"episode_{ep.index:06d}.parquet"
-            table = _read_part(part, ep.length)
+            table = _read_part(_part_path(parts, ep), ep.length)
             if table is not None:
-                resumed += 1
+                tables[ep.index] = table
                 tick(ep.length)
-            else:
-                table = _episode_table(rf, ep, ds.fps, max(1, int(batch)), tick)
-                with atomic_target(part, what="label part") as tmp:
-                    pq.write_table(table, tmp)
-            tables.append(table)
+        resumed = len(tables)
+        todo = [ep for ep in eps if ep.index not in tables]
+        if ray is not None:
+            from lfd_nemo.ray_label import label_on_ray
+
+            done = label_on_ray(spec_path, ds, camera, todo, max(1, int(batch)), rf, ray, tick)
+        else:
+            done = ((ep, _episode_table(rf, ep, ds.fps, max(1, int(batch)), tick)) for ep in todo)
+        for ep, table in done:  # each finished episode is kept at once
+            with atomic_target(_part_path(parts, ep), what="label part") as tmp:
+                pq.write_table(table, tmp)
+            tables[ep.index] = table
     except InputError:
         if not any(parts_dir(out).rglob("*.parquet")):  # nothing to resume: leave no folder
             shutil.rmtree(parts_dir(out), ignore_errors=True)
         raise
-    _write_sidecar(tables, out, spec_path, ds, camera)
+    tables_in_order = [tables[ep.index] for ep in eps]
+    _write_sidecar(tables_in_order, out, spec_path, ds, camera)
     if not keep_parts:
         remove_parts(out)
-    n = sum(t.num_rows for t in tables)
+    n = sum(t.num_rows for t in tables_in_order)
     logger.debug("labelled %d frames of %d episodes -> %s (%d kept)", n, len(eps), out, resumed)
     return LabelResult(output=out, frames=n, episodes=len(eps), resumed=resumed)
 

@@ -103,11 +103,17 @@ class ExtractResult:
 
 
 class ExtractError(InputError):
-    """The outputs were written, but some object was never detected in the demonstrations."""
+    """The outputs were written, but some object was never detected in the demonstrations.
 
-    def __init__(self, message: str, result: ExtractResult) -> None:
+    ``result`` is the task's result; ``results`` every task's of an `extract_tasks` run.
+    """
+
+    def __init__(
+        self, message: str, result: ExtractResult, results: list[ExtractResult] | None = None
+    ) -> None:
         super().__init__(message)
         self.result = result
+        self.results = results if results is not None else [result]
 
 
 def default_cache_dir() -> Path:
@@ -557,6 +563,10 @@ def extract_tasks(
             raised after every task's outputs were written.
     """
     start = time.perf_counter()
+    if ray is not None:
+        from lfd_nemo.ray_backend import import_ray
+
+        import_ray()  # a missing extra fails now, before anything is trained
     progress = progress or ExtractProgress()
     cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
     dirs = list(out_dirs) if out_dirs is not None else [None] * len(tasks)
@@ -586,6 +596,9 @@ def extract_tasks(
         except ExtractError as err:
             results.append(err.result)
             first_error = first_error or err
+    if first_error is not None and len(tasks) > 1:
+        task = first_error.result.goal.task
+        raise ExtractError(f"task '{task}': {first_error}", first_error.result, results)
     if first_error is not None:
         raise first_error
     return results

@@ -177,7 +177,7 @@ def _video_ref(ray: Any, path: Path, mode: str, shipped: dict[Path, Any]) -> dic
     from lfd_nemo.video import file_digest
 
     ref: dict[str, Any] = {
-        "path": str(path),
+        "path": str(path.resolve()),
         "digest": file_digest(path),
         "is_dir": path.is_dir(),
         "data": None,

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Install lfd-nemo from nothing into ./.venv: system GL libraries for headless MuJoCo
-# rendering, the CPU build of torch, then the project with its `sim` and `dev` extras.
+# rendering, the CPU build of torch, then the project with its extras (`ray` included, so
+# that CI runs tests/test_ray.py).
 # Safe to re-run: every step is skipped or a no-op when already done.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -25,5 +26,5 @@ python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 # torch first, pinned: a bare `torch` requirement would pull a multi-GB CUDA build.
 .venv/bin/python -m pip install -q "torch==2.13.0"
-.venv/bin/python -m pip install -q -e ".[sim,lerobot,onnx,dev]"
+.venv/bin/python -m pip install -q -e ".[sim,lerobot,onnx,ray,dev]"
 echo "install.sh: ready: $(.venv/bin/lfd-nemo --version)"

@@ -1,0 +1,239 @@
+"""Ray (issue 17): detectors trained as Ray jobs, LeRobot labels on Ray Data, the extra.
+
+One local Ray instance (`ray.init(num_cpus=2)`) serves the module. The worlds are the tiny
+ones of tests/test_pipeline.py (two 4-step detectors, a few seconds each) and the labelled
+dataset is tests/test_label.py's (three AV1 episodes, the `hostile_base` reward). The module
+is skipped where the `ray` extra is not installed (pip install 'lfd-nemo[ray]'); CI installs
+it (scripts/install.sh).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from test_hostile import one_thread
+from test_label import CAMERA, dataset, spec  # noqa: F401 - module fixtures used here
+from test_pipeline import TINY, Recorder, make_world, run
+
+from lfd_nemo.cli import main
+from lfd_nemo.config import TaskConfig
+from lfd_nemo.detector import Detector
+from lfd_nemo.label import label_dataset
+from lfd_nemo.pipeline import extract_tasks
+from lfd_nemo.ray_backend import RayOptions
+
+ray = pytest.importorskip("ray", reason="the 'ray' extra (pip install 'lfd-nemo[ray]')")
+
+ROOT = Path(__file__).resolve().parents[1]
+JOB_TITLE = b"ray::_train_job"  # the process title of a worker running a detector job
+
+
+def test_default_extract_does_not_import_ray(tmp_path):
+    world = make_world(tmp_path / "w")
+    code = (
+        "import sys; from lfd_nemo.cli import main; "
+        f"main(['-q', 'extract', {str(world)!r}, '--out', {str(tmp_path / 'o')!r}, "
+        f"'--cache-dir', {str(tmp_path / 'c')!r}]); "
+        "print('ray' in sys.modules, any(m.startswith('lfd_nemo.ray') for m in sys.modules))"
+    )
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.splitlines()[-1].split() == ["False", "False"]  # after the summary table
+    assert len(list((tmp_path / "c" / "detectors").glob("*.pt"))) == 2  # it did train
+
+
+def test_ray_without_the_extra_exits_2(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    world = make_world(tmp_path / "w")
+    args = ["-q", "extract", str(world), "--cache-dir", str(tmp_path / "c"), "--ray"]
+    assert main([*args, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pip install 'lfd-nemo[ray]'" in err[0]
+    assert not (tmp_path / "c" / "detectors").exists() or not any(
+        (tmp_path / "c" / "detectors").iterdir()
+    )  # nothing trained before the error
+
+
+@pytest.fixture(scope="module", autouse=True)
+def local_ray() -> Iterator[None]:
+    """A 2-CPU local Ray instance whose workers import this checkout, one thread each."""
+    env = {"PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    ray.init(
+        num_cpus=2,
+        include_dashboard=False,
+        logging_level="WARNING",
+        runtime_env={"env_vars": env},
+    )
+    try:
+        yield
+    finally:
+        ray.shutdown()
+
+
+def tasks_over_one_world(root: Path, steps: int = 4) -> list[Path]:
+    """Two tasks (different names and demos) over the same two objects, videos and config."""
+    first = make_world(root)
+    data = json.loads(first.read_text())
+    data["detector"] = {**TINY, "steps": steps}
+    first.write_text(json.dumps(data))
+    second = root / "task2.yaml"
+    second.write_text(json.dumps({**data, "name": "red_top_left_again"}))
+    return [first, second]
+
+
+def state_dicts_equal(a: Path, b: Path) -> bool:
+    sa, sb = (Detector.load(p).model.state_dict() for p in (a, b))
+    return sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+# --------------------------------------------------------------------------------------------
+# detectors
+
+
+def test_detectors_on_ray_are_bit_identical_and_trained_once_for_two_tasks(tmp_path):
+    tasks = [TaskConfig.load(p) for p in tasks_over_one_world(tmp_path / "w")]
+    with one_thread():  # the same thread count as each Ray job (cpus=1)
+        local = run(tasks[0], tmp_path / "local", tmp_path / "local_cache")
+    assert sorted(local.trained) == ["blue", "red"]
+
+    events = Recorder()
+    outs = [tmp_path / "ray_a", tmp_path / "ray_b"]
+    cache = tmp_path / "ray_cache"
+    options = RayOptions(cpus=1, videos="store")  # bytes through the object store
+    try:
+        results = extract_tasks(tasks, outs, cache, progress=events, ray=options)
+    except Exception as err:  # tiny detectors may miss an object: outputs are written anyway
+        results = getattr(err, "results", None)
+        assert results is not None, err
+    starts = [e for e in events.events if e[0] == "start"]
+    assert sorted(e[1] for e in starts) == ["blue", "red"]  # 4 detectors asked, 2 jobs
+    for result in results:  # each detector trained once in this run, used by both tasks
+        assert sorted(result.trained) == ["blue", "red"]
+    assert len(list((cache / "detectors").glob("*.pt"))) == 2
+    for name in ("red", "blue"):
+        key = f"detector:{name}"
+        assert state_dicts_equal(local.paths[key], results[0].paths[key])
+        assert state_dicts_equal(local.paths[key], results[1].paths[key])
+    # a later run on one machine reuses what Ray trained
+    again = run(tasks[0], tmp_path / "again", cache)
+    assert sorted(again.cached) == ["blue", "red"] and again.trained == []
+
+
+def train_job_pids() -> list[int]:
+    pids = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/cmdline", "rb") as fh:
+                title = fh.read().split(b"\0")[0]
+        except OSError:
+            continue
+        if title.startswith(JOB_TITLE):
+            pids.append(int(entry))
+    return pids
+
+
+def test_killed_worker_is_retried_and_finished_detector_kept(tmp_path):
+    task = TaskConfig.load(tasks_over_one_world(tmp_path / "w", steps=6)[0])
+    cache = tmp_path / "cache"
+    killed: dict[str, object] = {}
+
+    def kill_the_second_job() -> None:
+        """Once the first detector is cached, SIGKILL the worker training the second."""
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and "pid" not in killed:
+            finished = list((cache / "detectors").glob("*.pt"))
+            pids = train_job_pids() if finished else []
+            if pids:
+                killed["first"] = {p: p.read_bytes() for p in finished}
+                os.kill(pids[0], signal.SIGKILL)
+                killed["pid"] = pids[0]
+            time.sleep(0.02)
+
+    watcher = threading.Thread(target=kill_the_second_job, daemon=True)
+    watcher.start()
+    # cpus=2: one job at a time on the 2-CPU instance, so the second runs after the first
+    result = run(task, tmp_path / "out", cache, ray=RayOptions(cpus=2, videos="path"))
+    watcher.join(timeout=5)
+    assert "pid" in killed, "no detector job was running once the first detector was cached"
+    assert sorted(result.trained) == ["blue", "red"]  # the killed job ran again
+    assert len(killed["first"]) == 1
+    for path, data in killed["first"].items():  # the finished one was kept, not retrained
+        assert path.read_bytes() == data
+
+
+def test_ctrl_c_cancels_pending_jobs_and_keeps_finished(tmp_path):
+    task = TaskConfig.load(tasks_over_one_world(tmp_path / "w")[0])
+    cache = tmp_path / "cache"
+
+    class CtrlC(Recorder):
+        def object_done(self, name, status, seconds):
+            super().object_done(name, status, seconds)
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        extract_tasks([task], [tmp_path / "out"], cache, progress=CtrlC(), ray=RayOptions(cpus=2))
+    assert len(list((cache / "detectors").glob("*.pt"))) == 1  # the finished one
+    deadline = time.monotonic() + 10  # the pending job was cancelled: its worker is gone
+    while train_job_pids() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert train_job_pids() == []
+    assert not (tmp_path / "out" / "goal.json").exists()
+    # the next run trains only the cancelled one
+    again = run(task, tmp_path / "out", cache, ray=RayOptions(cpus=2))
+    assert len(again.trained) == 1 and len(again.cached) == 1
+
+
+def test_cli_extract_two_tasks_on_ray(tmp_path, capsys, monkeypatch):
+    paths = tasks_over_one_world(tmp_path / "w")
+    cache = tmp_path / "cache"
+    args = ["-q", "extract", *map(str, paths), "--cache-dir", str(cache), "--ray"]
+    monkeypatch.chdir(tmp_path)  # each task writes out/<name>/ here
+    code = main(args)
+    assert code in (0, 2)  # 2: a 4-step detector may miss an object (outputs are written)
+    for name in ("red_top_left", "red_top_left_again"):
+        assert (tmp_path / "out" / name / "reward.json").is_file()
+    assert len(list((cache / "detectors").glob("*.pt"))) == 2
+    capsys.readouterr()
+    assert main(["-q", "extract", str(paths[0]), "--out", "x", "--ray", str(paths[1])]) == 2
+    err = capsys.readouterr().err
+    assert "--ray took" in err and err.count("\n") == 1
+
+
+# --------------------------------------------------------------------------------------------
+# labels
+
+
+def test_labels_on_ray_data_equal_the_single_machine_labels(dataset, spec, tmp_path):  # noqa: F811
+    pq = pytest.importorskip("pyarrow.parquet")
+    local, on_ray = tmp_path / "local.parquet", tmp_path / "ray.parquet"
+    frames: list[int] = []
+    with one_thread():
+        a = label_dataset(spec, dataset, CAMERA, local, batch=20)
+    b = label_dataset(
+        spec, dataset, CAMERA, on_ray, batch=20, ray=RayOptions(actors=2), on_frames=frames.append
+    )
+    assert (a.frames, a.episodes) == (b.frames, b.episodes) and b.resumed == 0
+    assert sum(frames) == b.frames
+    ta, tb = pq.read_table(local), pq.read_table(on_ray)
+    assert ta.schema.equals(tb.schema, check_metadata=True)  # same columns, order, dtypes
+    for col in ta.column_names:
+        x, y = np.asarray(ta.column(col)), np.asarray(tb.column(col))
+        if x.dtype.kind == "f":
+            np.testing.assert_allclose(y, x, rtol=0, atol=1e-6)
+        else:
+            np.testing.assert_array_equal(y, x)
+    assert np.ptp(np.asarray(ta.column("reward"))) > 0
