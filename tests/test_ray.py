@@ -220,15 +220,13 @@ def test_cli_extract_two_tasks_on_ray(tmp_path, capsys, monkeypatch):
 def test_labels_on_ray_data_equal_the_single_machine_labels(dataset, spec, tmp_path):  # noqa: F811
     pq = pytest.importorskip("pyarrow.parquet")
     local, on_ray = tmp_path / "local.parquet", tmp_path / "ray.parquet"
-    frames: list[int] = []
     with one_thread():
-        a = label_dataset(spec, dataset, CAMERA, local, batch=20)
-    b = label_dataset(
-        spec, dataset, CAMERA, on_ray, batch=20, ray=RayOptions(actors=2), on_frames=frames.append
-    )
-    assert (a.frames, a.episodes) == (b.frames, b.episodes) and b.resumed == 0
-    assert sum(frames) == b.frames
+        label_dataset(spec, dataset, CAMERA, local, batch=20)
+    args = ["-q", "label", str(spec), str(dataset), "--camera", CAMERA, "-o", str(on_ray)]
+    assert main([*args, "--batch", "20", "--ray", "--ray-actors", "2"]) == 0  # 2 actors
+    assert not any(tmp_path.glob(".*.parts"))  # the parts were merged and removed
     ta, tb = pq.read_table(local), pq.read_table(on_ray)
+    assert ta.num_rows == tb.num_rows == 126
     assert ta.schema.equals(tb.schema, check_metadata=True)  # same columns, order, dtypes
     for col in ta.column_names:
         x, y = np.asarray(ta.column(col)), np.asarray(tb.column(col))
