@@ -157,6 +157,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=20, help="detector steps (default 20)")
     parser.add_argument("--restarts", type=int, default=1, help="restarts (default 1: none)")
     parser.add_argument("--redraws", type=int, default=0, help="redraws (default 0)")
+    parser.add_argument(
+        "--ray-first",
+        action="store_true",
+        help="run the --ray extract first (on a shared machine: brackets a change of load)",
+    )
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
     overrides = {"steps": args.steps, "restarts": args.restarts, "redraws": args.redraws}
@@ -167,7 +172,8 @@ def main(argv: list[str] | None = None) -> int:
         task = reduced_task(args.task, tmp_path, overrides)
         print(f"task {args.task} with detector overrides {overrides} (cold cache each run)")
         runs = {}
-        for name, ray in (("local", False), ("ray", True)):
+        order = [("local", False), ("ray", True)]
+        for name, ray in reversed(order) if args.ray_first else order:
             cache = tmp_path / f"cache_{name}"
             wall = timed_extract(task, tmp_path / f"out_{name}", cache, ray)
             runs[name] = {"wall_s": round(wall, 2), "detector_s": detector_seconds(cache)}
@@ -205,6 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     figures = {
         "task": str(args.task),
         "detector_overrides": overrides,
+        "order": "ray first" if args.ray_first else "local first",
         "runs": runs,
         "ratio_ray_over_local": round(ratio, 3),
         "ray_overhead": overhead,
