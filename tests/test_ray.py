@@ -117,6 +117,7 @@ def test_detectors_on_ray_are_bit_identical_and_trained_once_for_two_tasks(tmp_p
     except Exception as err:  # tiny detectors may miss an object: outputs are written anyway
         results = getattr(err, "results", None)
         assert results is not None, err
+    assert not any(e[0] == "step" for e in events.events)  # trained in Ray workers, not here
     starts = [e for e in events.events if e[0] == "start"]
     assert sorted(e[1] for e in starts) == ["blue", "red"]  # 4 detectors asked, 2 jobs
     for result in results:  # each detector trained once in this run, used by both tasks
@@ -217,16 +218,28 @@ def test_cli_extract_two_tasks_on_ray(tmp_path, capsys, monkeypatch):
 # labels
 
 
-def test_labels_on_ray_data_equal_the_single_machine_labels(dataset, spec, tmp_path):  # noqa: F811
+def test_labels_on_ray_data_equal_local_ones(dataset, spec, tmp_path, monkeypatch):  # noqa: F811
+    import lfd_nemo.ray_label
+
     pq = pytest.importorskip("pyarrow.parquet")
+    on_ray_episodes: list[int] = []
+    label_on_ray = lfd_nemo.ray_label.label_on_ray
+
+    def counted(*args, **kwargs):
+        for ep, table in label_on_ray(*args, **kwargs):
+            on_ray_episodes.append(ep.index)
+            yield ep, table
+
+    monkeypatch.setattr(lfd_nemo.ray_label, "label_on_ray", counted)
     local, on_ray = tmp_path / "local.parquet", tmp_path / "ray.parquet"
     with one_thread():
         label_dataset(spec, dataset, CAMERA, local, batch=20)
     args = ["-q", "label", str(spec), str(dataset), "--camera", CAMERA, "-o", str(on_ray)]
     assert main([*args, "--batch", "20", "--ray", "--ray-actors", "2"]) == 0  # 2 actors
+    assert sorted(on_ray_episodes) == [0, 1, 2]  # every episode came from the Ray Data actors
     assert not any(tmp_path.glob(".*.parts"))  # the parts were merged and removed
     ta, tb = pq.read_table(local), pq.read_table(on_ray)
-    assert ta.num_rows == tb.num_rows == 126
+    assert ta.num_rows == tb.num_rows == 361  # the 3 episodes
     assert ta.schema.equals(tb.schema, check_metadata=True)  # same columns, order, dtypes
     for col in ta.column_names:
         x, y = np.asarray(ta.column(col)), np.asarray(tb.column(col))
