@@ -557,8 +557,9 @@ def extract_tasks(
         One `ExtractResult` per task, in order.
 
     Raises:
-        InputError: Two tasks write one folder; or as `extract` (a failed detector stops
-            the run before any task's outputs are written).
+        InputError: Two tasks write one folder; or as `extract`: a failed detector stops
+            the run at its task (earlier tasks' outputs are written, later ones' are not;
+            every finished detector is kept in the cache).
         ExtractError: Some task's object was never detected: the first such task's error,
             raised after every task's outputs were written.
     """
