@@ -16,6 +16,7 @@ from lfd_nemo.motion import mask_box
 MASK_LEVEL = 0.5  # the head's probability above which a cell belongs to the object
 SEARCH_RADIUS = 2  # cells around the location map's peak searched for the object's mask
 GROWTH_LIMIT = 1.5  # hysteresis may grow the part up to this times the object's typical size
+EDGE_INSET = 0.5  # cells: the part's outermost cells are only partly the object (`part_edges`)
 
 
 def object_part(
@@ -67,6 +68,29 @@ def object_part(
     return grown
 
 
+def part_edges(part: np.ndarray) -> np.ndarray:
+    """The box of a part in cell units ``(left, top, right, bottom)``: through the centres of
+    its outermost cells, not around them.
+
+    A cell joins the object's mask when the object covers enough of it to change its colour
+    (`lfd_nemo.motion.foreground` works at the network's resolution, and the head learns
+    those masks), so the part's outermost cells are partly background: the object's edge
+    lies inside them, half a cell in on average (`EDGE_INSET`). The outer cell edges made
+    every box about a cell too wide and tall (tabletop, docs/method.md "Box edges through
+    the outermost cells' centres"). A part one cell across keeps the middle half of it.
+
+    Args:
+        part: ``(h, w) bool``, not empty.
+
+    Returns:
+        ``(4,) float64`` edges in cells from the top-left corner of the map.
+    """
+    r0, c0, r1, c1 = mask_box(part)
+    rows, cols = r1 - r0 + 1, c1 - c0 + 1
+    dr, dc = min(EDGE_INSET, rows / 4), min(EDGE_INSET, cols / 4)
+    return np.array([c0 + dc, r0 + dr, c1 + 1 - dc, r1 + 1 - dr], dtype=np.float64)
+
+
 def read_extent_at(
     peak: np.ndarray,
     out: np.ndarray,
@@ -97,8 +121,7 @@ def read_extent_at(
         if part is not None:
             weight = prob[i][part] / prob[i][part].sum()  # (K,)
             xy = np.array([(cols[part] * weight).sum(), (rows[part] * weight).sum()])
-            r0, c0, r1, c1 = mask_box(part)
-            edges = np.array([c0, r0, c1 + 1, r1 + 1], dtype=np.float64)
+            edges = part_edges(part)
             found[i] = True
         else:
             win = np.s_[max(0, r - 1) : r + 2, max(0, c - 1) : c + 2]

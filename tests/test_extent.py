@@ -7,6 +7,7 @@ import torch
 from test_motion import _scene
 
 from lfd_nemo import extent as ex
+from lfd_nemo import extent_readout as xr
 from lfd_nemo.model import ExtentHead, SpatialEncoder, box_to_pixels, unmirror, z_to_pixels
 
 # ------------------------------------------------------------------------------ readout
@@ -44,13 +45,25 @@ def test_read_extent_centre_and_box_by_hand():
     assert found[0]
     # the part's centroid: cells 4-7 x 3-5, centres at col 6.0, row 4.5 (cell units)
     np.testing.assert_allclose(centre[0], [2 * 6 / 12 - 1, 2 * 4.5 / 10 - 1], atol=1e-5)
-    # its box: edges at cols 4 and 8, rows 3 and 6
+    # its box: through the centres of its outermost cells, cols 4.5 and 7.5, rows 3.5 and 5.5
     np.testing.assert_allclose(
-        box[0], [2 * 4 / 12 - 1, 2 * 3 / 10 - 1, 2 * 8 / 12 - 1, 2 * 6 / 10 - 1]
+        box[0], [2 * 4.5 / 12 - 1, 2 * 3.5 / 10 - 1, 2 * 7.5 / 12 - 1, 2 * 5.5 / 10 - 1]
     )
-    # in a 120x100 frame (10 px per cell): centre pixel (59.5, 44.5), box pixels 40-79 x 30-59
+    # in a 120x100 frame (10 px per cell): centre pixel (59.5, 44.5), box pixels 45-74 x 35-54
     np.testing.assert_allclose(z_to_pixels(centre, (120, 100))[0], [59.5, 44.5], atol=1e-4)
-    np.testing.assert_allclose(box_to_pixels(box, (120, 100))[0], [40, 30, 79, 59])
+    np.testing.assert_allclose(box_to_pixels(box, (120, 100))[0], [45, 35, 74, 54])
+
+
+def test_part_edges_run_through_the_outermost_cells_centres():
+    part = np.zeros((10, 12), bool)
+    part[3:6, 4:8] = True  # rows 3-5, cols 4-7
+    np.testing.assert_allclose(xr.part_edges(part), [4.5, 3.5, 7.5, 5.5])
+    # one cell across: the middle half of it, never an empty or inverted box
+    part[:] = False
+    part[2, 5] = True
+    np.testing.assert_allclose(xr.part_edges(part), [5.25, 2.25, 5.75, 2.75])
+    part[2, 6] = True  # two cells wide: their centres
+    np.testing.assert_allclose(xr.part_edges(part), [5.5, 2.25, 6.5, 2.75])
 
 
 def test_read_extent_joins_cells_it_is_less_sure_of_above_the_weak_level():
@@ -64,8 +77,9 @@ def test_read_extent_joins_cells_it_is_less_sure_of_above_the_weak_level():
     out = _head_out(mask, (0.0, 0.0, 1.0, 1.0), (0.5, 0.5))
     _, strict, _ = ex.read_extent(logits, out)
     _, joined, _ = ex.read_extent(logits, out, weak_level=0.3)
-    np.testing.assert_allclose(box_to_pixels(strict, (12, 10))[0], [4, 1, 6, 3])
-    np.testing.assert_allclose(box_to_pixels(joined, (12, 10))[0], [4, 1, 6, 8])
+    # 1 px per cell: edges through the outermost cells' centres, pixels inside them
+    np.testing.assert_allclose(box_to_pixels(strict, (12, 10))[0], [4.5, 1.5, 5.5, 2.5])
+    np.testing.assert_allclose(box_to_pixels(joined, (12, 10))[0], [4.5, 1.5, 5.5, 7.5])
 
 
 def test_choose_weak_level_matches_the_motion_masks():
