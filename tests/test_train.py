@@ -301,10 +301,11 @@ def test_learns_synthetic_square(synthetic_clip):
     assert d.present.mean() > 0.95
     assert det.detect(neg).present.mean() < 0.05
     # issue 13: the extent head reports the square's box (12 x 12 px, known exactly). Cells
-    # are 2 px here (input 48 of 96 rows), the box is whole cells, and the mask takes in the
-    # partly covered cells around the square: measured 16 x 16 px (bf16) and 18 x 16 (fp32,
-    # another CPU). So: the box holds the square, is at most two cells larger on each side,
-    # and is centred on it.
+    # are 2 px here (input 48 of 96 rows) and the mask takes in the partly covered cells
+    # around the square: around them the box measured 16 x 16 px (bf16) and 18 x 16 (fp32,
+    # another CPU); through their centres (extent_readout.EDGE_INSET) it is a cell smaller.
+    # So: the box holds the square, is at most two cells larger on each side, and is
+    # centred on it.
     assert det.metadata["extent"]["masks"] > 0.5  # the square is alone in most frames
     true_box = np.concatenate([xy - 5.5, xy + 5.5], axis=1)
     holds = (d.box[:, :2] <= true_box[:, :2] + 1) & (d.box[:, 2:] >= true_box[:, 2:] - 1)
