@@ -8,8 +8,9 @@ several insets, training nothing: every detector must be in the cache (the seed 
 cache, `benchmarks.seeds`). Only the box changes with the inset; the centre (the part's
 probability-weighted centroid) and the presence do not.
 
-Settings: the tabletop test video (box IoU against the rendered segmentation's box) and the
-real clip on every split of `benchmarks.real_study.SPLITS` (IoU against the person's box).
+Settings: the tabletop and bin test videos (box IoU against the rendered segmentation's
+box) and the real clip on every split of `benchmarks.real_study.SPLITS` (IoU against the
+person's box).
 
 One-off (not in ``run_all``); the record it made is in ``benchmarks/studies/box_edges/``
 (docs/method.md, "Box edges through the outermost cells' centres")::
@@ -103,7 +104,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.studies.box_edges")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--insets", type=float, nargs="+", default=list(INSETS))
-    parser.add_argument("--settings", nargs="+", default=["tabletop", "real"])
+    parser.add_argument(
+        "--settings", nargs="+", choices=("tabletop", "bin", "real"), default=["tabletop", "real"]
+    )
     parser.add_argument("--cache-dir", type=Path, required=True)
     parser.add_argument("--out", type=Path, help="append JSON lines here")
     parser.add_argument("--summary", type=Path, help="only summarise these records")
@@ -129,10 +132,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     root = Path(__file__).resolve().parents[2]
     labels = label_clip() if "real" in args.settings else None
     items = {"real": list(SPLITS)}
-    if "tabletop" in args.settings:
-        items["tabletop"] = list(
-            load_ground_truth(demo_settings(root)["tabletop"].ground_truth).objects
-        )
+    for key in ("tabletop", "bin"):
+        if key in args.settings:
+            items[key] = list(load_ground_truth(demo_settings(root)[key].ground_truth).objects)
     rows = []
     for setting in args.settings:
         for seed in args.seeds:
