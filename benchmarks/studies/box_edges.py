@@ -119,7 +119,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     import torch
 
-    import benchmarks.accuracy
+    import lfd_nemo.train
     from benchmarks.accuracy import demo_settings
     from benchmarks.baselines import load_ground_truth
     from benchmarks.real_clip import label_clip
@@ -127,7 +127,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from lfd_nemo.detector import Detector
 
     torch.set_num_threads(1)
-    benchmarks.accuracy.train_detector = _refuse_training  # train_cached's fallback
+    # train_cached imports train_detector from lfd_nemo.train when it has to train
+    lfd_nemo.train.train_detector = _refuse_training
     Detector._maps = _maps_once(Detector._maps)
     root = Path(__file__).resolve().parents[2]
     labels = label_clip() if "real" in args.settings else None
