@@ -2,8 +2,9 @@
 
 The half of `lfd_nemo.extent.read_extent` that needs no torch, so that the torch and ONNX
 backends (`lfd_nemo.onnx_backend`) read boxes with the same code: the object is the
-connected part of the head's mask at the location map's peak (`object_part`); its
-probability-weighted centroid is the centre and its extent the box (`read_extent_at`).
+connected part of the head's mask at the location map's peak, with the object's other
+pieces where that part is smaller than the object (`object_part`); its probability-weighted
+centroid is the centre and its extent the box (`read_extent_at`).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from lfd_nemo.motion import mask_box
 
 MASK_LEVEL = 0.5  # the head's probability above which a cell belongs to the object
 SEARCH_RADIUS = 2  # cells around the location map's peak searched for the object's mask
-GROWTH_LIMIT = 1.5  # hysteresis may grow the part up to this times the object's typical size
+GROWTH_LIMIT = 1.5  # the part may grow (hysteresis, pieces) up to this times the typical size
 EDGE_INSET = 0.5  # cells: the part's outermost cells are only partly the object (`part_edges`)
 
 
@@ -25,47 +26,97 @@ def object_part(
     weak_level: float = MASK_LEVEL,
     size: tuple[float, float] | None = None,
 ) -> np.ndarray | None:
-    """The object's cells in the head's mask: hysteresis from the peak.
+    """The object's cells in the head's mask: hysteresis from the peak, then its pieces.
 
     The part of ``prob > MASK_LEVEL`` at the peak (or the one with the most probability
     within `SEARCH_RADIUS` cells of it) is the seed; the object is the connected part of
     ``prob > weak_level`` that holds it, so clothes the head is less sure of (they match the
-    wall) still join the head and legs it is sure of.
+    wall) still join the head and legs it is sure of. Given the object's typical size, a
+    part grown larger than the object ever is falls back to the seed, and a part (or seed)
+    smaller than it gathers the object's other pieces (`join_pieces`).
 
     Args:
         prob: ``(h, w)`` the head's mask probabilities.
         peak: ``(row, col)`` of the location map's strongest cell.
         weak_level: The hysteresis level (`readout_level`); `MASK_LEVEL`: none.
         size: The object's typical ``(rows, cols)`` (`ExtentFit.box_cells`): a part grown
-            beyond `GROWTH_LIMIT` times it falls back to the seed; None: no limit.
+            beyond `GROWTH_LIMIT` times it falls back to the seed; None: no limit and no
+            pieces joined.
 
     Returns:
         ``(h, w) bool``, or None when no seed is found.
     """
-    count, labels = cv2.connectedComponents((prob > MASK_LEVEL).astype(np.uint8), 8)
+    count, strong = cv2.connectedComponents((prob > MASK_LEVEL).astype(np.uint8), 8)
     if count <= 1:
         return None
     r, c = peak
-    k = int(labels[r, c])
+    k = int(strong[r, c])
     if k == 0:
         win = np.s_[
             max(0, r - SEARCH_RADIUS) : r + SEARCH_RADIUS + 1,
             max(0, c - SEARCH_RADIUS) : c + SEARCH_RADIUS + 1,
         ]
-        near, p = labels[win].ravel(), prob[win].ravel()
+        near, p = strong[win].ravel(), prob[win].ravel()
         if not (near > 0).any():
             return None
         k = int(np.bincount(near, weights=p * (near > 0)).argmax())
-    seed = labels == k
-    if weak_level >= MASK_LEVEL:
-        return seed
-    _, weak = cv2.connectedComponents((prob > weak_level).astype(np.uint8), 8)
-    grown = weak == weak[seed][0]
-    if size is not None and size[0] > 0:
-        r0, c0, r1, c1 = mask_box(grown)
-        if r1 - r0 + 1 > GROWTH_LIMIT * size[0] or c1 - c0 + 1 > GROWTH_LIMIT * size[1]:
-            return seed  # grown onto a neighbour or a shadow: larger than the object ever is
-    return grown
+    seed = strong == k
+    level = min(weak_level, MASK_LEVEL)
+    _, weak = cv2.connectedComponents((prob > level).astype(np.uint8), 8)
+    part = weak == weak[seed][0]
+    if size is None or size[0] <= 0:
+        return part
+    if not _fits(mask_box(part), size, GROWTH_LIMIT):
+        part = seed  # grown onto a neighbour or a shadow: larger than the object ever is
+    return join_pieces(part, weak, strong, size)
+
+
+def _fits(box: tuple[int, int, int, int], size: tuple[float, float], times: float) -> bool:
+    """Cells ``box = (row0, col0, row1, col1)`` are at most `times` the size ``(rows, cols)``."""
+    r0, c0, r1, c1 = box
+    return r1 - r0 + 1 <= times * size[0] and c1 - c0 + 1 <= times * size[1]
+
+
+def join_pieces(
+    part: np.ndarray, weak: np.ndarray, strong: np.ndarray, size: tuple[float, float]
+) -> np.ndarray:
+    """A part smaller than the object's typical size, joined by the other pieces of the
+    head's mask that fit with it in the largest the object is (`GROWTH_LIMIT` times its size).
+
+    The head can be sure of an object in pieces: a person's head and legs, with a light
+    shirt on the white wall between them that it never saw on the training visitors. The
+    part at the peak is then one piece, and its centre is a piece's centre. A piece is a part
+    of ``prob > weak_level`` holding cells above `MASK_LEVEL`, like the part; the nearest
+    pieces join first, each only while the whole still fits, so the mask the head puts on
+    other things (a window, an object across the table) stays out. A part the object's size
+    or larger is left alone (docs/method.md, "Joining an object's pieces").
+
+    Args:
+        part: ``(h, w) bool`` the part at the peak (`object_part`).
+        weak: ``(h, w)`` int labels of the parts of ``prob > weak_level``.
+        strong: ``(h, w)`` int labels of the parts of ``prob > MASK_LEVEL``.
+        size: The object's typical ``(rows, cols)``.
+
+    Returns:
+        ``(h, w) bool``: the part and the pieces joined to it.
+    """
+    r0, c0, r1, c1 = mask_box(part)
+    if not (r1 - r0 + 1 < size[0] and c1 - c0 + 1 < size[1]):
+        return part
+    pieces = []
+    for k in np.unique(weak[(strong > 0) & (weak > 0) & ~part]):
+        piece = weak == k
+        pr0, pc0, pr1, pc1 = mask_box(piece)
+        gap = max(pr0 - r1, r0 - pr1, 0) + max(pc0 - c1, c0 - pc1, 0)
+        pieces.append((gap, int(k), piece))
+    out = part.copy()
+    for _, _, piece in sorted(pieces, key=lambda g: g[:2]):
+        pr0, pc0, pr1, pc1 = mask_box(piece)
+        joined = (min(r0, pr0), min(c0, pc0), max(r1, pr1), max(c1, pc1))
+        if _fits(joined, size, GROWTH_LIMIT):
+            out |= piece
+            r0, c0, r1, c1 = joined
+    return out
 
 
 def part_edges(part: np.ndarray) -> np.ndarray:

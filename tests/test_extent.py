@@ -82,6 +82,65 @@ def test_read_extent_joins_cells_it_is_less_sure_of_above_the_weak_level():
     np.testing.assert_allclose(box_to_pixels(joined, (12, 10))[0], [4.5, 1.5, 5.5, 7.5])
 
 
+def _pieces_prob() -> np.ndarray:
+    """A person 10 cells high in pieces: head rows 1-3, legs rows 7-10 (a shirt between them
+    the head cannot see), and a window far to the left that the head also marks."""
+    prob = np.full((14, 24), 0.02)
+    prob[1:4, 12:15] = 0.9  # head
+    prob[7:11, 11:16] = 0.9  # legs
+    prob[2:9, 0:3] = 0.9  # window
+    return prob
+
+
+def test_a_part_smaller_than_the_object_joins_its_other_pieces():
+    prob = _pieces_prob()
+    size = (10.0, 6.0)  # the person's typical (rows, cols) in the training video
+    part = xr.object_part(prob, (2, 13), 0.3, size)
+    # head and legs together (rows 1-10: within 1.5 x 10 rows), the window not (cols 0-15)
+    expected = np.zeros_like(part)
+    expected[1:4, 12:15] = expected[7:11, 11:16] = True
+    np.testing.assert_array_equal(part, expected)
+    # read at the legs, the head joins them all the same
+    np.testing.assert_array_equal(xr.object_part(prob, (8, 13), 0.3, size), expected)
+    # a head whose hysteresis spills along the wall (wider than the object ever is) falls
+    # back to its cells above 0.5, which gather the legs the same way
+    spill = prob.copy()
+    spill[3, 15:24] = 0.4
+    np.testing.assert_array_equal(xr.object_part(spill, (2, 13), 0.3, size), expected)
+    # without the object's size (the head's calibration), or with a head piece so far away
+    # that they would not fit in 1.5 x the size, the part stays alone
+    head = np.zeros_like(part)
+    head[1:4, 12:15] = True
+    np.testing.assert_array_equal(xr.object_part(prob, (2, 13), 0.3), head)
+    alone = xr.object_part(prob, (2, 13), 0.3, (6.0, 6.0))  # 10 rows > 1.5 x 6
+    np.testing.assert_array_equal(alone, head)
+
+
+def test_a_part_the_objects_size_joins_nothing():
+    prob = _pieces_prob()
+    prob[1:6, 12:15] = 0.9  # the head is sure of some of the shirt: the part is 5 x 3 cells
+    part = xr.object_part(prob, (2, 13), 0.3, (5.0, 5.0))  # as tall as the object: done
+    assert not part[7:11].any()
+    part = xr.object_part(prob, (2, 13), 0.3, (7.0, 5.0))  # shorter and narrower: joins
+    assert part[8:11].any() and not part[:, :3].any()
+
+
+def test_read_extent_of_an_object_in_pieces_reads_both():
+    h, w = 14, 24
+    logits = torch.zeros(1, h, w)
+    logits[0, 2, 13] = 5.0  # the map's peak on the head
+    prob = torch.from_numpy(_pieces_prob()).float()
+    out = _head_out(torch.logit(prob)[None], (0.0, 0.0, 1.0, 1.0), (0.5, 0.5))
+    centre, box, found = ex.read_extent(logits, out, 0.3, (10.0, 5.0))
+    assert found[0]
+    # box over head and legs: edges at cols 11.5-15.5 and rows 1.5-10.5 (the outermost
+    # cells' centres), so inclusive pixels 11.5-14.5 x 1.5-9.5 at 1 px per cell
+    np.testing.assert_allclose(box_to_pixels(box, (w, h))[0], [11.5, 1.5, 14.5, 9.5])
+    # centre: the probability-weighted centroid of the 9 head and 20 leg cells
+    y = (9 * 2.5 + 20 * 9.0) / 29  # rows 1-3 and 7-10: cell centres 2.5 and 9.0 on average
+    np.testing.assert_allclose(z_to_pixels(centre, (w, h))[0], [13.5 - 0.5, y - 0.5], atol=1e-4)
+
+
 def test_choose_weak_level_matches_the_motion_masks():
     prob = np.zeros((1, 10, 12))
     prob[0, 1:4, 4:7] = 0.9

@@ -1,0 +1,206 @@
+"""The study behind `extent_readout.join_pieces` (issue 13): an object the head sees in pieces.
+
+On the real clip the extent head is sure of an unseen visitor's head and legs but not of a
+light shirt on the white wall between them, so the part at the location map's peak is one
+piece and the centre reported is the head's or the legs'. `join_pieces` lets a part smaller
+than the object's typical size (both height and width) gather the head's other pieces that
+fit with it in `extent_readout.GROWTH_LIMIT` times that size, nearest first. This scores the
+cached detectors of the seed records with pieces joined (``joined``, the default) and
+without (``alone``, `join_pieces` replaced by the identity), training nothing: every
+detector must be in the cache (`benchmarks.seeds`). The location map and presence do not
+change, only the part read out.
+
+Settings: the real clip on every split of `benchmarks.real_study.SPLITS` (distance to the
+person's centre, box IoU), the tabletop and bin test videos (distance, box IoU against the
+rendered segmentation), and ``demos``: each seed's tabletop draw through the product's goal
+and reward code on both bundled tasks (`benchmarks.demo_study.record_draw`).
+
+One-off (not in ``run_all``); the records are in ``benchmarks/studies/part_join/``
+(docs/method.md, "Joining an object's pieces"): ``records.jsonl`` from this script, and
+``grid.jsonl`` from the prototype that chose the rule, whose variant ``[below, limit,
+centre]`` joined parts smaller than ``below`` times the typical size within ``limit`` times
+it, and read the centre of a joined part at its box's centre (``box``) or its
+probability-weighted centroid (``mass``); ``[0.0, ...]`` is the readout without joining. The
+rule kept is ``[1.0, 1.5, "mass"]``::
+
+    python -m benchmarks.studies.part_join --seeds 0 1 2 3 4 --cache-dir CACHE --out FILE
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from lfd_nemo import extent_readout
+
+VARIANTS = ("alone", "joined")
+JOIN_PIECES = extent_readout.join_pieces
+
+
+class NotCached(RuntimeError):
+    """The study scores trained detectors only."""
+
+
+def _refuse_training(*args, **kwargs):
+    raise NotCached("a detector of the study is not in the cache")
+
+
+def _alone(part, weak, strong, size):
+    return part
+
+
+def _maps_once(maps):
+    """`Detector._maps` that reuses the last detector's maps of the same frames: the variants
+    only change the readout, so the network runs once per detector and frames."""
+    last: dict = {}
+    budget = 2 * 10**8  # floats kept (800 MB): a real-clip detector's maps, or a draw's demos
+
+    def cached(self, frames, with_extent=True):
+        if self.metadata.get("fingerprint") is None:  # no name to know it by: run it
+            return maps(self, frames, with_extent)
+        key = (
+            self.metadata.get("fingerprint"),
+            with_extent,
+            frames.shape,
+            hashlib.blake2b(np.ascontiguousarray(frames).data).hexdigest(),
+        )
+        if key not in last:
+            if sum(sum(t.numel() for t in v if t is not None) for v in last.values()) > budget:
+                last.clear()
+            last[key] = maps(self, frames, with_extent)
+        return last[key]
+
+    return cached
+
+
+def score(setting: str, item: str, seed: int, variant: str, cache: Path, labels) -> dict | None:
+    """One cached detector's record (or one draw's, for ``demos``) with one variant."""
+    from benchmarks import demo_study, real_study, seed_study
+
+    # object_part looks join_pieces up in its module at every call
+    extent_readout.join_pieces = JOIN_PIECES if variant == "joined" else _alone
+    try:
+        if setting == "real":
+            r = real_study.record_one(labels, item, seed, {}, cache)
+        elif setting == "demos":
+            r = demo_study.record_draw(seed, {}, cache, 1)
+        else:
+            r = seed_study.record_one(setting, item, seed, {}, cache)
+    except NotCached:
+        return None
+    finally:
+        extent_readout.join_pieces = JOIN_PIECES
+    if setting == "demos":
+        t = r["tasks"]
+        return {
+            "setting": setting,
+            "variant": variant,
+            "seed": seed,
+            **{f"{k}_last": v["success_last"] for k, v in t.items()},
+            "first": sum(v["success_first"] for v in t.values()),
+            "exact": all(v["exact"] for v in t.values()),
+            "goal_px": {k: v["goal_px"] for k, v in t.items()},
+        }
+    keep = ("split", "object", "seed", "error", "worst_visitor", "inside", "iou")
+    return {"setting": setting, "variant": variant, **{k: r[k] for k in keep if k in r}}
+
+
+def summary(rows: Sequence[dict]) -> list[dict]:
+    """Per setting and variant: the figures of issue 13's targets."""
+    out = []
+    for setting in sorted({r["setting"] for r in rows}):
+        for variant in VARIANTS:
+            sel = [r for r in rows if r["setting"] == setting and r["variant"] == variant]
+            if not sel:
+                continue
+            row: dict = {"setting": setting, "variant": variant, "n": len(sel)}
+            if setting == "demos":
+                goal = [px for r in sel for t in r["goal_px"].values() for px in t.values()]
+                row |= {
+                    "cow_top_last": sum(r["cow_top_last"] for r in sel),
+                    "all_top_left_last": sum(r["all_top_left_last"] for r in sel),
+                    "first": sum(r["first"] for r in sel),
+                    "exact": all(r["exact"] for r in sel),
+                    "goal_px_max": max(goal),
+                }
+            else:
+                err = np.array([r["error"] for r in sel])
+                row |= {
+                    "error_mean": round(float(err.mean()), 3),
+                    "error_worst": float(err.max()),
+                    "iou_mean": round(float(np.mean([r["iou"] for r in sel])), 4),
+                }
+                if setting == "real":
+                    row["inside_min"] = min(r["inside"] for r in sel)
+            out.append(row)
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.studies.part_join")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument(
+        "--settings",
+        nargs="+",
+        choices=("real", "tabletop", "bin", "demos"),
+        default=["real", "tabletop", "bin", "demos"],
+    )
+    parser.add_argument("--cache-dir", type=Path, help="the seed records' detector cache")
+    parser.add_argument("--out", type=Path, help="append JSON lines here")
+    parser.add_argument("--summary", type=Path, help="only summarise these records")
+    args = parser.parse_args(argv)
+    if args.summary:
+        rows = [json.loads(line) for line in args.summary.read_text().splitlines() if line]
+        for row in summary(rows):
+            print(json.dumps(row))
+        return 0
+    if args.cache_dir is None:
+        parser.error("--cache-dir is required to score detectors")
+
+    import torch
+
+    import lfd_nemo.train
+    from benchmarks.accuracy import demo_settings
+    from benchmarks.baselines import load_ground_truth
+    from benchmarks.real_clip import label_clip
+    from benchmarks.real_study import SPLITS
+    from lfd_nemo.detector import Detector
+
+    torch.set_num_threads(1)
+    # train_cached imports train_detector from lfd_nemo.train when it has to train
+    lfd_nemo.train.train_detector = _refuse_training
+    Detector._maps = _maps_once(Detector._maps)
+    root = Path(__file__).resolve().parents[2]
+    labels = label_clip() if "real" in args.settings else None
+    items = {"real": list(SPLITS), "demos": [""]}
+    for key in ("tabletop", "bin"):
+        if key in args.settings:
+            items[key] = list(load_ground_truth(demo_settings(root)[key].ground_truth).objects)
+    rows = []
+    for setting in args.settings:
+        for seed in args.seeds:
+            for item in items[setting]:
+                for variant in VARIANTS:
+                    row = score(setting, item, seed, variant, args.cache_dir, labels)
+                    if row is None:
+                        print(f"# not cached: {setting} {item} seed {seed}", file=sys.stderr)
+                        break
+                    rows.append(row)
+                    print(json.dumps(row), flush=True)
+                    if args.out:
+                        args.out.parent.mkdir(parents=True, exist_ok=True)
+                        with args.out.open("a") as fh:
+                            fh.write(json.dumps(row) + "\n")
+    for row in summary(rows):
+        print(json.dumps(row))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
