@@ -13,7 +13,10 @@ box) and the real clip on every split of `benchmarks.real_study.SPLITS` (IoU aga
 person's box).
 
 One-off (not in ``run_all``); the record it made is in ``benchmarks/studies/box_edges/``
-(docs/method.md, "Box edges through the outermost cells' centres")::
+(docs/method.md, "Box edges through the outermost cells' centres"), before an object's
+pieces were joined (`benchmarks.studies.part_join`): run today, the parts are read with
+them, and the real clip's rows differ from the record. The shared machinery is
+`benchmarks.studies.cached`::
 
     python -m benchmarks.studies.box_edges --seeds 0 1 2 3 4 --cache-dir CACHE --out FILE
 """
@@ -21,8 +24,6 @@ One-off (not in ``run_all``); the record it made is in ``benchmarks/studies/box_
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -34,39 +35,10 @@ from lfd_nemo import extent_readout
 INSETS = (0.0, 0.25, 0.5, 0.75)
 
 
-class NotCached(RuntimeError):
-    """The study scores trained detectors only."""
-
-
-def _refuse_training(*args, **kwargs):
-    raise NotCached("a detector of the study is not in the cache")
-
-
-def _maps_once(maps):
-    """`Detector._maps` that reuses the last detector's maps of the same frames: the insets
-    only change the readout, so the network runs once per detector, not once per inset."""
-    last: dict = {}
-
-    def cached(self, frames, with_extent=True):
-        if self.metadata.get("fingerprint") is None:  # no name to know it by: run it
-            return maps(self, frames, with_extent)
-        key = (
-            self.metadata.get("fingerprint"),
-            with_extent,
-            frames.shape,
-            hashlib.blake2b(np.ascontiguousarray(frames).data).hexdigest(),
-        )
-        if key not in last:
-            last.clear()
-            last[key] = maps(self, frames, with_extent)
-        return last[key]
-
-    return cached
-
-
 def score(setting: str, item: str, seed: int, inset: float, cache: Path, labels) -> dict | None:
     """One cached detector's record (`seed_study` / `real_study` fields) at one inset."""
     from benchmarks import real_study, seed_study
+    from benchmarks.studies.cached import NotCached
 
     extent_readout.EDGE_INSET = inset  # read_extent_at reads it from the module
     try:
@@ -101,59 +73,13 @@ def summary(rows: Sequence[dict]) -> list[dict]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from benchmarks.studies import cached
+
     parser = argparse.ArgumentParser(prog="python -m benchmarks.studies.box_edges")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    cached.add_arguments(parser, ("tabletop", "bin", "real"), ["tabletop", "real"])
     parser.add_argument("--insets", type=float, nargs="+", default=list(INSETS))
-    parser.add_argument(
-        "--settings", nargs="+", choices=("tabletop", "bin", "real"), default=["tabletop", "real"]
-    )
-    parser.add_argument("--cache-dir", type=Path, required=True)
-    parser.add_argument("--out", type=Path, help="append JSON lines here")
-    parser.add_argument("--summary", type=Path, help="only summarise these records")
     args = parser.parse_args(argv)
-    if args.summary:
-        rows = [json.loads(line) for line in args.summary.read_text().splitlines() if line]
-        for row in summary(rows):
-            print(json.dumps(row))
-        return 0
-
-    import torch
-
-    import lfd_nemo.train
-    from benchmarks.accuracy import demo_settings
-    from benchmarks.baselines import load_ground_truth
-    from benchmarks.real_clip import label_clip
-    from benchmarks.real_study import SPLITS
-    from lfd_nemo.detector import Detector
-
-    torch.set_num_threads(1)
-    # train_cached imports train_detector from lfd_nemo.train when it has to train
-    lfd_nemo.train.train_detector = _refuse_training
-    Detector._maps = _maps_once(Detector._maps)
-    root = Path(__file__).resolve().parents[2]
-    labels = label_clip() if "real" in args.settings else None
-    items = {"real": list(SPLITS)}
-    for key in ("tabletop", "bin"):
-        if key in args.settings:
-            items[key] = list(load_ground_truth(demo_settings(root)[key].ground_truth).objects)
-    rows = []
-    for setting in args.settings:
-        for seed in args.seeds:
-            for item in items[setting]:
-                for inset in args.insets:
-                    row = score(setting, item, seed, inset, args.cache_dir, labels)
-                    if row is None:
-                        print(f"# not cached: {setting} {item} seed {seed}", file=sys.stderr)
-                        break
-                    rows.append(row)
-                    print(json.dumps(row), flush=True)
-                    if args.out:
-                        args.out.parent.mkdir(parents=True, exist_ok=True)
-                        with args.out.open("a") as fh:
-                            fh.write(json.dumps(row) + "\n")
-    for row in summary(rows):
-        print(json.dumps(row))
-    return 0
+    return cached.run(parser, args, args.insets, score, summary)
 
 
 if __name__ == "__main__":

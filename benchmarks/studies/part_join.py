@@ -29,8 +29,6 @@ rule kept is ``[1.0, 1.5, "mass"]``::
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -43,45 +41,14 @@ VARIANTS = ("alone", "joined")
 JOIN_PIECES = extent_readout.join_pieces
 
 
-class NotCached(RuntimeError):
-    """The study scores trained detectors only."""
-
-
-def _refuse_training(*args, **kwargs):
-    raise NotCached("a detector of the study is not in the cache")
-
-
 def _alone(part, weak, strong, size):
     return part
-
-
-def _maps_once(maps):
-    """`Detector._maps` that reuses the last detector's maps of the same frames: the variants
-    only change the readout, so the network runs once per detector and frames."""
-    last: dict = {}
-    budget = 2 * 10**8  # floats kept (800 MB): a real-clip detector's maps, or a draw's demos
-
-    def cached(self, frames, with_extent=True):
-        if self.metadata.get("fingerprint") is None:  # no name to know it by: run it
-            return maps(self, frames, with_extent)
-        key = (
-            self.metadata.get("fingerprint"),
-            with_extent,
-            frames.shape,
-            hashlib.blake2b(np.ascontiguousarray(frames).data).hexdigest(),
-        )
-        if key not in last:
-            if sum(sum(t.numel() for t in v if t is not None) for v in last.values()) > budget:
-                last.clear()
-            last[key] = maps(self, frames, with_extent)
-        return last[key]
-
-    return cached
 
 
 def score(setting: str, item: str, seed: int, variant: str, cache: Path, labels) -> dict | None:
     """One cached detector's record (or one draw's, for ``demos``) with one variant."""
     from benchmarks import demo_study, real_study, seed_study
+    from benchmarks.studies.cached import NotCached
 
     # object_part looks join_pieces up in its module at every call
     extent_readout.join_pieces = JOIN_PIECES if variant == "joined" else _alone
@@ -143,63 +110,14 @@ def summary(rows: Sequence[dict]) -> list[dict]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from benchmarks.studies import cached
+
     parser = argparse.ArgumentParser(prog="python -m benchmarks.studies.part_join")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    parser.add_argument(
-        "--settings",
-        nargs="+",
-        choices=("real", "tabletop", "bin", "demos"),
-        default=["real", "tabletop", "bin", "demos"],
+    cached.add_arguments(
+        parser, ("real", "tabletop", "bin", "demos"), ["real", "tabletop", "bin", "demos"]
     )
-    parser.add_argument("--cache-dir", type=Path, help="the seed records' detector cache")
-    parser.add_argument("--out", type=Path, help="append JSON lines here")
-    parser.add_argument("--summary", type=Path, help="only summarise these records")
     args = parser.parse_args(argv)
-    if args.summary:
-        rows = [json.loads(line) for line in args.summary.read_text().splitlines() if line]
-        for row in summary(rows):
-            print(json.dumps(row))
-        return 0
-    if args.cache_dir is None:
-        parser.error("--cache-dir is required to score detectors")
-
-    import torch
-
-    import lfd_nemo.train
-    from benchmarks.accuracy import demo_settings
-    from benchmarks.baselines import load_ground_truth
-    from benchmarks.real_clip import label_clip
-    from benchmarks.real_study import SPLITS
-    from lfd_nemo.detector import Detector
-
-    torch.set_num_threads(1)
-    # train_cached imports train_detector from lfd_nemo.train when it has to train
-    lfd_nemo.train.train_detector = _refuse_training
-    Detector._maps = _maps_once(Detector._maps)
-    root = Path(__file__).resolve().parents[2]
-    labels = label_clip() if "real" in args.settings else None
-    items = {"real": list(SPLITS), "demos": [""]}
-    for key in ("tabletop", "bin"):
-        if key in args.settings:
-            items[key] = list(load_ground_truth(demo_settings(root)[key].ground_truth).objects)
-    rows = []
-    for setting in args.settings:
-        for seed in args.seeds:
-            for item in items[setting]:
-                for variant in VARIANTS:
-                    row = score(setting, item, seed, variant, args.cache_dir, labels)
-                    if row is None:
-                        print(f"# not cached: {setting} {item} seed {seed}", file=sys.stderr)
-                        break
-                    rows.append(row)
-                    print(json.dumps(row), flush=True)
-                    if args.out:
-                        args.out.parent.mkdir(parents=True, exist_ok=True)
-                        with args.out.open("a") as fh:
-                            fh.write(json.dumps(row) + "\n")
-    for row in summary(rows):
-        print(json.dumps(row))
-    return 0
+    return cached.run(parser, args, VARIANTS, score, summary)
 
 
 if __name__ == "__main__":
