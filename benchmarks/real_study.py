@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import logging
 import math
@@ -59,20 +60,30 @@ def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return inter / (area_a + area_b - inter)
 
 
+@functools.lru_cache(maxsize=2)
+def _clip_at(size: tuple[int, int]) -> Any:
+    """The real clip decoded at one network size, once per process: every split and seed of
+    a config reads the same frames (about 27 MB at the default size)."""
+    from benchmarks.real_clip import REAL_CLIP
+    from lfd_nemo.video import read_video
+
+    return read_video(REAL_CLIP, size)
+
+
 def record_one(labels: Any, split: str, seed: int, overrides: dict, cache: Path) -> dict:
     """Train (or load) the person detector of one split and seed and score it."""
     import torch
 
     from benchmarks.accuracy import train_cached
-    from benchmarks.real_clip import REAL_CLIP, inside_box
+    from benchmarks.real_clip import inside_box
     from lfd_nemo.train import TrainConfig
-    from lfd_nemo.video import Video, read_video
+    from lfd_nemo.video import Video
 
     torch.set_num_threads(1)
     cfg = TrainConfig.from_dict({"seed": seed, **overrides})
     labels = dataclasses.replace(labels, test_visitors=list(SPLITS[split]))
     pos_idx, neg_idx, test_idx = labels.split()
-    small = read_video(REAL_CLIP, cfg.input_size((labels.width, labels.height)))
+    small = _clip_at(tuple(cfg.input_size((labels.width, labels.height))))
     pos = Video(small.frames[pos_idx], small.original_size, small.fps, small.path)
     neg = Video(small.frames[neg_idx], small.original_size, small.fps, small.path)
     det, _ = train_cached(pos, [neg], cfg, cache, "person")
