@@ -3,7 +3,7 @@
 The half of `lfd_nemo.extent.read_extent` that needs no torch, so that the torch and ONNX
 backends (`lfd_nemo.onnx_backend`) read boxes with the same code: the object is the
 connected part of the head's mask at the location map's peak, with the object's other
-pieces where that part is smaller than the object (`object_part`); its probability-weighted
+pieces where that part is too small to be the whole object (`object_part`); its probability-weighted
 centroid is the centre and its extent the box (`read_extent_at`).
 """
 
@@ -33,7 +33,7 @@ def object_part(
     ``prob > weak_level`` that holds it, so clothes the head is less sure of (they match the
     wall) still join the head and legs it is sure of. Given the object's typical size, a
     part grown larger than the object ever is falls back to the seed, and a part (or seed)
-    smaller than it gathers the object's other pieces (`join_pieces`).
+    too small in height or width to be the object gathers its other pieces (`join_pieces`).
 
     Args:
         prob: ``(h, w)`` the head's mask probabilities.
@@ -80,16 +80,20 @@ def _fits(box: tuple[int, int, int, int], size: tuple[float, float], times: floa
 def join_pieces(
     part: np.ndarray, weak: np.ndarray, strong: np.ndarray, size: tuple[float, float]
 ) -> np.ndarray:
-    """A part smaller than the object's typical size, joined by the other pieces of the
-    head's mask that fit with it in the largest the object is (`GROWTH_LIMIT` times its size).
+    """A part too small in height or width to be the whole object, joined by the other
+    pieces of the head's mask that fit with it in the largest the object is.
 
-    The head can be sure of an object in pieces: a person's head and legs, with a light
-    shirt on the white wall between them that it never saw on the training visitors. The
-    part at the peak is then one piece, and its centre is a piece's centre. A piece is a part
-    of ``prob > weak_level`` holding cells above `MASK_LEVEL`, like the part; the nearest
-    pieces join first, each only while the whole still fits, so the mask the head puts on
-    other things (a window, an object across the table) stays out. A part the object's size
-    or larger is left alone (docs/method.md, "Joining an object's pieces").
+    The object's extent in each direction lies between its typical size divided by and times
+    `GROWTH_LIMIT` (the bound the hysteresis already has). The head can be sure of an object
+    in pieces: a person's head and legs, with a light shirt on the white wall between them
+    that it never saw on the training visitors. The part at the peak is then one piece (the
+    head; or the legs, as wide as the person but a third of their height), and its centre is
+    a piece's centre. A part below the object's sizes in height or width gathers the other
+    pieces: parts of ``prob > weak_level`` holding cells above `MASK_LEVEL`, like the part;
+    the nearest join first, each only while the whole still fits in `GROWTH_LIMIT` times the
+    typical size, so the mask the head puts on other things (a window, an object across the
+    table) stays out. A part within the object's sizes is left alone (docs/method.md,
+    "Joining an object's pieces").
 
     Args:
         part: ``(h, w) bool`` the part at the peak (`object_part`).
@@ -101,8 +105,18 @@ def join_pieces(
         ``(h, w) bool``: the part and the pieces joined to it.
     """
     r0, c0, r1, c1 = mask_box(part)
-    if not (r1 - r0 + 1 < size[0] and c1 - c0 + 1 < size[1]):
-        return part
+    if r1 - r0 + 1 >= size[0] / GROWTH_LIMIT and c1 - c0 + 1 >= size[1] / GROWTH_LIMIT:
+        return part  # within the sizes the object takes: the whole of it
+    return gather_pieces(part, weak, strong, size)
+
+
+def gather_pieces(
+    part: np.ndarray, weak: np.ndarray, strong: np.ndarray, size: tuple[float, float]
+) -> np.ndarray:
+    """`part` and the head's other pieces, nearest first (gap between the boxes, in cells),
+    each joined only while the whole fits in `GROWTH_LIMIT` times the typical `size`; the
+    arguments as `join_pieces`, which asks this of a part too small to be the object."""
+    r0, c0, r1, c1 = mask_box(part)
     pieces = []
     for k in np.unique(weak[(strong > 0) & (weak > 0) & ~part]):
         piece = weak == k

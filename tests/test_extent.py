@@ -116,13 +116,22 @@ def test_a_part_smaller_than_the_object_joins_its_other_pieces():
     np.testing.assert_array_equal(alone, head)
 
 
-def test_a_part_the_objects_size_joins_nothing():
+def test_a_part_within_the_objects_sizes_joins_nothing():
     prob = _pieces_prob()
     prob[1:6, 12:15] = 0.9  # the head is sure of some of the shirt: the part is 5 x 3 cells
-    part = xr.object_part(prob, (2, 13), 0.3, (5.0, 5.0))  # as tall as the object: done
+    # no smaller than the object is (7 / 1.5 rows, 4 / 1.5 cols): the whole object, although
+    # the legs would fit with it (rows 1-10 within 1.5 x 7)
+    part = xr.object_part(prob, (2, 13), 0.3, (7.0, 4.0))
     assert not part[7:11].any()
-    part = xr.object_part(prob, (2, 13), 0.3, (7.0, 5.0))  # shorter and narrower: joins
+    part = xr.object_part(prob, (2, 13), 0.3, (8.0, 4.0))  # shorter than the object is: joins
     assert part[8:11].any() and not part[:, :3].any()
+
+
+def test_legs_as_wide_as_the_person_join_the_head():
+    # the legs alone (4 x 5 cells) are the person's width but less than 1 / 1.5 of the
+    # height: a piece, which the head joins (split 2,5 of the real clip)
+    part = xr.object_part(_pieces_prob(), (8, 13), 0.3, (10.0, 5.0))
+    assert part[1:4, 12:15].all() and part[7:11, 11:16].all() and not part[:, :3].any()
 
 
 def test_read_extent_of_an_object_in_pieces_reads_both():

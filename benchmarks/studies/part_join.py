@@ -2,13 +2,20 @@
 
 On the real clip the extent head is sure of an unseen visitor's head and legs but not of a
 light shirt on the white wall between them, so the part at the location map's peak is one
-piece and the centre reported is the head's or the legs'. `join_pieces` lets a part smaller
-than the object's typical size (both height and width) gather the head's other pieces that
-fit with it in `extent_readout.GROWTH_LIMIT` times that size, nearest first. This scores the
-cached detectors of the seed records with pieces joined (``joined``, the default) and
-without (``alone``, `join_pieces` replaced by the identity), training nothing: every
-detector must be in the cache (`benchmarks.seeds`). The location map and presence do not
-change, only the part read out.
+piece and the centre reported is the head's or the legs'. `join_pieces` lets a part too
+small to be the whole object gather the head's other pieces that fit with it in
+`extent_readout.GROWTH_LIMIT` times the object's typical size, nearest first. This scores
+the cached detectors of the seed records with each rule for "too small", training nothing:
+every detector must be in the cache (`benchmarks.seeds`). The location map and presence do
+not change, only the part read out. Variants:
+
+- ``alone``: nothing joined (`join_pieces` replaced by the identity);
+- ``both``: a part smaller than the typical size in height and width joins (the first rule,
+  2026-12-17 19:00-21:00 UTC);
+- ``either``: a part smaller than the typical size in height or width joins;
+- ``joined`` (the default): a part below ``1 / GROWTH_LIMIT`` times the typical size in
+  height or width joins, the sizes the object takes being its typical size divided by and
+  times `GROWTH_LIMIT`.
 
 Settings: the real clip on every split of `benchmarks.real_study.SPLITS` (distance to the
 person's centre, box IoU), the tabletop and bin test videos (distance, box IoU against the
@@ -17,11 +24,11 @@ and reward code on both bundled tasks (`benchmarks.demo_study.record_draw`).
 
 One-off (not in ``run_all``); the records are in ``benchmarks/studies/part_join/``
 (docs/method.md, "Joining an object's pieces"): ``records.jsonl`` from this script, and
-``grid.jsonl`` from the prototype that chose the rule, whose variant ``[below, limit,
-centre]`` joined parts smaller than ``below`` times the typical size within ``limit`` times
-it, and read the centre of a joined part at its box's centre (``box``) or its
-probability-weighted centroid (``mass``); ``[0.0, ...]`` is the readout without joining. The
-rule kept is ``[1.0, 1.5, "mass"]``::
+``grid.jsonl`` from the prototype of the ``both`` rule, whose variant ``[below, limit,
+centre]`` joined parts smaller than ``below`` times the typical size (height and width)
+within ``limit`` times it, and read the centre of a joined part at its box's centre
+(``box``) or its probability-weighted centroid (``mass``); ``[0.0, ...]`` is the readout
+without joining::
 
     python -m benchmarks.studies.part_join --seeds 0 1 2 3 4 --cache-dir CACHE --out FILE
 """
@@ -37,12 +44,26 @@ import numpy as np
 
 from lfd_nemo import extent_readout
 
-VARIANTS = ("alone", "joined")
+VARIANTS = ("alone", "both", "either", "joined")
 JOIN_PIECES = extent_readout.join_pieces
 
 
 def _alone(part, weak, strong, size):
     return part
+
+
+def _smaller_than_typical(in_both: bool):
+    """`join_pieces` with "too small" read as smaller than the typical size itself, in both
+    directions or in either."""
+
+    def join(part, weak, strong, size):
+        r0, c0, r1, c1 = extent_readout.mask_box(part)
+        smaller = (r1 - r0 + 1 < size[0], c1 - c0 + 1 < size[1])
+        if not (all(smaller) if in_both else any(smaller)):
+            return part
+        return extent_readout.gather_pieces(part, weak, strong, size)
+
+    return join
 
 
 def score(setting: str, item: str, seed: int, variant: str, cache: Path, labels) -> dict | None:
@@ -51,7 +72,12 @@ def score(setting: str, item: str, seed: int, variant: str, cache: Path, labels)
     from benchmarks.studies.cached import NotCached
 
     # object_part looks join_pieces up in its module at every call
-    extent_readout.join_pieces = JOIN_PIECES if variant == "joined" else _alone
+    extent_readout.join_pieces = {
+        "alone": _alone,
+        "both": _smaller_than_typical(in_both=True),
+        "either": _smaller_than_typical(in_both=False),
+        "joined": JOIN_PIECES,
+    }[variant]
     try:
         if setting == "real":
             r = real_study.record_one(labels, item, seed, {}, cache)
