@@ -30,7 +30,7 @@ from lfd_nemo.agreement import AGREEMENT_MIN, motion_agreement, redraw_seed
 from lfd_nemo.batches import TrainingData
 from lfd_nemo.detector import Detector
 from lfd_nemo.errors import InputError
-from lfd_nemo.extent import extent_loss, fit_extent_head
+from lfd_nemo.extent import ExtentFit, extent_loss, fit_extent_head
 from lfd_nemo.losses import nemo_losses
 from lfd_nemo.model import (
     SpatialEncoder,
@@ -499,14 +499,110 @@ def _train_draw(
     cfg: TrainConfig,
     on_step: StepCallback | None,
 ) -> Detector:
-    """One draw: restarts by successive halving, then distillation, the extent head and the
-    presence calibration, all seeded by ``cfg.seed`` (module docstring)."""
+    """One draw: restarts by successive halving, then distillation, the extent head, the
+    presence calibration and the motion check, all seeded by ``cfg.seed`` (module
+    docstring)."""
     t0 = time.perf_counter()
     precision = resolve_precision(cfg.precision)
     data = TrainingData(pos, negs, cfg)
     gen = seed_everything(cfg.seed)
     val_batches = [data.batch(data.valid, cfg.batch_size, gen) for _ in range(cfg.val_batches)]
+    race = _race_restarts(data, cfg, precision, val_batches, on_step, t0)
+    train_seconds = time.perf_counter() - t0
+    model, distill_loss, extent_fit, interrupted = _finish_network(
+        race.best, data, cfg, precision, race.interrupted, race.out_of_time
+    )
+    detector = Detector(
+        model,
+        size,
+        0.0,
+        readout=cfg.readout,
+        readout_radius=cfg.readout_radius,
+        precision=precision,
+        tta=cfg.tta,  # before calibration: the threshold belongs to the readout it is used with
+    )
+    calibration = _calibrate_presence(detector, pos, negs)
+    agreement = None
+    if not interrupted:
+        try:
+            agreement = motion_agreement(
+                detector, data.pos.numpy(), [n.numpy() for n in data.negs], data.val
+            )
+        except KeyboardInterrupt:  # keep the trained detector, as Ctrl-C does during training
+            interrupted = True
+            logger.warning("interrupted: keeping the trained detector without the motion check")
 
+    seconds = time.perf_counter() - t0
+    best = race.best
+    detector.metadata.update(
+        config=cfg.to_dict(),
+        version=__version__,
+        seconds=round(seconds, 3),
+        train_seconds=round(train_seconds, 3),
+        precision=precision,
+        interrupted=interrupted,  # Ctrl-C: the best model so far, not a finished one
+        out_of_time=race.out_of_time,  # stopped by `time_budget`: finished, as configured
+        losses={k: [round(x, 6) for x in v] for k, v in best.history.items()},
+        val_losses=[[s, round(v, 6)] for s, v in best.val_history],
+        best_step=best.best_step,
+        best_restart=best.index,
+        distill_loss=distill_loss,  # None: not distilled
+        extent=extent_fit.to_dict() if extent_fit else None,  # None: no extent head
+        restarts={
+            str(r.index): {
+                "steps": r.steps,
+                "best_val": r.best_val if math.isfinite(r.best_val) else None,
+            }
+            for r in race.runs
+        },
+        calibration=calibration,
+        input_size=list(size),
+        original_size=list(original),
+        # share of held-out positive frames whose centre lies on what moves (None: no verdict)
+        agreement=None if agreement is None else round(agreement, 4),
+        schedule_steps=race.steps,  # optimiser steps of this draw (`_best_draw`'s progress offset)
+    )
+    logger.info(
+        "trained in %.1f s (best restart %d at step %d, val %.4f, threshold %.3f)",
+        seconds,
+        best.index,
+        best.best_step,
+        best.best_val,
+        detector.threshold,
+    )
+    return detector
+
+
+@dataclasses.dataclass
+class _Race:
+    """What racing a draw's restarts left (`_race_restarts`)."""
+
+    runs: list[_Run]  # every restart, in the order they were made
+    best: _Run  # the one kept: it holds a validated checkpoint (``best_state``)
+    steps: int  # optimiser steps taken, over all restarts
+    interrupted: bool  # Ctrl-C: ``best`` is the best restart so far
+    out_of_time: bool  # ``time_budget`` ran out: ``best`` is where the race stopped
+
+
+def _race_restarts(
+    data: TrainingData,
+    cfg: TrainConfig,
+    precision: str,
+    val_batches: list[torch.Tensor],
+    on_step: StepCallback | None,
+    t0: float,
+) -> _Race:
+    """``cfg.restarts`` runs raced by successive halving on the validation loss: every run
+    alive trains to the next rung (`halving_rungs`) and is validated, the better half goes
+    on; the last one left trains to ``cfg.steps``, validated every ``cfg.val_every`` steps.
+
+    A restart whose loss is not finite stops there. Ctrl-C keeps the restart with the best
+    validation loss so far; the time budget (from `t0`) stops the race where it is.
+
+    Raises:
+        KeyboardInterrupt: Ctrl-C before any restart was validated.
+        FloatingPointError: Every restart diverged before it was validated.
+    """
     runs = [_Run(i, cfg, precision) for i in range(cfg.restarts)]
     rungs = halving_rungs(cfg)
     total = schedule_steps(cfg.restarts, rungs, cfg.steps)
@@ -571,10 +667,27 @@ def _train_draw(
             best.index,
             best.best_step,
         )
-
     if best.best_state is None:
         raise FloatingPointError("training diverged in every restart; lower lr or w_presence")
-    train_seconds = time.perf_counter() - t0
+    return _Race(runs, best, done, interrupted, out_of_time)
+
+
+def _finish_network(
+    best: _Run,
+    data: TrainingData,
+    cfg: TrainConfig,
+    precision: str,
+    interrupted: bool,
+    out_of_time: bool,
+) -> tuple[SpatialEncoder, float | None, ExtentFit | None, bool]:
+    """The kept network: `best`'s checkpoint, distilled (``distill_steps``) and given its
+    extent head (``extent``) unless the race was cut short.
+
+    Returns:
+        The network, the distillation loss (None: not distilled), the extent head's fit
+        (None: no head), and whether Ctrl-C came (during the race or here: each stage it
+        cuts short is skipped, the network kept).
+    """
     model = SpatialEncoder(cfg.depth, cfg.channels, extent=best.model.extent is not None)
     model.load_state_dict(best.best_state)
     distill_loss = None
@@ -595,70 +708,19 @@ def _train_draw(
         except KeyboardInterrupt:  # keep the trained network, as Ctrl-C does during training
             interrupted = True
             logger.warning("interrupted: keeping the trained network without an extent head")
-    detector = Detector(
-        model,
-        size,
-        0.0,
-        readout=cfg.readout,
-        readout_radius=cfg.readout_radius,
-        precision=precision,
-        tta=cfg.tta,  # before calibration: the threshold belongs to the readout it is used with
-    )
+    return model, distill_loss, extent_fit, interrupted
 
-    # Presence threshold from positive vs negative frames (evenly spaced, at most 300 each).
+
+def _calibrate_presence(detector: Detector, pos: Video, negs: list[Video]) -> dict[str, float]:
+    """Set ``detector.threshold`` from its confidences on positive vs negative frames
+    (evenly spaced, at most 300 of each; `calibrate_threshold`); the calibration's figures
+    for the detector's metadata."""
     pos_conf = detector.detect(pos.frames[evenly(len(pos), 300)]).confidence
     neg_frames = np.concatenate([v.frames[evenly(len(v), max(1, 300 // len(negs)))] for v in negs])
     neg_conf = detector.detect(neg_frames).confidence
     detector.threshold, balanced = calibrate_threshold(pos_conf, neg_conf)
-    agreement = None
-    if not interrupted:
-        try:
-            agreement = motion_agreement(
-                detector, data.pos.numpy(), [n.numpy() for n in data.negs], data.val
-            )
-        except KeyboardInterrupt:  # keep the trained detector, as Ctrl-C does during training
-            interrupted = True
-            logger.warning("interrupted: keeping the trained detector without the motion check")
-
-    seconds = time.perf_counter() - t0
-    detector.metadata.update(
-        config=cfg.to_dict(),
-        version=__version__,
-        seconds=round(seconds, 3),
-        train_seconds=round(train_seconds, 3),
-        precision=precision,
-        interrupted=interrupted,  # Ctrl-C: the best model so far, not a finished one
-        out_of_time=out_of_time,  # stopped by `time_budget`: finished, as configured
-        losses={k: [round(x, 6) for x in v] for k, v in best.history.items()},
-        val_losses=[[s, round(v, 6)] for s, v in best.val_history],
-        best_step=best.best_step,
-        best_restart=best.index,
-        distill_loss=distill_loss,  # None: not distilled
-        extent=extent_fit.to_dict() if extent_fit else None,  # None: no extent head
-        restarts={
-            str(r.index): {
-                "steps": r.steps,
-                "best_val": r.best_val if math.isfinite(r.best_val) else None,
-            }
-            for r in runs
-        },
-        calibration={
-            "balanced_accuracy": round(balanced, 4),
-            "positive_confidence_median": float(np.median(pos_conf)),
-            "negative_confidence_median": float(np.median(neg_conf)),
-        },
-        input_size=list(size),
-        original_size=list(original),
-        # share of held-out positive frames whose centre lies on what moves (None: no verdict)
-        agreement=None if agreement is None else round(agreement, 4),
-        schedule_steps=done,  # optimiser steps of this draw (`_best_draw`'s progress offset)
-    )
-    logger.info(
-        "trained in %.1f s (best restart %d at step %d, val %.4f, threshold %.3f)",
-        seconds,
-        best.index,
-        best.best_step,
-        best.best_val,
-        detector.threshold,
-    )
-    return detector
+    return {
+        "balanced_accuracy": round(balanced, 4),
+        "positive_confidence_median": float(np.median(pos_conf)),
+        "negative_confidence_median": float(np.median(neg_conf)),
+    }
