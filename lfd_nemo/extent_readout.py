@@ -3,8 +3,8 @@
 The half of `lfd_nemo.extent.read_extent` that needs no torch, so that the torch and ONNX
 backends (`lfd_nemo.onnx_backend`) read boxes with the same code: the object is the
 connected part of the head's mask at the location map's peak, with the object's other
-pieces where that part is too small to be the whole object (`object_part`); its probability-weighted
-centroid is the centre and its extent the box (`read_extent_at`).
+pieces where that part is too small to be the whole object (`object_part`); its
+probability-weighted centroid is the centre and its extent the box (`read_extent_at`).
 """
 
 from __future__ import annotations
