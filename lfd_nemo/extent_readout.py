@@ -120,12 +120,12 @@ def gather_pieces(
     pieces = []
     for k in np.unique(weak[(strong > 0) & (weak > 0) & ~part]):
         piece = weak == k
-        pr0, pc0, pr1, pc1 = mask_box(piece)
+        box = mask_box(piece)
+        pr0, pc0, pr1, pc1 = box
         gap = max(pr0 - r1, r0 - pr1, 0) + max(pc0 - c1, c0 - pc1, 0)
-        pieces.append((gap, int(k), piece))
+        pieces.append((gap, int(k), box, piece))
     out = part.copy()
-    for _, _, piece in sorted(pieces, key=lambda g: g[:2]):
-        pr0, pc0, pr1, pc1 = mask_box(piece)
+    for _, _, (pr0, pc0, pr1, pc1), piece in sorted(pieces, key=lambda g: g[:2]):
         joined = (min(r0, pr0), min(c0, pc0), max(r1, pr1), max(c1, pc1))
         if _fits(joined, size, GROWTH_LIMIT):
             out |= piece
