@@ -41,6 +41,7 @@ from lfd_nemo.model import (
     to_input,
 )
 from lfd_nemo.motion import evenly
+from lfd_nemo.sizing import choose_input_size
 from lfd_nemo.train_config import TrainConfig
 from lfd_nemo.video import Video, file_digest, read_video, require_frames, resize_frames, video_size
 
@@ -379,12 +380,14 @@ def train_detector(
     Args:
         positive: Video (path or decoded) of the object being moved around.
         negatives: Videos of the same scene without the object (at least one).
-        config: Training configuration; defaults to `TrainConfig()`.
+        config: Training configuration; defaults to `TrainConfig()`. A thin object (in the
+            positive video's motion masks) is trained at a larger input size
+            (`lfd_nemo.sizing`; ``min_object_width``).
         on_step: Called after every optimiser step as ``on_step(step, total, losses)``.
 
     Returns:
         The trained `Detector`; its metadata holds the config, loss curves, validation
-        losses, seconds, calibration, library version and the draws trained
+        losses, seconds, calibration, library version, the input sizing and the draws trained
         (`lfd_nemo.agreement`: a draw whose centre disagrees with motion is trained again
         with another seed, at most ``config.redraws`` times).
 
@@ -412,7 +415,14 @@ def train_detector(
                 f"negative video '{name}' has the same content as the positive video: "
                 f"pass a video without the object"
             )
-    return _best_draw(pos, negs, size, original, cfg, on_step, t0)
+    sizing = choose_input_size(pos.frames, [n.frames for n in negs], cfg, original)
+    if sizing.size != size:  # a thin object: decoded again at the larger size
+        size = sizing.size
+        pos = _load(positive, size, "positive video")
+        negs = [_load(v, size, "negative video") for v in negatives]
+    detector = _best_draw(pos, negs, size, original, cfg, on_step, t0)
+    detector.metadata["sizing"] = sizing.to_dict()
+    return detector
 
 
 def _or(value: float | None, default: float) -> float:

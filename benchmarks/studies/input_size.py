@@ -1,0 +1,149 @@
+"""The study behind ``min_object_width``: which objects are thin, and what a larger input does.
+
+Two parts:
+
+- ``widths``: every object's width in its positive video's motion masks at the default
+  60 px input (`lfd_nemo.sizing.object_width`, label-free), and the input size the rule
+  gives it: the tabletop and bin objects and the real clip's person on every split. Records
+  in ``benchmarks/studies/input_size/widths.jsonl``.
+- ``carry``: the seed records of the new default (`benchmarks.seeds`) without retraining
+  what the rule leaves as it was. The sizing only picks the input size; training at that
+  size is bit for bit the training of a config that sets the size (tests/test_sizing.py).
+  So a detector of the previous records whose size the rule keeps is the detector the new
+  default trains, and a thin object's detector trained before with ``height`` set to its
+  new size is too: both are loaded from the earlier caches (``--from``) under the config
+  they were trained with, and put in the new cache under the new one. A detector no earlier
+  cache holds is trained.
+
+::
+
+    python -m benchmarks.studies.input_size widths
+    python -m benchmarks.studies.input_size carry --from /work/cache-all /work/cache-probe \\
+        -- --seeds 0 1 2 3 4 --records benchmarks/results/seeds-NEW --cache-dir /work/cache-new
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[2]
+RECORDS = ROOT / "benchmarks" / "studies" / "input_size"
+logger = logging.getLogger(__name__)
+
+
+def _sizing_of(positive: Any, negatives: Sequence[Any], cfg: Any) -> Any:
+    """`lfd_nemo.sizing.choose_input_size` of training inputs as `train_detector` takes them."""
+    from lfd_nemo.sizing import choose_input_size
+    from lfd_nemo.train import _load
+    from lfd_nemo.video import Video, video_size
+
+    original = positive.original_size if isinstance(positive, Video) else video_size(positive)
+    base = cfg.input_size(original)
+    pos = _load(positive, base, "positive video")
+    negs = [_load(n, base, "negative video").frames for n in negatives]
+    return choose_input_size(pos.frames, negs, cfg, original)
+
+
+def widths() -> list[dict]:
+    """One record per object (tabletop, bin) and real-clip split: its width and size."""
+    from benchmarks.accuracy import demo_settings
+    from benchmarks.baselines import load_ground_truth
+    from benchmarks.real_clip import REAL_CLIP, label_clip
+    from benchmarks.real_study import SPLITS, _clip_at
+    from lfd_nemo.train import TrainConfig
+    from lfd_nemo.video import Video
+
+    cfg = TrainConfig()
+    out = []
+    for key in ("tabletop", "bin"):
+        setting = demo_settings(ROOT)[key]
+        objects = list(load_ground_truth(setting.ground_truth).objects)
+        for obj in objects:
+            pos, negs = setting.training_videos(obj, objects)
+            s = _sizing_of(pos, negs, cfg)
+            out.append({"setting": key, "object": obj, **s.to_dict(), "size": list(s.size)})
+            logger.info("%s", out[-1])
+    if REAL_CLIP.is_file():
+        labels = label_clip()
+        small = _clip_at(tuple(cfg.input_size((labels.width, labels.height))))
+        for split, visitors in SPLITS.items():
+            pos_idx, neg_idx, _ = dataclasses.replace(labels, test_visitors=list(visitors)).split()
+            pos = Video(small.frames[pos_idx], small.original_size, small.fps, small.path)
+            neg = Video(small.frames[neg_idx], small.original_size, small.fps, small.path)
+            s = _sizing_of(pos, [neg], cfg)
+            out.append({"setting": "real", "split": split, **s.to_dict(), "size": list(s.size)})
+            logger.info("%s", out[-1])
+    return out
+
+
+class NotCarried(RuntimeError):
+    """No earlier cache holds the detector (``carry --train-missing`` trains it)."""
+
+
+def carry_from(caches: Sequence[Path], train_missing: bool) -> None:
+    """Make `benchmarks.accuracy.train_cached` load an earlier detector trained as the new
+    default would train it (module docstring), or train it (``train_missing``)."""
+    import lfd_nemo.train
+    from benchmarks.accuracy import _frames_digest
+    from lfd_nemo.detector import Detector
+    from lfd_nemo.pipeline import fingerprint
+    from lfd_nemo.sizing import scaled_config
+    from lfd_nemo.video import Video, file_digest
+
+    train = lfd_nemo.train.train_detector
+
+    def digest(v: Any) -> str:
+        return _frames_digest(v.frames) if isinstance(v, Video) else file_digest(v)
+
+    def carried(positive: Any, negatives: Sequence[Any], config: Any, **kwargs: Any) -> Any:
+        sizing = _sizing_of(positive, negatives, config)
+        before = scaled_config(config, sizing.scale).to_dict()
+        before.pop("min_object_width")  # the field the earlier detectors' code did not have
+        fp = fingerprint(digest(positive), [digest(n) for n in negatives], before)
+        for cache in caches:
+            path = cache / "detectors" / f"{fp}.pt"
+            if path.is_file() and path.with_suffix(".json").is_file():
+                det = Detector.load(path)
+                if tuple(det.input_size) != sizing.size:  # cannot happen: the size is keyed
+                    raise RuntimeError(f"{path}: input size {det.input_size} != {sizing.size}")
+                det.metadata.update(sizing=sizing.to_dict(), carried_from=str(path))
+                logger.info("carried %s (%dx%d px)", path.name, *sizing.size[::-1])
+                return det
+        if not train_missing:
+            raise NotCarried(f"no earlier cache holds {fp} ({sizing.size[1]}x{sizing.size[0]})")
+        return train(positive, negatives, config, **kwargs)
+
+    lfd_nemo.train.train_detector = carried
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.studies.input_size")
+    sub = parser.add_subparsers(dest="part", required=True)
+    sub.add_parser("widths", help="write widths.jsonl")
+    carry = sub.add_parser("carry", help="benchmarks.seeds with earlier detectors carried over")
+    carry.add_argument("--from", dest="caches", type=Path, nargs="+", required=True)
+    carry.add_argument("--train-missing", action="store_true", help="train what no cache has")
+    carry.add_argument("seeds_args", nargs=argparse.REMAINDER, help="-- then benchmarks.seeds'")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
+    if args.part == "widths":
+        RECORDS.mkdir(parents=True, exist_ok=True)
+        rows = widths()
+        (RECORDS / "widths.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+        return 0
+    from benchmarks import seeds
+
+    carry_from(args.caches, args.train_missing)
+    rest = [a for a in args.seeds_args if a != "--"]
+    return seeds.main([*rest, "--workers", "0"])  # in this process, where the carry is set
+
+
+if __name__ == "__main__":
+    sys.exit(main())

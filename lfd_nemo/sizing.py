@@ -1,0 +1,121 @@
+"""The network input size of one object: larger for a thin object, from its motion masks.
+
+The network sees every frame at a fixed height (``height``, 60 px by default), one network
+cell per input pixel. An object only a cell or two wide at that size has no cell whose 3x3
+neighbourhood is all object: every cell of it is mixed with what lies behind it, and a
+thin dark cable looks like any dark edge (in the bundled tabletop scene the cable detector
+took the phone's black screen for the cable). So before training, the object's width is
+measured in the positive video's motion masks (`lfd_nemo.motion.motion_targets`, label-free)
+and a thinner object than ``min_object_width`` cells gets a larger input, at most
+`MAX_UPSCALE` times the configured size:
+
+- width: the diameter of the largest disc inside the object's motion mask (twice the
+  largest distance to its outline), the median over the frames where the object is whole
+  and alone;
+- scale: ``min_object_width / width``, between 1 and `MAX_UPSCALE`; the height is the
+  configured one times the scale, the width follows the video's aspect ratio as before (or
+  the configured width times the scale).
+
+In the bundled worlds only the cable is thinner (1.9 cells; the marker is 3.8, every other
+object 5.5 or more, the real clip's person more); docs/method.md "Choosing the input size"
+has the measurements.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import cv2
+import numpy as np
+
+from lfd_nemo.motion import motion_targets
+from lfd_nemo.train_config import MAX_SIZE, TrainConfig
+
+logger = logging.getLogger(__name__)
+
+MAX_UPSCALE = 1.5  # largest input scale for a thin object (2.25x the network's work per frame)
+
+
+def object_width(targets: np.ndarray) -> float | None:
+    """The object's width in cells: the median over frames of the largest disc's diameter.
+
+    Args:
+        targets: ``(N, h, w) uint8`` from `motion_targets` (1 on the object).
+
+    Returns:
+        The median over frames with an object mask of twice the largest distance from a mask
+        cell to the outside (L2), in cells; None when no frame has one.
+    """
+    widths = []
+    for t in targets:
+        obj = (t == 1).astype(np.uint8)
+        if obj.any():  # padded: a mask at the frame's edge is bounded there too
+            dist = cv2.distanceTransform(np.pad(obj, 1), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            widths.append(2.0 * float(dist.max()))
+    return float(np.median(widths)) if widths else None
+
+
+def input_scale(width: float | None, min_width: float) -> float:
+    """How much to enlarge the input of an object `width` cells wide (1: not at all)."""
+    if width is None or min_width <= 0 or width >= min_width:
+        return 1.0
+    return min(MAX_UPSCALE, min_width / max(width, 1e-6))
+
+
+def scaled_config(cfg: TrainConfig, scale: float) -> TrainConfig:
+    """`cfg` with its input height (and width, where set) times `scale`, at most `MAX_SIZE`."""
+    if scale == 1.0:
+        return cfg
+    height = min(MAX_SIZE, round(cfg.height * scale))
+    width = None if cfg.width is None else min(MAX_SIZE, round(cfg.width * scale))
+    return dataclasses.replace(cfg, height=height, width=width)
+
+
+@dataclasses.dataclass(frozen=True)
+class Sizing:
+    """The input size chosen for one object (`choose_input_size`)."""
+
+    size: tuple[int, int]  # (height, width) of the network input, px
+    object_width: float | None  # the object's width at the configured size, cells
+    scale: float  # size / the configured size (1: unchanged)
+
+    def to_dict(self) -> dict[str, object]:
+        width = None if self.object_width is None else round(self.object_width, 3)
+        return {"object_width": width, "scale": round(self.scale, 4)}
+
+
+def choose_input_size(
+    positive: np.ndarray,
+    negatives: list[np.ndarray],
+    cfg: TrainConfig,
+    original_size: tuple[int, int],
+) -> Sizing:
+    """The network input size for the object that moves in `positive`.
+
+    Args:
+        positive: ``(N, h, w, 3) uint8`` positive frames at the configured input size.
+        negatives: Each negative video's frames at that size.
+        cfg: The training config (``height``, ``width``, ``min_object_width``).
+        original_size: ``(width, height)`` of the videos, px.
+
+    Returns:
+        The `Sizing`: the configured size where the object is at least
+        ``cfg.min_object_width`` cells wide (or that is 0), else up to `MAX_UPSCALE` times it.
+    """
+    base = cfg.input_size(original_size)
+    if cfg.min_object_width <= 0:
+        return Sizing(base, None, 1.0)
+    width = object_width(motion_targets(positive, negatives))
+    scale = input_scale(width, cfg.min_object_width)
+    size = scaled_config(cfg, scale).input_size(original_size)
+    if size != base:
+        logger.info(
+            "the object is %.1f cells wide at %dx%d px: training at %dx%d px",
+            width,
+            base[1],
+            base[0],
+            size[1],
+            size[0],
+        )
+    return Sizing(size, width, scale)
