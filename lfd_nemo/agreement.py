@@ -6,7 +6,9 @@ calibration can tell (docs/method.md, "Rejecting a bad draw"). Motion can: in th
 video the object is what differs from the negatives' background (`lfd_nemo.motion`), so the
 centre a good detector reports lies on that foreground. `motion_agreement` is the share of
 held-out positive frames with any foreground where the reported centre lies within
-`TOLERANCE` cells of it.
+`TOLERANCE` cells of it. It is made at the configured input size (``height``) even where a
+thin object trains at a larger one (`lfd_nemo.sizing`): at 90 px the bundled cable's good
+draws agreed on only 0.84-0.88 of their frames, the same detectors at 60 px on 0.91-0.94.
 
 Measured on the 18 detectors of issue 13's seed records (tabletop objects and the real
 clip's splits, seeds 0 and 1; `benchmarks/studies/agreement.py`): every good draw agrees on

@@ -415,12 +415,15 @@ def train_detector(
                 f"negative video '{name}' has the same content as the positive video: "
                 f"pass a video without the object"
             )
-    sizing = choose_input_size(pos.frames, [n.frames for n in negs], cfg, original)
+    # the motion check is made at the configured size, where AGREEMENT_MIN was measured: at a
+    # larger one the foreground is finer and a thin object's centre misses it more often
+    checked = (pos.frames, [n.frames for n in negs])
+    sizing = choose_input_size(*checked, cfg, original)
     if sizing.size != size:  # a thin object: decoded again at the larger size
         size = sizing.size
         pos = _load(positive, size, "positive video")
         negs = [_load(v, size, "negative video") for v in negatives]
-    detector = _best_draw(pos, negs, size, original, cfg, on_step, t0)
+    detector = _best_draw(pos, negs, size, original, cfg, on_step, t0, checked)
     detector.metadata["sizing"] = sizing.to_dict()
     return detector
 
@@ -437,10 +440,12 @@ def _best_draw(
     cfg: TrainConfig,
     on_step: StepCallback | None,
     t0: float,
+    checked: tuple[np.ndarray, list[np.ndarray]],
 ) -> Detector:
     """Train draws (seeds, `redraw_seed`) until one agrees with motion (`motion_agreement`
     >= `AGREEMENT_MIN`) or ``cfg.redraws`` more were tried; the one that agrees best.
-    ``t0``: when training began (`time.perf_counter`), for the time budget and seconds."""
+    ``t0``: when training began (`time.perf_counter`), for the time budget and seconds;
+    ``checked``: the positive and negative frames of the motion check (configured size)."""
     draws: list[Detector] = []
     steps_before = 0
     interrupted = False  # Ctrl-C in any draw: the result is the best so far, not a finished one
@@ -458,7 +463,7 @@ def _best_draw(
                 on_step(before + step, before + total, losses)
 
         try:
-            det = _train_draw(pos, negs, size, original, draw_cfg, offset)
+            det = _train_draw(pos, negs, size, original, draw_cfg, offset, checked)
         except KeyboardInterrupt:
             if not draws:
                 raise
@@ -508,10 +513,11 @@ def _train_draw(
     original: tuple[int, int],
     cfg: TrainConfig,
     on_step: StepCallback | None,
+    checked: tuple[np.ndarray, list[np.ndarray]],
 ) -> Detector:
     """One draw: restarts by successive halving, then distillation, the extent head, the
-    presence calibration and the motion check, all seeded by ``cfg.seed`` (module
-    docstring)."""
+    presence calibration and the motion check (on ``checked``'s frames), all seeded by
+    ``cfg.seed`` (module docstring)."""
     t0 = time.perf_counter()
     precision = resolve_precision(cfg.precision)
     data = TrainingData(pos, negs, cfg)
@@ -535,9 +541,7 @@ def _train_draw(
     agreement = None
     if not interrupted:
         try:
-            agreement = motion_agreement(
-                detector, data.pos.numpy(), [n.numpy() for n in data.negs], data.val
-            )
+            agreement = motion_agreement(detector, *checked, data.val)
         except KeyboardInterrupt:  # keep the trained detector, as Ctrl-C does during training
             interrupted = True
             logger.warning("interrupted: keeping the trained detector without the motion check")

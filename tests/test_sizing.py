@@ -7,6 +7,7 @@ import pytest
 import torch
 from conftest import write_video
 
+import lfd_nemo.train as tr
 from lfd_nemo import sizing
 from lfd_nemo.errors import InputError
 from lfd_nemo.train import TrainConfig, train_detector
@@ -93,11 +94,20 @@ def test_min_object_width_must_be_a_number_at_least_zero():
         TrainConfig(min_object_width=-1.0)
 
 
-def test_a_thin_object_trains_as_if_the_larger_height_were_configured(tmp_path):
-    """The sizing only picks the input size: training at it is the same as configuring it."""
+def test_a_thin_object_trains_as_if_the_larger_height_were_configured(tmp_path, monkeypatch):
+    """The sizing only picks the input size: training at it is the same as configuring it.
+    The motion check alone stays at the configured size, where its threshold was measured."""
     pos, table = _moving(1, n=120, h=40, w=48)
     p = write_video(tmp_path / "pos.mp4", pos)
     n = write_video(tmp_path / "neg.mp4", table)
+    checked = []
+    real_check = tr.motion_agreement
+
+    def check(det, positive, negatives, held_out):
+        checked.append(positive.shape[1:3])
+        return real_check(det, positive, negatives, held_out)
+
+    monkeypatch.setattr(tr, "motion_agreement", check)
     small = dict(steps=4, restarts=1, val_every=2, val_batches=1, redraws=0, d_min=5, d_max=10)
     auto = train_detector(p, [n], TrainConfig(height=40, precision="fp32", **small))
     fixed = TrainConfig(height=60, min_object_width=0.0, precision="fp32", **small)
@@ -108,3 +118,4 @@ def test_a_thin_object_trains_as_if_the_larger_height_were_configured(tmp_path):
     a, b = auto.model.state_dict(), manual.model.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert auto.threshold == manual.threshold
+    assert checked == [(40, 48), (60, 72)]  # each at its configured size
