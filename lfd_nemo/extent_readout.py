@@ -18,6 +18,7 @@ MASK_LEVEL = 0.5  # the head's probability above which a cell belongs to the obj
 SEARCH_RADIUS = 2  # cells around the location map's peak searched for the object's mask
 GROWTH_LIMIT = 1.5  # the part may grow (hysteresis, pieces) up to this times the typical size
 EDGE_INSET = 0.5  # cells: the part's outermost cells are only partly the object (`part_edges`)
+SPLIT_LEVELS = (0.6, 0.7, 0.8, 0.9, 0.95)  # a seed larger than the object is split at these
 
 
 def object_part(
@@ -32,7 +33,8 @@ def object_part(
     within `SEARCH_RADIUS` cells of it) is the seed; the object is the connected part of
     ``prob > weak_level`` that holds it, so clothes the head is less sure of (they match the
     wall) still join the head and legs it is sure of. Given the object's typical size, a
-    part grown larger than the object ever is falls back to the seed, and a part (or seed)
+    seed larger than the object ever is is split at higher levels (`split_seed`: the hand
+    holding it), a part grown larger than it falls back to the seed, and a part (or seed)
     too small in height or width to be the object gathers its other pieces (`join_pieces`).
 
     Args:
@@ -49,18 +51,11 @@ def object_part(
     count, strong = cv2.connectedComponents((prob > MASK_LEVEL).astype(np.uint8), 8)
     if count <= 1:
         return None
-    r, c = peak
-    k = int(strong[r, c])
-    if k == 0:
-        win = np.s_[
-            max(0, r - SEARCH_RADIUS) : r + SEARCH_RADIUS + 1,
-            max(0, c - SEARCH_RADIUS) : c + SEARCH_RADIUS + 1,
-        ]
-        near, p = strong[win].ravel(), prob[win].ravel()
-        if not (near > 0).any():
-            return None
-        k = int(np.bincount(near, weights=p * (near > 0)).argmax())
-    seed = strong == k
+    seed = _part_at(strong, prob, peak)
+    if seed is None:
+        return None
+    if size is not None and size[0] > 0 and not _fits(mask_box(seed), size, GROWTH_LIMIT):
+        seed = split_seed(prob, seed, peak, size)
     level = min(weak_level, MASK_LEVEL)
     _, weak = cv2.connectedComponents((prob > level).astype(np.uint8), 8)
     part = weak == weak[seed][0]
@@ -69,6 +64,52 @@ def object_part(
     if not _fits(mask_box(part), size, GROWTH_LIMIT):
         part = seed  # grown onto a neighbour or a shadow: larger than the object ever is
     return join_pieces(part, weak, strong, size)
+
+
+def _part_at(labels: np.ndarray, prob: np.ndarray, peak: tuple[int, int]) -> np.ndarray | None:
+    """The part of ``labels`` (connected parts, 0: none) at the peak, else the one with the
+    most probability within `SEARCH_RADIUS` cells of it; None when none is that near."""
+    r, c = peak
+    k = int(labels[r, c])
+    if k == 0:
+        win = np.s_[
+            max(0, r - SEARCH_RADIUS) : r + SEARCH_RADIUS + 1,
+            max(0, c - SEARCH_RADIUS) : c + SEARCH_RADIUS + 1,
+        ]
+        near, p = labels[win].ravel(), prob[win].ravel()
+        if not (near > 0).any():
+            return None
+        k = int(np.bincount(near, weights=p * (near > 0)).argmax())
+    return labels == k
+
+
+def split_seed(
+    prob: np.ndarray, seed: np.ndarray, peak: tuple[int, int], size: tuple[float, float]
+) -> np.ndarray:
+    """A seed larger than the object ever is (`GROWTH_LIMIT` times its typical size), cut
+    down to the part at the peak at the lowest of `SPLIT_LEVELS` where that part is within
+    the object's sizes (typical size divided by and times `GROWTH_LIMIT`).
+
+    The head puts some mask on what touches the object, the hand holding it or a neighbour
+    in a heap, less surely than on the object: at a higher level the two come apart. Where
+    no level separates them, or the part at the peak is already smaller than the object
+    (a person's legs cut from their shadow on the floor), the seed stays whole.
+    """
+    for level in SPLIT_LEVELS:
+        _, labels = cv2.connectedComponents((seed & (prob > level)).astype(np.uint8), 8)
+        part = _part_at(labels, prob, peak)
+        if part is None or _below(mask_box(part), size):
+            break
+        if _fits(mask_box(part), size, GROWTH_LIMIT):
+            return part
+    return seed
+
+
+def _below(box: tuple[int, int, int, int], size: tuple[float, float]) -> bool:
+    """Cells ``box`` are below the object's sizes (typical / `GROWTH_LIMIT`) in height or
+    width: too small to be the whole object."""
+    r0, c0, r1, c1 = box
+    return r1 - r0 + 1 < size[0] / GROWTH_LIMIT or c1 - c0 + 1 < size[1] / GROWTH_LIMIT
 
 
 def _fits(box: tuple[int, int, int, int], size: tuple[float, float], times: float) -> bool:
@@ -104,8 +145,7 @@ def join_pieces(
     Returns:
         ``(h, w) bool``: the part and the pieces joined to it.
     """
-    r0, c0, r1, c1 = mask_box(part)
-    if r1 - r0 + 1 >= size[0] / GROWTH_LIMIT and c1 - c0 + 1 >= size[1] / GROWTH_LIMIT:
+    if not _below(mask_box(part), size):
         return part  # within the sizes the object takes: the whole of it
     return gather_pieces(part, weak, strong, size)
 

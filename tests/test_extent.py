@@ -134,6 +134,33 @@ def test_legs_as_wide_as_the_person_join_the_head():
     assert part[1:4, 12:15].all() and part[7:11, 11:16].all() and not part[:, :3].any()
 
 
+def _held_prob() -> np.ndarray:
+    """A 4 x 6 object (0.95) held by an arm (0.65) that reaches the frame's right edge."""
+    prob = np.full((14, 24), 0.02)
+    prob[5:9, 6:12] = 0.95
+    prob[6:8, 12:24] = 0.65
+    return prob
+
+
+def test_a_seed_larger_than_the_object_is_split_from_the_arm_holding_it():
+    # the seed above 0.5 is the object and the arm, 18 cells wide against the object's 6:
+    # at 0.7 the object comes apart from the arm
+    part = xr.object_part(_held_prob(), (7, 8), 0.3, (4.0, 6.0))
+    assert part[5:9, 6:12].all() and not part[:, 12:].any()
+    whole = xr.object_part(_held_prob(), (7, 8), 0.3, None)  # no typical size: no limit
+    assert whole[6:8, 12:].all()
+
+
+def test_a_seed_is_not_split_into_a_part_smaller_than_the_object():
+    # what the peak holds at a higher level is 2 x 2 of a 4 x 6 object (a person's legs cut
+    # from their shadow): the seed stays whole
+    prob = _held_prob()
+    prob[5:9, 6:12] = 0.65
+    prob[6:8, 7:9] = 0.95
+    part = xr.object_part(prob, (7, 8), 0.3, (4.0, 6.0))
+    assert part[5:9, 6:12].all() and part[6:8, 12:].all()
+
+
 def test_read_extent_of_an_object_in_pieces_reads_both():
     h, w = 14, 24
     logits = torch.zeros(1, h, w)

@@ -68,9 +68,6 @@ def _smaller_than_typical(in_both: bool):
 
 def score(setting: str, item: str, seed: int, variant: str, cache: Path, labels) -> dict | None:
     """One cached detector's record (or one draw's, for ``demos``) with one variant."""
-    from benchmarks import demo_study, real_study, seed_study
-    from benchmarks.studies.cached import NotCached
-
     # object_part looks join_pieces up in its module at every call
     extent_readout.join_pieces = {
         "alone": _alone,
@@ -78,6 +75,20 @@ def score(setting: str, item: str, seed: int, variant: str, cache: Path, labels)
         "either": _smaller_than_typical(in_both=False),
         "joined": JOIN_PIECES,
     }[variant]
+    try:
+        return cached_row(setting, item, seed, variant, cache, labels)
+    finally:
+        extent_readout.join_pieces = JOIN_PIECES
+
+
+def cached_row(
+    setting: str, item: str, seed: int, variant: str, cache: Path, labels
+) -> dict | None:
+    """One cached detector's record in the readout studies' format (None: not cached), with
+    the readout as it is set now."""
+    from benchmarks import demo_study, real_study, seed_study
+    from benchmarks.studies.cached import NotCached
+
     try:
         if setting == "real":
             r = real_study.record_one(labels, item, seed, {}, cache)
@@ -87,8 +98,6 @@ def score(setting: str, item: str, seed: int, variant: str, cache: Path, labels)
             r = seed_study.record_one(setting, item, seed, {}, cache)
     except NotCached:
         return None
-    finally:
-        extent_readout.join_pieces = JOIN_PIECES
     if setting == "demos":
         t = r["tasks"]
         return {
@@ -104,11 +113,11 @@ def score(setting: str, item: str, seed: int, variant: str, cache: Path, labels)
     return {"setting": setting, "variant": variant, **{k: r[k] for k in keep if k in r}}
 
 
-def summary(rows: Sequence[dict]) -> list[dict]:
+def summary(rows: Sequence[dict], variants: Sequence[str] = VARIANTS) -> list[dict]:
     """Per setting and variant: the figures of issue 13's targets."""
     out = []
     for setting in sorted({r["setting"] for r in rows}):
-        for variant in VARIANTS:
+        for variant in variants:
             sel = [r for r in rows if r["setting"] == setting and r["variant"] == variant]
             if not sel:
                 continue
