@@ -13,7 +13,8 @@ Two parts:
   default trains, and a thin object's detector trained before with ``height`` set to its
   new size is too: both are loaded from the earlier caches (``--from``) under the config
   they were trained with, and put in the new cache under the new one. A detector no earlier
-  cache holds is trained.
+  cache holds is trained. Its records with the seed kept whole (before
+  `lfd_nemo.extent_readout.split_seed`) are in ``benchmarks/studies/input_size/seeds_whole_seed``.
 
 ::
 
