@@ -16,8 +16,8 @@ and a thinner object than ``min_object_width`` cells gets a larger input, at mos
   configured one times the scale, the width follows the video's aspect ratio as before (or
   the configured width times the scale).
 
-In the bundled worlds only the cable is thinner (1.9 cells; the marker is 3.8, every other
-object 5.5 or more, the real clip's person more); docs/method.md "Choosing the input size"
+In the bundled worlds only the cable is thinner (2.0 cells; the marker is 4.0, every other
+object 5.7 or more, the real clip's person 13-17); docs/method.md "Choosing the input size"
 has the measurements.
 """
 
@@ -60,7 +60,7 @@ def input_scale(width: float | None, min_width: float) -> float:
     """How much to enlarge the input of an object `width` cells wide (1: not at all)."""
     if width is None or min_width <= 0 or width >= min_width:
         return 1.0
-    return min(MAX_UPSCALE, min_width / max(width, 1e-6))
+    return min(MAX_UPSCALE, min_width / width)  # a mask's width is at least 2
 
 
 def scaled_config(cfg: TrainConfig, scale: float) -> TrainConfig:

@@ -419,7 +419,7 @@ def train_detector(
     # larger one the foreground is finer and a thin object's centre misses it more often
     checked = (pos.frames, [n.frames for n in negs])
     sizing = choose_input_size(*checked, cfg, original)
-    if sizing.size != size:  # a thin object: decoded again at the larger size
+    if sizing.size != size:  # a thin object: decoded (a decoded Video resized) at the larger size
         size = sizing.size
         pos = _load(positive, size, "positive video")
         negs = [_load(v, size, "negative video") for v in negatives]
