@@ -34,8 +34,10 @@ def object_part(
     ``prob > weak_level`` that holds it, so clothes the head is less sure of (they match the
     wall) still join the head and legs it is sure of. Given the object's typical size, a
     seed larger than the object ever is is split at higher levels (`split_seed`: the hand
-    holding it), a part grown larger than it falls back to the seed, and a part (or seed)
-    too small in height or width to be the object gathers its other pieces (`join_pieces`).
+    holding it) or, where no level splits it, cut to the largest the object is
+    (`crop_seed`: a neighbour the head is as sure of); a part grown larger than the object
+    falls back to the seed, and a part (or seed) too small in height or width to be the
+    object gathers its other pieces (`join_pieces`).
 
     Args:
         prob: ``(h, w)`` the head's mask probabilities.
@@ -56,6 +58,8 @@ def object_part(
         return None
     if size is not None and size[0] > 0 and not _fits(mask_box(seed), size, GROWTH_LIMIT):
         seed = split_seed(prob, seed, peak, size)
+        if not _fits(mask_box(seed), size, GROWTH_LIMIT):
+            seed = crop_seed(prob, seed, peak, size)
     level = min(weak_level, MASK_LEVEL)
     _, weak = cv2.connectedComponents((prob > level).astype(np.uint8), 8)
     part = weak == weak[seed][0]
@@ -103,6 +107,34 @@ def split_seed(
         if _fits(mask_box(part), size, GROWTH_LIMIT):
             return part
     return seed
+
+
+def crop_seed(
+    prob: np.ndarray, seed: np.ndarray, peak: tuple[int, int], size: tuple[float, float]
+) -> np.ndarray:
+    """A seed larger than the object ever is that `split_seed` left whole, cut to the window
+    of the largest the object is (`GROWTH_LIMIT` times its typical size) that holds the peak
+    and the most of the seed's probability.
+
+    The head can be as sure of a neighbour touching the object as of the object: in a heap,
+    a cow's head and the white cap of the marker lying against it are one seed above 0.95.
+    The object holds the peak and is no larger than the window, so the window that holds
+    the peak and the most of the seed keeps the object and leaves out what lies beyond it.
+    A seed the window would empty (one found near the peak, not at it) is kept whole.
+    """
+    h, w = prob.shape
+    rows, cols = (min(n, max(1, int(GROWTH_LIMIT * s))) for n, s in zip((h, w), size, strict=True))
+    top = np.arange(max(0, peak[0] - rows + 1), min(peak[0], h - rows) + 1)  # window origins
+    left = np.arange(max(0, peak[1] - cols + 1), min(peak[1], w - cols) + 1)
+    if top.size == 0 or left.size == 0:
+        return seed
+    total = cv2.integral(np.where(seed, prob, 0.0))  # (h + 1, w + 1) float64 sums
+    r, c = np.ix_(top, left)
+    mass = total[r + rows, c + cols] - total[r, c + cols] - total[r + rows, c] + total[r, c]
+    i, j = np.unravel_index(int(mass.argmax()), mass.shape)
+    cut = np.zeros_like(seed)
+    cut[top[i] : top[i] + rows, left[j] : left[j] + cols] = True
+    return seed & cut if (seed & cut).any() else seed
 
 
 def _below(box: tuple[int, int, int, int], size: tuple[float, float]) -> bool:

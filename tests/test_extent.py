@@ -153,12 +153,46 @@ def test_a_seed_larger_than_the_object_is_split_from_the_arm_holding_it():
 
 def test_a_seed_is_not_split_into_a_part_smaller_than_the_object():
     # what the peak holds at a higher level is 2 x 2 of a 4 x 6 object (a person's legs cut
-    # from their shadow): the seed stays whole
+    # from their shadow): not split there, but cut to the largest the object is (6 x 9
+    # cells) around the peak, which keeps the whole object and 3 columns of the arm
     prob = _held_prob()
     prob[5:9, 6:12] = 0.65
     prob[6:8, 7:9] = 0.95
     part = xr.object_part(prob, (7, 8), 0.3, (4.0, 6.0))
-    assert part[5:9, 6:12].all() and part[6:8, 12:].all()
+    assert part[5:9, 6:12].all() and part[6:8, 12:15].all() and not part[:, 15:].any()
+
+
+def _heap_prob() -> np.ndarray:
+    """A 4 x 6 object and a 6 x 4 neighbour against its lower edge, the head as sure of both
+    (0.97: no level of `SPLIT_LEVELS` parts them)."""
+    prob = np.full((20, 24), 0.02)
+    prob[4:8, 6:12] = 0.97
+    prob[8:14, 8:12] = 0.97
+    return prob
+
+
+def test_a_seed_no_level_splits_is_cut_to_the_largest_the_object_is():
+    # the seed is 10 rows against the object's 4 (at most 6): the window of 6 x 9 cells that
+    # holds the peak and the most of the seed keeps the object and 2 rows of the neighbour
+    size = (4.0, 6.0)
+    part = xr.object_part(_heap_prob(), (5, 8), 0.3, size)
+    assert part[4:8, 6:12].all() and part.sum() == 24 + 2 * 4
+    assert xr._fits(xr.mask_box(part), size, xr.GROWTH_LIMIT)
+    # read out: the centre is 0.75 rows below the object's (6.0 from the top edge), where
+    # the whole seed's is 2.5 rows below it
+    mask = torch.logit(torch.from_numpy(_heap_prob()).float())[None]
+    out = _head_out(mask, (0.0, 0.0, 1.0, 1.0), (0.5, 0.5)).numpy()
+    centre, _, found = xr.read_extent_at(np.array([5 * 24 + 8]), out, 0.3, size)
+    row = (centre[0, 1] + 1) / 2 * 20  # from the top edge, in cells
+    assert found[0] and abs(row - 6.75) < 1e-6
+
+
+def test_crop_seed_keeps_a_seed_found_beside_the_peak():
+    # a seed near the peak but not at it, which the window at the peak would empty
+    prob = np.full((10, 10), 0.02)
+    prob[2:4, 5:9] = 0.9
+    seed = prob > 0.5
+    np.testing.assert_array_equal(xr.crop_seed(prob, seed, (3, 3), (1.0, 1.0)), seed)
 
 
 def test_read_extent_of_an_object_in_pieces_reads_both():
