@@ -112,29 +112,44 @@ def split_seed(
 def crop_seed(
     prob: np.ndarray, seed: np.ndarray, peak: tuple[int, int], size: tuple[float, float]
 ) -> np.ndarray:
-    """A seed larger than the object ever is that `split_seed` left whole, cut to the window
-    of the largest the object is (`GROWTH_LIMIT` times its typical size) that holds the peak
-    and the most of the seed's probability.
+    """A seed that `split_seed` left whole and whose box is larger in area than the object's
+    ever is (`GROWTH_LIMIT` squared times the typical box's), cut to the window of the
+    largest the object is (`GROWTH_LIMIT` times its typical size) that holds the peak and
+    the most of the seed's probability.
 
     The head can be as sure of a neighbour touching the object as of the object: in a heap,
     a cow's head and the white cap of the marker lying against it are one seed above 0.95.
     The object holds the peak and is no larger than the window, so the window that holds
     the peak and the most of the seed keeps the object and leaves out what lies beyond it.
-    A seed the window would empty (one found near the peak, not at it) is kept whole.
+    Only a box larger in area is cut: an object turned from how the training video showed
+    it is taller or wider than its typical size, not larger (the tabletop cow standing
+    across the table: 56 px tall against its typical 32, in 434 of 898 test frames with the
+    seed cut by its height alone). A seed the window would empty (one found near the peak,
+    not at it) is kept whole.
     """
+    r0, c0, r1, c1 = mask_box(seed)
+    if (r1 - r0 + 1) * (c1 - c0 + 1) <= GROWTH_LIMIT**2 * size[0] * size[1]:
+        return seed
+    cut = window_at(prob, seed, peak, size)
+    return cut if cut.any() else seed
+
+
+def window_at(
+    prob: np.ndarray, seed: np.ndarray, peak: tuple[int, int], size: tuple[float, float]
+) -> np.ndarray:
+    """``seed`` cut to the window of `GROWTH_LIMIT` times ``size`` that holds ``peak`` and
+    the most of the seed's probability (`crop_seed`); all of it where the frame is smaller."""
     h, w = prob.shape
     rows, cols = (min(n, max(1, int(GROWTH_LIMIT * s))) for n, s in zip((h, w), size, strict=True))
     top = np.arange(max(0, peak[0] - rows + 1), min(peak[0], h - rows) + 1)  # window origins
     left = np.arange(max(0, peak[1] - cols + 1), min(peak[1], w - cols) + 1)
-    if top.size == 0 or left.size == 0:
-        return seed
     total = cv2.integral(np.where(seed, prob, 0.0))  # (h + 1, w + 1) float64 sums
     r, c = np.ix_(top, left)
     mass = total[r + rows, c + cols] - total[r, c + cols] - total[r + rows, c] + total[r, c]
     i, j = np.unravel_index(int(mass.argmax()), mass.shape)
     cut = np.zeros_like(seed)
     cut[top[i] : top[i] + rows, left[j] : left[j] + cols] = True
-    return seed & cut if (seed & cut).any() else seed
+    return seed & cut
 
 
 def _below(box: tuple[int, int, int, int], size: tuple[float, float]) -> bool:

@@ -187,6 +187,15 @@ def test_a_seed_no_level_splits_is_cut_to_the_largest_the_object_is():
     assert found[0] and abs(row - 6.75) < 1e-6
 
 
+def test_a_turned_object_is_not_cut():
+    # a 4 x 6 object seen on end, 9 x 4 cells: taller than 1.5 x 4 rows, but its box of 36
+    # cells is within 1.5^2 x 24 = 54, so no larger than the object is: kept whole
+    prob = np.full((20, 24), 0.02)
+    prob[4:13, 8:12] = 0.97
+    part = xr.object_part(prob, (5, 9), 0.3, (4.0, 6.0))
+    assert part[4:13, 8:12].all() and part.sum() == 36
+
+
 def test_crop_seed_keeps_a_seed_found_beside_the_peak():
     # a seed near the peak but not at it, which the window at the peak would empty
     prob = np.full((10, 10), 0.02)

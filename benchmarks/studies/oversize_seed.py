@@ -11,8 +11,12 @@ seed kept whole. This scores the cached detectors of the seed records (training 
 - ``whole``: kept whole (the readout before 2026-12-18 03:00 UTC);
 - ``regress``: the mask is not trusted; the centre and box come from the head's regression
   at the peak, as where no seed is found (`extent_readout.read_extent_at`);
-- ``crop`` (the default, `extent_readout.crop_seed`): cut to the window of `GROWTH_LIMIT`
-  times the typical size that holds the peak and the most of the seed's probability.
+- ``crop_any``: cut to the window of `GROWTH_LIMIT` times the typical size that holds the
+  peak and the most of the seed's probability (`extent_readout.window_at`), wherever the
+  seed is taller or wider than that (the first try);
+- ``crop`` (the default, `extent_readout.crop_seed`): the same cut, only where the seed's
+  box is also larger in area than `GROWTH_LIMIT` squared times the typical box's (an object
+  turned from how its training video showed it is taller or wider, not larger).
 
 One-off (not in ``run_all``); settings and records as `benchmarks.studies.part_join`
 (records in ``benchmarks/studies/oversize_seed/records.jsonl``; docs/method.md, "Cropping a
@@ -34,13 +38,19 @@ import numpy as np
 from benchmarks.studies import part_join
 from lfd_nemo import extent_readout as er
 
-VARIANTS = ("whole", "regress", "crop")
+VARIANTS = ("whole", "regress", "crop_any", "crop")
 CROP_SEED, OBJECT_PART = er.crop_seed, er.object_part
 
 
 def _keep(prob, seed, peak, size):
     """The seed kept whole (the readout before `crop_seed`)."""
     return seed
+
+
+def _crop_any(prob, seed, peak, size):
+    """The cut wherever the seed does not fit, larger in area or not."""
+    cut = er.window_at(prob, seed, peak, size)
+    return cut if cut.any() else seed
 
 
 def _object_part_regress(prob, peak, weak_level=er.MASK_LEVEL, size=None):
@@ -58,7 +68,7 @@ def _object_part_regress(prob, peak, weak_level=er.MASK_LEVEL, size=None):
 
 def score(setting: str, item: str, seed: int, variant: str, cache: Path, labels) -> dict | None:
     """One cached detector's record (or one draw's, for ``demos``) with one variant."""
-    er.crop_seed = _keep if variant == "whole" else CROP_SEED
+    er.crop_seed = {"whole": _keep, "crop_any": _crop_any}.get(variant, CROP_SEED)
     er.object_part = _object_part_regress if variant == "regress" else OBJECT_PART
     try:
         return part_join.cached_row(setting, item, seed, variant, cache, labels)
