@@ -65,7 +65,7 @@ THREADS = 1  # torch threads per job
 WORKERS = 2  # jobs at a time, one process each
 #: Committed records that docs/benchmarks.md shows when a run has none of its own and no
 #: ``--seeds-from``; None: the section says how to make them. Set it with a run of record.
-OF_RECORD: Path | None = ROOT / "benchmarks" / "results" / "seeds-2026-12-18-thin"
+OF_RECORD: Path | None = ROOT / "benchmarks" / "results" / "seeds-2026-12-18-crop"
 
 # ------------------------------------------------------------------------------ the jobs
 
