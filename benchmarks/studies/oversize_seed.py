@@ -27,7 +27,6 @@ seed no level splits")::
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -76,18 +75,8 @@ def score(setting: str, item: str, seed: int, variant: str, cache: Path, labels)
         er.crop_seed, er.object_part = CROP_SEED, OBJECT_PART
 
 
-def summary(rows: Sequence[dict]) -> list[dict]:
-    return part_join.summary(rows, VARIANTS)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    from benchmarks.studies import cached
-
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.studies.oversize_seed")
-    settings = ["real", "tabletop", "bin", "demos"]
-    cached.add_arguments(parser, settings, settings)
-    args = parser.parse_args(argv)
-    return cached.run(parser, args, VARIANTS, score, summary)
+    return part_join.study_main("python -m benchmarks.studies.oversize_seed", VARIANTS, score, argv)
 
 
 if __name__ == "__main__":

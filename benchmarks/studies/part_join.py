@@ -144,15 +144,20 @@ def summary(rows: Sequence[dict], variants: Sequence[str] = VARIANTS) -> list[di
     return out
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def study_main(prog: str, variants: Sequence[str], score, argv: Sequence[str] | None) -> int:
+    """The command line of a readout study over every setting (`benchmarks.studies.cached`):
+    ``score(setting, item, seed, variant, cache, labels)`` per variant, `summary` after."""
     from benchmarks.studies import cached
 
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.studies.part_join")
-    cached.add_arguments(
-        parser, ("real", "tabletop", "bin", "demos"), ["real", "tabletop", "bin", "demos"]
-    )
+    parser = argparse.ArgumentParser(prog=prog)
+    settings = ["real", "tabletop", "bin", "demos"]
+    cached.add_arguments(parser, settings, settings)
     args = parser.parse_args(argv)
-    return cached.run(parser, args, VARIANTS, score, summary)
+    return cached.run(parser, args, variants, score, lambda rows: summary(rows, variants))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return study_main("python -m benchmarks.studies.part_join", VARIANTS, score, argv)
 
 
 if __name__ == "__main__":

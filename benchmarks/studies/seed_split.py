@@ -23,7 +23,6 @@ One-off (not in ``run_all``); records in ``benchmarks/studies/seed_split/records
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -62,18 +61,8 @@ def score(setting: str, item: str, seed: int, variant: str, cache: Path, labels)
         extent_readout.split_seed = SPLIT_SEED
 
 
-def summary(rows: Sequence[dict]) -> list[dict]:
-    return part_join.summary(rows, VARIANTS)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    from benchmarks.studies import cached
-
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.studies.seed_split")
-    settings = ["real", "tabletop", "bin", "demos"]
-    cached.add_arguments(parser, settings, settings)
-    args = parser.parse_args(argv)
-    return cached.run(parser, args, VARIANTS, score, summary)
+    return part_join.study_main("python -m benchmarks.studies.seed_split", VARIANTS, score, argv)
 
 
 if __name__ == "__main__":
