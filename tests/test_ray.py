@@ -154,7 +154,7 @@ def test_killed_worker_is_retried_and_finished_detector_kept(tmp_path):
 
     def kill_the_second_job() -> None:
         """Once the first detector is cached, SIGKILL the worker training the second."""
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 300  # Ray's start and both jobs on a loaded 2-core CI
         while time.monotonic() < deadline and "pid" not in killed:
             finished = list((cache / "detectors").glob("*.pt"))
             pids = train_job_pids() if finished else []
