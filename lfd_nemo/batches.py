@@ -113,7 +113,14 @@ class Split:
 class TrainingData:
     """Decoded frames as one uint8 tensor per video, and the train / validation index sets."""
 
-    def __init__(self, pos: Video, negs: list[Video], cfg: TrainConfig) -> None:
+    def __init__(
+        self,
+        pos: Video,
+        negs: list[Video],
+        cfg: TrainConfig,
+        targets: np.ndarray | None = None,
+    ) -> None:
+        """``targets``: `pos`'s motion targets where already computed (`lfd_nemo.sizing`)."""
         self.pos = torch.from_numpy(np.ascontiguousarray(pos.frames))  # (N, h, w, 3) uint8
         self.negs = [torch.from_numpy(np.ascontiguousarray(v.frames)) for v in negs]
         self.cfg = cfg
@@ -159,9 +166,11 @@ class TrainingData:
         # with the network: batches then carry them as a fourth channel of the frames
         self.targets: torch.Tensor | None = None
         if cfg.extent and cfg.w_extent > 0:
-            from lfd_nemo.motion import motion_targets
+            if targets is None:
+                from lfd_nemo.motion import motion_targets
 
-            self.targets = torch.from_numpy(motion_targets(pos.frames, [v.frames for v in negs]))
+                targets = motion_targets(pos.frames, [v.frames for v in negs])
+            self.targets = torch.from_numpy(targets)
         self.pos_masks: torch.Tensor | None = None  # (N, h, w) foreground of each video
         self.neg_masks: list[torch.Tensor] = []
         self.neg_parts: list[torch.Tensor] = []  # ... its small parts, what gets pasted

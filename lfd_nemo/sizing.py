@@ -79,6 +79,9 @@ class Sizing:
     size: tuple[int, int]  # (height, width) of the network input, px
     object_width: float | None  # the object's width at the configured size, cells
     scale: float  # size / the configured size (1: unchanged)
+    # the motion targets the width was measured on (configured size; None: not measured),
+    # for training to reuse where the size is unchanged
+    targets: np.ndarray | None = dataclasses.field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict[str, object]:
         width = None if self.object_width is None else round(self.object_width, 3)
@@ -106,7 +109,8 @@ def choose_input_size(
     base = cfg.input_size(original_size)
     if cfg.min_object_width <= 0:
         return Sizing(base, None, 1.0)
-    width = object_width(motion_targets(positive, negatives))
+    targets = motion_targets(positive, negatives)
+    width = object_width(targets)
     scale = input_scale(width, cfg.min_object_width)
     size = scaled_config(cfg, scale).input_size(original_size)
     if size != base:
@@ -118,4 +122,4 @@ def choose_input_size(
             size[1],
             size[0],
         )
-    return Sizing(size, width, scale)
+    return Sizing(size, width, scale, targets)

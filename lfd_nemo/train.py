@@ -419,11 +419,12 @@ def train_detector(
     # larger one the foreground is finer and a thin object's centre misses it more often
     checked = (pos.frames, [n.frames for n in negs])
     sizing = choose_input_size(*checked, cfg, original)
+    targets = sizing.targets  # the extent head's, where the size is unchanged
     if sizing.size != size:  # a thin object: decoded (a decoded Video resized) at the larger size
-        size = sizing.size
+        size, targets = sizing.size, None
         pos = _load(positive, size, "positive video")
         negs = [_load(v, size, "negative video") for v in negatives]
-    detector = _best_draw(pos, negs, size, original, cfg, on_step, t0, checked)
+    detector = _best_draw(pos, negs, size, original, cfg, on_step, t0, checked, targets)
     detector.metadata["sizing"] = sizing.to_dict()
     return detector
 
@@ -441,11 +442,13 @@ def _best_draw(
     on_step: StepCallback | None,
     t0: float,
     checked: tuple[np.ndarray, list[np.ndarray]],
+    targets: np.ndarray | None = None,
 ) -> Detector:
     """Train draws (seeds, `redraw_seed`) until one agrees with motion (`motion_agreement`
     >= `AGREEMENT_MIN`) or ``cfg.redraws`` more were tried; the one that agrees best.
     ``t0``: when training began (`time.perf_counter`), for the time budget and seconds;
-    ``checked``: the positive and negative frames of the motion check (configured size)."""
+    ``checked``: the positive and negative frames of the motion check (configured size);
+    ``targets``: the positive frames' motion targets where already computed."""
     draws: list[Detector] = []
     steps_before = 0
     interrupted = False  # Ctrl-C in any draw: the result is the best so far, not a finished one
@@ -463,7 +466,7 @@ def _best_draw(
                 on_step(before + step, before + total, losses)
 
         try:
-            det = _train_draw(pos, negs, size, original, draw_cfg, offset, checked)
+            det = _train_draw(pos, negs, size, original, draw_cfg, offset, checked, targets)
         except KeyboardInterrupt:
             if not draws:
                 raise
@@ -514,13 +517,14 @@ def _train_draw(
     cfg: TrainConfig,
     on_step: StepCallback | None,
     checked: tuple[np.ndarray, list[np.ndarray]],
+    targets: np.ndarray | None = None,
 ) -> Detector:
     """One draw: restarts by successive halving, then distillation, the extent head, the
     presence calibration and the motion check (on ``checked``'s frames), all seeded by
     ``cfg.seed`` (module docstring)."""
     t0 = time.perf_counter()
     precision = resolve_precision(cfg.precision)
-    data = TrainingData(pos, negs, cfg)
+    data = TrainingData(pos, negs, cfg, targets)
     gen = seed_everything(cfg.seed)
     val_batches = [data.batch(data.valid, cfg.batch_size, gen) for _ in range(cfg.val_batches)]
     race = _race_restarts(data, cfg, precision, val_batches, on_step, t0)

@@ -119,3 +119,31 @@ def test_a_thin_object_trains_as_if_the_larger_height_were_configured(tmp_path, 
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert auto.threshold == manual.threshold
     assert checked == [(40, 48), (60, 72)]  # each at its configured size
+
+
+def test_an_object_wide_enough_reuses_the_sizings_motion_targets(tmp_path, monkeypatch):
+    """Where the size is unchanged, training reuses the motion targets the sizing measured
+    the width on (computed once per detector, not twice) and trains the same network."""
+    import lfd_nemo.motion as motion
+
+    pos, table = _moving(6, n=120, h=40, w=48)
+    p = write_video(tmp_path / "pos.mp4", pos)
+    n = write_video(tmp_path / "neg.mp4", table)
+    calls = []
+    real = motion.motion_targets
+
+    def counted(positive, negatives):
+        calls.append(positive.shape)
+        return real(positive, negatives)
+
+    monkeypatch.setattr(motion, "motion_targets", counted)  # what TrainingData imports
+    monkeypatch.setattr(sizing, "motion_targets", counted)
+    small = dict(steps=4, restarts=1, val_every=2, val_batches=1, redraws=0, d_min=5, d_max=10)
+    sized = train_detector(p, [n], TrainConfig(height=40, precision="fp32", **small))
+    assert sized.metadata["sizing"]["scale"] == 1.0 and len(calls) == 1
+    off = TrainConfig(height=40, min_object_width=0.0, precision="fp32", **small)
+    plain = train_detector(p, [n], off)
+    assert len(calls) == 2  # no sizing: training computes its own
+    a, b = sized.model.state_dict(), plain.model.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert sized.threshold == plain.threshold
