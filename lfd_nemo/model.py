@@ -27,6 +27,19 @@ from lfd_nemo.coords import box_to_pixels, pixels_to_z, z_to_pixels  # noqa: F40
 logger = logging.getLogger(__name__)
 
 
+def conv_bn(conv: nn.Conv2d, bn: nn.BatchNorm2d, x: torch.Tensor) -> torch.Tensor:
+    """``bn(conv(x))``; in eval mode one convolution with the batch norm folded into its
+    weights and bias: the same affine map with one pass over the activations fewer, for
+    detection and the eval passes of training (hard negatives, validation, calibration).
+    The logits differ from the unfolded pair's by float rounding (~1e-6); speed in
+    docs/benchmarks.md "Faster passes"."""
+    if bn.training:
+        return bn(conv(x))
+    scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)  # (C,)
+    weight = conv.weight * scale.view(-1, 1, 1, 1)
+    return F.conv2d(x, weight, bn.bias - bn.running_mean * scale, padding=conv.padding)
+
+
 class ResidualBlock(nn.Module):
     """conv3x3-BN-ReLU-conv3x3-BN plus the identity, then ReLU (He et al.), stride 1."""
 
@@ -38,9 +51,12 @@ class ResidualBlock(nn.Module):
         self.bn2 = nn.BatchNorm2d(channels)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        y = F.relu(self.bn1(self.conv1(x)))
-        y = self.bn2(self.conv2(y))
-        return F.relu(x + y)
+        # in place: the same values and gradients as relu(x + y) bit for bit, with two
+        # full-size tensors fewer per block (neither batch norm's backward nor the sum's
+        # needs the tensor that is overwritten)
+        y = F.relu(conv_bn(self.conv1, self.bn1, x), inplace=True)
+        y = conv_bn(self.conv2, self.bn2, y)
+        return F.relu(y.add_(x), inplace=True)
 
 
 OUTPUTS = 7  # per cell: mask logit; log distances to the box's left, top, right, bottom
@@ -163,7 +179,9 @@ class SpatialEncoder(nn.Module):
     def features(self, images: torch.Tensor) -> torch.Tensor:
         """``(B, 3, H, W)`` uint8 RGB -> ``(B, C, H, W)`` features of the last block."""
         x = (images.float() - self.mean) / self.std  # (B, 3, H, W)
-        return self.blocks(self.stem(x))  # (B, C, H, W)
+        conv, bn, _ = self.stem
+        x = F.relu(conv_bn(conv, bn, x), inplace=True)
+        return self.blocks(x)  # (B, C, H, W)
 
 
 def spatial_softmax(logits: torch.Tensor) -> torch.Tensor:

@@ -30,6 +30,48 @@ def test_encoder_shapes(depth, channels, h, w):
     assert len(m.blocks) == depth
 
 
+def _reference_features(m: SpatialEncoder, images: torch.Tensor) -> torch.Tensor:
+    """The trunk as the modules spell it: batch norms unfolded, sums out of place."""
+    x = m.stem((images.float() - m.mean) / m.std)
+    for blk in m.blocks:
+        y = torch.relu(blk.bn1(blk.conv1(x)))
+        x = torch.relu(x + blk.bn2(blk.conv2(y)))
+    return x
+
+
+def test_trunk_trains_exactly_as_the_unfused_formula():
+    # the in-place sums and ReLUs change no value and no gradient (bit for bit)
+    torch.manual_seed(0)
+    m = SpatialEncoder(2, 8).to(memory_format=torch.channels_last).train()
+    x = to_input(torch.randint(0, 256, (4, 12, 16, 3), dtype=torch.uint8))
+    grads = []
+    for features in (m.features, lambda t: _reference_features(m, t)):
+        m.zero_grad()
+        out = features(x)
+        (out * torch.linspace(-1, 1, out.numel()).view(out.shape)).sum().backward()
+        trunk = [p for n, p in m.named_parameters() if not n.startswith("head")]
+        grads.append((out.detach(), [p.grad.clone() for p in trunk]))
+    (a, ga), (b, gb) = grads
+    assert torch.equal(a, b)
+    assert all(torch.equal(p, q) for p, q in zip(ga, gb, strict=True))
+
+
+def test_eval_trunk_folds_batch_norm_into_the_convolutions():
+    torch.manual_seed(0)
+    m = SpatialEncoder(2, 8)
+    with torch.no_grad():  # batch norms with statistics and affine parameters not the identity's
+        for bn in [mod for mod in m.modules() if isinstance(mod, torch.nn.BatchNorm2d)]:
+            bn.running_mean.uniform_(-1, 1)
+            bn.running_var.uniform_(0.5, 2)
+            bn.weight.uniform_(0.5, 1.5)
+            bn.bias.uniform_(-0.5, 0.5)
+    m.eval()
+    x = torch.randint(0, 256, (3, 3, 12, 16), dtype=torch.uint8)
+    with torch.no_grad():
+        torch.testing.assert_close(m.features(x), _reference_features(m, x), atol=1e-4, rtol=1e-4)
+    assert not torch.equal(m.features(x), _reference_features(m.train(), x))  # not train mode's
+
+
 def test_spatial_softmax_sums_to_one():
     p = spatial_softmax(torch.randn(4, 6, 9))
     torch.testing.assert_close(p.sum(dim=(1, 2)), torch.ones(4))

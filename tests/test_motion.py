@@ -127,3 +127,14 @@ def test_motion_targets_skip_a_stray_piece_far_smaller_than_the_object():
     t = mo.motion_targets(frames, [_scene(n=8)])
     assert (t[:4] == 1).any(axis=(1, 2)).all()
     assert not (t[4] == 1).any()
+
+
+def test_mask_box_is_the_first_and_last_row_and_column_of_the_mask():
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        h, w = rng.integers(1, 30, 2)
+        mask = rng.random((h, w)) < rng.uniform(0.01, 0.3)
+        mask[rng.integers(h), rng.integers(w)] = True  # non-empty
+        for m in (mask, mask[:, ::-1], mask.T, mask.astype(np.float32)):  # views, non-bool
+            rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+            assert mo.mask_box(m) == (rows[0], cols[0], rows[-1], cols[-1])
