@@ -27,13 +27,13 @@ from lfd_nemo.coords import box_to_pixels, pixels_to_z, z_to_pixels  # noqa: F40
 logger = logging.getLogger(__name__)
 
 
-def conv_bn(conv: nn.Conv2d, bn: nn.BatchNorm2d, x: torch.Tensor) -> torch.Tensor:
-    """``bn(conv(x))``; in eval mode one convolution with the batch norm folded into its
-    weights and bias: the same affine map with one pass over the activations fewer, for
-    detection and the eval passes of training (hard negatives, validation, calibration).
-    The logits differ from the unfolded pair's by float rounding (~1e-6); speed in
-    docs/benchmarks.md "Faster passes"."""
-    if bn.training:
+def conv_bn(conv: nn.Conv2d, bn: nn.BatchNorm2d, x: torch.Tensor, fold: bool) -> torch.Tensor:
+    """``bn(conv(x))``. With `fold`, in eval mode, one convolution with the batch norm folded
+    into its weights and bias: the same affine map with one pass over the activations fewer.
+    Its logits differ from the unfolded pair's by float rounding (~1e-6), so only detection
+    folds (`mirror_mean_maps`); training's eval passes (hard negatives, validation) do not,
+    because a near-tie their choices resolved otherwise would change the trained network."""
+    if not fold or bn.training:
         return bn(conv(x))
     scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)  # (C,)
     weight = conv.weight * scale.view(-1, 1, 1, 1)
@@ -50,12 +50,13 @@ class ResidualBlock(nn.Module):
         self.conv2 = nn.Conv2d(channels, channels, 3, padding=1, bias=False)
         self.bn2 = nn.BatchNorm2d(channels)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, fold: bool = False) -> torch.Tensor:
+        """``fold``: batch norms folded into the convolutions in eval mode (`conv_bn`)."""
         # in place: the same values and gradients as relu(x + y) bit for bit, with two
         # full-size tensors fewer per block (neither batch norm's backward nor the sum's
         # needs the tensor that is overwritten)
-        y = F.relu(conv_bn(self.conv1, self.bn1, x), inplace=True)
-        y = conv_bn(self.conv2, self.bn2, y)
+        y = F.relu(conv_bn(self.conv1, self.bn1, x, fold), inplace=True)
+        y = conv_bn(self.conv2, self.bn2, y, fold)
         return F.relu(y.add_(x), inplace=True)
 
 
@@ -122,13 +123,14 @@ def mirror_mean_maps(
     """Location logits ``(N, h, w)`` and extent maps ``(N, 7, h, w)`` (None unless `extent`)
     of network inputs ``x`` ``(N, 3, h, w)``: the means over the mirror `views` (dims to
     flip; ``()`` the frame itself), each view's maps mirrored back (a mirror is its own
-    inverse). `lfd_nemo.detector.Detector` and the ONNX graph (`lfd_nemo.export`) share it."""
+    inverse), with the batch norms folded (`conv_bn`). `lfd_nemo.detector.Detector` and the
+    ONNX graph (`lfd_nemo.export`) share it."""
     lsum = esum = None
     for dims in views:
         view = x.flip(dims) if dims else x
         if dims and channels_last:
             view = view.contiguous(memory_format=torch.channels_last)
-        f = model.features(view)  # (N, C, h, w)
+        f = model.features(view, fold=True)  # (N, C, h, w)
         lg = model.head(f)[:, 0].float()  # (N, h, w)
         lg = lg.flip([d - 1 for d in dims]) if dims else lg
         lsum = lg if lsum is None else lsum + lg
@@ -176,12 +178,18 @@ class SpatialEncoder(nn.Module):
         """
         return self.head(self.features(images))[:, 0].float()  # (B, H, W)
 
-    def features(self, images: torch.Tensor) -> torch.Tensor:
-        """``(B, 3, H, W)`` uint8 RGB -> ``(B, C, H, W)`` features of the last block."""
+    def features(self, images: torch.Tensor, fold: bool = False) -> torch.Tensor:
+        """``(B, 3, H, W)`` uint8 RGB -> ``(B, C, H, W)`` features of the last block.
+
+        ``fold``: in eval mode, with the batch norms folded into the convolutions (`conv_bn`:
+        faster, equal up to float rounding); what detection uses.
+        """
         x = (images.float() - self.mean) / self.std  # (B, 3, H, W)
         conv, bn, _ = self.stem
-        x = F.relu(conv_bn(conv, bn, x), inplace=True)
-        return self.blocks(x)  # (B, C, H, W)
+        x = F.relu(conv_bn(conv, bn, x, fold), inplace=True)
+        for block in self.blocks:
+            x = block(x, fold)
+        return x  # (B, C, H, W)
 
 
 def spatial_softmax(logits: torch.Tensor) -> torch.Tensor:

@@ -68,8 +68,10 @@ def test_eval_trunk_folds_batch_norm_into_the_convolutions():
     m.eval()
     x = torch.randint(0, 256, (3, 3, 12, 16), dtype=torch.uint8)
     with torch.no_grad():
-        torch.testing.assert_close(m.features(x), _reference_features(m, x), atol=1e-4, rtol=1e-4)
-    assert not torch.equal(m.features(x), _reference_features(m.train(), x))  # not train mode's
+        folded = m.features(x, fold=True)
+        torch.testing.assert_close(folded, _reference_features(m, x), atol=1e-4, rtol=1e-4)
+        assert torch.equal(m.features(x), _reference_features(m, x))  # training's eval passes
+        assert not torch.equal(folded, _reference_features(m.train(), x))  # not train mode's
 
 
 def test_spatial_softmax_sums_to_one():
