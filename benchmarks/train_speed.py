@@ -68,11 +68,15 @@ def _inference_fps(
     torch.manual_seed(0)
     model = SpatialEncoder(depth, channels).to(memory_format=torch.channels_last).eval()
     x = to_input(torch.randint(0, 256, (min(frames, 256), *size, 3), dtype=torch.uint8))
+
+    def net() -> None:  # as detection runs it: batch norms folded (`model.mirror_mean_maps`)
+        model.head(model.features(x, fold=True))
+
     with autocast(precision):
-        model(x)  # warm-up
+        net()  # warm-up
         done, t = 0, time.perf_counter()
         while done < frames:
-            model(x)
+            net()
             done += x.shape[0]
     return done / (time.perf_counter() - t)
 
