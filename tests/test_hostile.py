@@ -999,7 +999,10 @@ def test_single_and_batched_agree(rf):
     frames = np.random.default_rng(0).integers(0, 255, (3, 48, 64, 3), dtype=np.uint8)
     batch = rf.rewards(frames)
     assert batch.shape == (3,)
-    assert [rf(f) for f in frames] == pytest.approx(list(batch))
+    # to float rounding: detection's folded convolutions may sum in another order for one
+    # frame than for a batch (~1e-6 px), and a far object's reward exp(-d^2 / 18) turns
+    # that into a relative 2e-6 at d = 14 px
+    assert [rf(f) for f in frames] == pytest.approx(list(batch), rel=1e-5)
     assert rf.success_batch(frames).tolist() == [rf.success(f) for f in frames]
 
 
