@@ -13,8 +13,8 @@ commit's and this one's, e.g. in a ``git worktree``), alternating, on an idle ma
 
     OMP_NUM_THREADS=2 PYTHONPATH=CHECKOUT python -m benchmarks.studies.faster_passes cow OUT.pt
 
-Record: ``benchmarks/studies/faster_passes/records.json`` (docs/benchmarks.md, "Training
-and inference speed"). Detection speed was measured with `benchmarks.detect_speed`
+Record: ``benchmarks/studies/faster_passes/records.json`` (docs/benchmarks.md, "Faster
+network passes"). Detection speed was measured with `benchmarks.detect_speed`
 (``benchmarks/results/speed/faster_passes_2026-12-18_detect_ab.log``).
 """
 
@@ -25,11 +25,11 @@ import json
 import time
 from pathlib import Path
 
+from benchmarks.accuracy import demo_settings
 from lfd_nemo.train import train_detector
 from lfd_nemo.train_config import TrainConfig
 
-OBJECTS = Path(__file__).resolve().parents[2] / "demos" / "objects"
-NAMES = ["cable", "cow", "cube", "marker", "phone"]
+NAMES = ["cable", "cow", "cube", "marker", "phone"]  # the tabletop's objects
 
 
 def main() -> None:
@@ -37,13 +37,9 @@ def main() -> None:
     parser.add_argument("object", choices=NAMES)
     parser.add_argument("out", type=Path, help="where to save the detector (DET.pt)")
     args = parser.parse_args()
-    negatives = [OBJECTS / f"{n}.mp4" for n in NAMES if n != args.object]
+    positive, negatives = demo_settings()["tabletop"].training_videos(args.object, NAMES)
     t = time.perf_counter()
-    det = train_detector(
-        OBJECTS / f"{args.object}.mp4",
-        [*negatives, OBJECTS / "hand_only.mp4"],
-        TrainConfig(redraws=0),
-    )
+    det = train_detector(positive, negatives, TrainConfig(redraws=0))
     seconds = time.perf_counter() - t
     det.save(args.out)
     m = det.metadata
