@@ -241,3 +241,28 @@ def test_run_all_refuses_seed_records_that_are_not_there(tmp_path):
     with pytest.raises(InputError, match="no seed records there"):
         run_all.run(opts)
     assert not any(tmp_path.iterdir())  # refused before any step
+
+
+def test_cable_clutter_pastes_only_small_parts_behind_the_frames_own_foreground():
+    import numpy as np
+
+    from benchmarks.studies.cable_clutter import pasted, presence
+
+    frames = np.zeros((3, 6, 8, 3), np.uint8)
+    own = np.zeros((3, 6, 8), bool)
+    own[:, :, :4] = True  # each frame's foreground: the left half
+    parts = [np.zeros((2, 6, 8), bool)]
+    parts[0][1, 2:4, 2:6] = True  # the only part, in the source's frame 1
+    sources = [np.full((2, 6, 8, 3), 200, np.uint8)]
+    out = pasted(frames, own, parts, sources, k=2, seed=0)
+    where = np.zeros((6, 8), bool)
+    where[2:4, 4:6] = True  # the part minus the frame's own foreground
+    assert (out[:, where] == 200).all() and (out[:, ~where] == 0).all()
+    assert (frames == 0).all()  # the input is not changed
+
+    p = presence(1.0, np.array([0.5, 2.0]), np.array([2.0, 0.5, 2.0]), np.array([1, 1, 0], bool))
+    assert p == {
+        "negatives_present": 0.5,
+        "test_present_given_visible": 0.5,
+        "test_absent_given_invisible": 0.0,
+    }
