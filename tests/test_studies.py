@@ -260,9 +260,9 @@ def test_cable_clutter_pastes_only_small_parts_behind_the_frames_own_foreground(
     assert (out[:, where] == 200).all() and (out[:, ~where] == 0).all()
     assert (frames == 0).all()  # the input is not changed
 
-    p = presence(1.0, np.array([0.5, 2.0]), np.array([2.0, 0.5, 2.0]), np.array([1, 1, 0], bool))
+    p = presence(1.0, np.array([2.0, 0.5, 2.0]), np.array([1, 1, 0], bool), np.array([0.5, 2.0]))
     assert p == {
-        "negatives_present": 0.5,
         "test_present_given_visible": 0.5,
         "test_absent_given_invisible": 0.0,
+        "negatives_present": 0.5,
     }

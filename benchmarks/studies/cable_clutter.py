@@ -22,6 +22,11 @@ taken from the seed records' cache (training only the cable):
   and both tasks scored again with the cable's threshold from three pastes
   (``tasks_clutter3``; the other detectors keep theirs).
 
+- ``presence``: every cached tabletop and bin detector of a config (the default, or the
+  seed records of ``--variant clutter=0.5`` for every detector: ``python -m
+  benchmarks.seeds --variant clutter=0.5 --settings tabletop bin demos``), its presence
+  decisions on its setting's test video against the object's visibility.
+
 One-off (not in ``run_all``); one thread, so a rerun trains the same cable. Records in
 ``benchmarks/studies/cable_clutter/`` (docs/method.md, "What is left")::
 
@@ -29,6 +34,8 @@ One-off (not in ``run_all``); one thread, so a rerun trains the same cable. Reco
         --out benchmarks/studies/cable_clutter/train.jsonl
     python -m benchmarks.studies.cable_clutter calibrate --seeds 0 1 2 3 4 --cache-dir CACHE \\
         [--variant clutter=0.5] --out benchmarks/studies/cable_clutter/calibrate.jsonl
+    python -m benchmarks.studies.cable_clutter presence --seeds 0 1 2 3 4 --cache-dir CACHE \
+        [--variant clutter=0.5] --out benchmarks/studies/cable_clutter/presence.jsonl
 
 ``CACHE`` holds the seed records' detectors (``python -m benchmarks.seeds`` made them);
 ``train`` adds the clutter-trained cables to it (about 12 min each on one thread).
@@ -125,14 +132,18 @@ def pasted(frames: np.ndarray, masks: np.ndarray, parts: list, sources: list, k:
     return out
 
 
-def presence(threshold: float, negatives: np.ndarray, test: np.ndarray, visible: np.ndarray):
-    """At ``threshold``: the share of negative frames called present, and the test video's
-    frames with the object called present and those without it called absent."""
-    return {
-        "negatives_present": round(float(np.mean(negatives >= threshold)), 4),
+def presence(
+    threshold: float, test: np.ndarray, visible: np.ndarray, negatives: np.ndarray | None = None
+) -> dict:
+    """At ``threshold``: the test video's frames with the object called present and those
+    without it called absent; with ``negatives``, the share of those called present."""
+    out = {
         "test_present_given_visible": round(float(np.mean(test[visible] >= threshold)), 4),
         "test_absent_given_invisible": round(float(np.mean(test[~visible] < threshold)), 4),
     }
+    if negatives is not None:
+        out["negatives_present"] = round(float(np.mean(negatives >= threshold)), 4)
+    return out
 
 
 def calibrate(seeds: Sequence[int], variant: dict, cache: Path) -> list[dict]:
@@ -174,7 +185,7 @@ def calibrate(seeds: Sequence[int], variant: dict, cache: Path) -> list[dict]:
             "heap": [round(float(c), 1) for c in det.detect(heap).confidence],
         }
         test = det.detect_video(setting.test_video).confidence[: len(visible)]
-        row["own"] = presence(det.threshold, neg_conf, test, visible)
+        row["own"] = presence(det.threshold, test, visible, neg_conf)
         for k, frames in cluttered.items():
             conf = det.detect(frames).confidence
             t, balanced = calibrate_threshold(conf, neg_conf)
@@ -183,7 +194,7 @@ def calibrate(seeds: Sequence[int], variant: dict, cache: Path) -> list[dict]:
                 "p5": round(float(np.percentile(conf, 5)), 1),
                 "threshold": round(t, 2),
                 "balanced_accuracy": round(balanced, 3),
-                **presence(t, neg_conf, test, visible),
+                **presence(t, test, visible, neg_conf),
             }
         # the tasks with the cable's threshold from three pastes (the others' kept)
         scored = score_draw(seed, variant, cache, threshold=row["clutter3"]["threshold"])
@@ -193,20 +204,48 @@ def calibrate(seeds: Sequence[int], variant: dict, cache: Path) -> list[dict]:
     return rows
 
 
+def presence_of_settings(seeds: Sequence[int], variant: dict, cache: Path) -> list[dict]:
+    """Every cached detector of the tabletop and bin (``variant``'s config): its presence
+    decisions on its setting's test video against the object's visibility."""
+    from benchmarks.accuracy import demo_settings, train_cached
+    from benchmarks.baselines import load_ground_truth
+    from lfd_nemo.train import TrainConfig
+
+    rows = []
+    for key, setting in demo_settings(ROOT).items():
+        truth = load_ground_truth(setting.ground_truth)
+        objects = list(truth.objects)
+        for seed in seeds:
+            cfg = TrainConfig.from_dict({"seed": seed, **variant})
+            for obj in objects:
+                positive, negatives = setting.training_videos(obj, objects)
+                det, cached = train_cached(positive, negatives, cfg, cache, obj)
+                if not cached:
+                    raise SystemExit(f"{key} {obj} (seed {seed}) is not in the cache")
+                visible = truth.objects[obj].visible
+                conf = det.detect_video(setting.test_video).confidence[: len(visible)]
+                p = presence(det.threshold, conf, visible[: len(conf)])
+                rows.append({"setting": key, "object": obj, "seed": seed, "config": variant, **p})
+                print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     import torch
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("mode", choices=("train", "calibrate"))
+    parser.add_argument("mode", choices=("train", "calibrate", "presence"))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--cache-dir", type=Path, required=True)
-    parser.add_argument("--variant", default="", help="calibrate: the cables' config overrides")
+    parser.add_argument("--variant", default="", help="calibrate, presence: config overrides")
     parser.add_argument("--out", type=Path, required=True, help="JSON lines, appended")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     if args.mode == "calibrate":
         rows = calibrate(args.seeds, parse_variant(args.variant), args.cache_dir)
+    elif args.mode == "presence":
+        rows = presence_of_settings(args.seeds, parse_variant(args.variant), args.cache_dir)
     else:
         rows = []
         for seed in args.seeds:
