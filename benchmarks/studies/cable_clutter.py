@@ -27,6 +27,9 @@ taken from the seed records' cache (training only the cable):
   benchmarks.seeds --variant clutter=0.5 --settings tabletop bin demos``), its presence
   decisions on its setting's test video against the object's visibility.
 
+The every-detector run's seed records are kept in
+``benchmarks/studies/cable_clutter/seeds_every_detector/``.
+
 One-off (not in ``run_all``); one thread, so a rerun trains the same cable. Records in
 ``benchmarks/studies/cable_clutter/`` (docs/method.md, "What is left")::
 
@@ -204,15 +207,18 @@ def calibrate(seeds: Sequence[int], variant: dict, cache: Path) -> list[dict]:
     return rows
 
 
-def presence_of_settings(seeds: Sequence[int], variant: dict, cache: Path) -> list[dict]:
-    """Every cached detector of the tabletop and bin (``variant``'s config): its presence
-    decisions on its setting's test video against the object's visibility."""
+def presence_of_settings(
+    seeds: Sequence[int], variant: dict, cache: Path, settings: Sequence[str]
+) -> list[dict]:
+    """Every cached detector of ``settings`` (``variant``'s config): its presence decisions
+    on its setting's test video against the object's visibility."""
     from benchmarks.accuracy import demo_settings, train_cached
     from benchmarks.baselines import load_ground_truth
     from lfd_nemo.train import TrainConfig
 
     rows = []
-    for key, setting in demo_settings(ROOT).items():
+    for key in settings:
+        setting = demo_settings(ROOT)[key]
         truth = load_ground_truth(setting.ground_truth)
         objects = list(truth.objects)
         for seed in seeds:
@@ -239,13 +245,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--cache-dir", type=Path, required=True)
     parser.add_argument("--variant", default="", help="calibrate, presence: config overrides")
     parser.add_argument("--out", type=Path, required=True, help="JSON lines, appended")
+    parser.add_argument("--settings", nargs="+", default=["tabletop", "bin"], help="presence")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     if args.mode == "calibrate":
         rows = calibrate(args.seeds, parse_variant(args.variant), args.cache_dir)
     elif args.mode == "presence":
-        rows = presence_of_settings(args.seeds, parse_variant(args.variant), args.cache_dir)
+        variant = parse_variant(args.variant)
+        rows = presence_of_settings(args.seeds, variant, args.cache_dir, args.settings)
     else:
         rows = []
         for seed in args.seeds:
