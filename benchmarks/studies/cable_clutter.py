@@ -4,31 +4,27 @@ Every miss of the seed records (``benchmarks/results/seeds-2026-12-18-crop``: 38
 frames) is the cable found within 1.3 px but under its presence threshold, in the heap of
 all five objects at the end of a demo: the heap's cable scores in the low tail of its
 positive video, where the negatives' look-alikes (the phone's black screen) also reach.
-Two label-free ways to meet that, each measured on seeds 0-4 with every other detector
-taken from the seed records' cache (training only the cable):
+Label-free ways to meet that, on seeds 0-4:
 
 - ``train``: the default's cable (cached) and the cable trained with ``clutter: 0.5``
   (`lfd_nemo.batches`: half the samples get another object's still parts pasted next to
-  the moving cable, the heap's situation),
-  then scored on the tabletop test video (`benchmarks.seed_study.record_one`) and on both
+  the moving cable, the heap's situation), every other detector the seed records'; each
+  scored on the tabletop test video (`benchmarks.seed_study.record_one`) and on both
   bundled tasks through the product's goal and reward code (as
   `benchmarks.demo_study.record_draw`), with each miss's cable confidence and threshold;
 - ``calibrate``: the presence threshold of a cached cable (default or ``train``'s) set on
   its positive frames with one or three such pastes each (``clutter1``, ``clutter3``:
   median, 5th percentile, threshold, balanced accuracy) against the same negatives as
-  `lfd_nemo.train._calibrate_presence`, next to each demo's last-frame confidence (``heap``);
-  at each threshold (``own`` and the pasted ones) the share of negatives called present and
-  the tabletop test video's presence decisions against the cable's visibility;
-  and both tasks scored again with the cable's threshold from three pastes
-  (``tasks_clutter3``; the other detectors keep theirs).
-
-- ``presence``: every cached tabletop and bin detector of a config (the default, or the
-  seed records of ``--variant clutter=0.5`` for every detector: ``python -m
-  benchmarks.seeds --variant clutter=0.5 --settings tabletop bin demos``), its presence
-  decisions on its setting's test video against the object's visibility.
-
-The every-detector run's seed records are kept in
-``benchmarks/studies/cable_clutter/seeds_every_detector/``.
+  `lfd_nemo.train._calibrate_presence`, next to each demo's last-frame confidence
+  (``heap``); at each threshold (``own`` and the pasted ones) the share of negatives called
+  present and the tabletop test video's presence decisions against the cable's visibility;
+  then both tasks scored with the cable's threshold from three pastes (``tasks_clutter3``;
+  the other detectors keep theirs);
+- ``presence``: every cached detector of a config on the tabletop and bin: its presence
+  decisions on its setting's test video against the object's visibility. Run for the
+  default and for ``clutter: 0.5`` in every tabletop detector, whose seed records
+  (``python -m benchmarks.seeds --variant clutter=0.5 --settings tabletop demos``) are
+  kept in ``benchmarks/studies/cable_clutter/seeds_every_detector/``.
 
 One-off (not in ``run_all``); one thread, so a rerun trains the same cable. Records in
 ``benchmarks/studies/cable_clutter/`` (docs/method.md, "What is left")::
@@ -37,8 +33,9 @@ One-off (not in ``run_all``); one thread, so a rerun trains the same cable. Reco
         --out benchmarks/studies/cable_clutter/train.jsonl
     python -m benchmarks.studies.cable_clutter calibrate --seeds 0 1 2 3 4 --cache-dir CACHE \\
         [--variant clutter=0.5] --out benchmarks/studies/cable_clutter/calibrate.jsonl
-    python -m benchmarks.studies.cable_clutter presence --seeds 0 1 2 3 4 --cache-dir CACHE \
-        [--variant clutter=0.5] --out benchmarks/studies/cable_clutter/presence.jsonl
+    python -m benchmarks.studies.cable_clutter presence --seeds 0 1 2 3 4 --cache-dir CACHE \\
+        [--variant clutter=0.5 --settings tabletop] \\
+        --out benchmarks/studies/cable_clutter/presence.jsonl
 
 ``CACHE`` holds the seed records' detectors (``python -m benchmarks.seeds`` made them);
 ``train`` adds the clutter-trained cables to it (about 12 min each on one thread).
