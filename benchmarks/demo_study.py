@@ -108,6 +108,27 @@ def score_task(goal: Any, truths: Sequence[dict[str, np.ndarray]], successes: Se
     }
 
 
+def task_reward(task: str, detectors: dict) -> tuple[list[Path], list, Any, Any]:
+    """A bundled task's demos through the product's goal and reward code.
+
+    Returns:
+        ``(paths, demos, goal, reward)``: the demo videos, their `read_demo_ends`, the
+        `goal_spec` and the `RewardFunction` over ``detectors`` (object -> `Detector`).
+    """
+    from lfd_nemo.config import TaskConfig
+    from lfd_nemo.goals import goal_spec
+    from lfd_nemo.pipeline import read_demo_ends
+    from lfd_nemo.reward import RewardFunction, build_reward_spec
+
+    relevance_px = TaskConfig.load(ROOT / "tasks" / f"{task}.yaml").relevance_px
+    paths = sorted((ROOT / "demos" / task).glob("*.mp4"))
+    demos, size = read_demo_ends(paths)
+    detect = {k: d.detect for k, d in detectors.items()}
+    goal = goal_spec(task, size, relevance_px, demos, detect)
+    rf = RewardFunction(build_reward_spec(goal, {k: k for k in detectors}), detectors)
+    return paths, demos, goal, rf
+
+
 def record_draw(seed: int, overrides: dict, cache: Path, threads: int) -> dict:
     """Train or load the draw's five detectors, then score them on both demo tasks.
 
@@ -119,9 +140,6 @@ def record_draw(seed: int, overrides: dict, cache: Path, threads: int) -> dict:
 
     from benchmarks.accuracy import demo_settings, train_cached
     from lfd_nemo.config import TaskConfig
-    from lfd_nemo.goals import goal_spec
-    from lfd_nemo.pipeline import read_demo_ends
-    from lfd_nemo.reward import RewardFunction, build_reward_spec
     from lfd_nemo.train import TrainConfig
 
     torch.set_num_threads(threads)
@@ -138,12 +156,7 @@ def record_draw(seed: int, overrides: dict, cache: Path, threads: int) -> dict:
     wrong = 0
     tasks = {}
     for task in TASKS:
-        relevance_px = TaskConfig.load(ROOT / "tasks" / f"{task}.yaml").relevance_px
-        paths = sorted((ROOT / "demos" / task).glob("*.mp4"))
-        demos, size = read_demo_ends(paths)
-        detect = {k: d.detect for k, d in detectors.items()}
-        goal = goal_spec(task, size, relevance_px, demos, detect)
-        rf = RewardFunction(build_reward_spec(goal, {k: k for k in detectors}), detectors)
+        paths, demos, goal, rf = task_reward(task, detectors)
         truths = [_truth(p) for p in paths]
         successes = []
         for demo, truth in zip(demos, truths, strict=True):

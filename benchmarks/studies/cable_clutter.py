@@ -72,11 +72,7 @@ def score_draw(seed: int, cable: dict, cache: Path, threshold: float | None = No
     the cable's confidence, threshold and distance to the truth. ``threshold``: the cable's
     presence threshold instead of its own."""
     from benchmarks.accuracy import train_cached
-    from benchmarks.demo_study import TASKS, _truth
-    from lfd_nemo.config import TaskConfig
-    from lfd_nemo.goals import goal_spec
-    from lfd_nemo.pipeline import read_demo_ends
-    from lfd_nemo.reward import RewardFunction, build_reward_spec
+    from benchmarks.demo_study import TASKS, _truth, task_reward
     from lfd_nemo.train import TrainConfig
 
     setting, objects = _tabletop()
@@ -91,12 +87,7 @@ def score_draw(seed: int, cable: dict, cache: Path, threshold: float | None = No
         detectors[OBJECT].threshold = threshold
     row: dict = {"seed": seed, "cable": cable}
     for task in TASKS:
-        relevance_px = TaskConfig.load(ROOT / "tasks" / f"{task}.yaml").relevance_px
-        paths = sorted((ROOT / "demos" / task).glob("*.mp4"))
-        demos, size = read_demo_ends(paths)
-        detect = {k: d.detect for k, d in detectors.items()}
-        goal = goal_spec(task, size, relevance_px, demos, detect)
-        rf = RewardFunction(build_reward_spec(goal, {k: k for k in detectors}), detectors)
+        paths, demos, _, rf = task_reward(task, detectors)
         first = last = 0
         misses = []
         for path, demo in zip(paths, demos, strict=True):
