@@ -148,13 +148,17 @@ def train_job_pids() -> list[int]:
 
 
 def test_killed_worker_is_retried_and_finished_detector_kept(tmp_path):
-    task = TaskConfig.load(tasks_over_one_world(tmp_path / "w", steps=6)[0])
+    # 20 steps: the second job must still be running when the driver has cached the first
+    # (at 6 steps it ran ~1.3 s after that here, at 30 ~3 s). One full-suite run missed it
+    # (2026-12-18), perhaps the deadline below: with another process busy on one of the 2
+    # cores, this test took 204 s instead of 20 (the job's two OpenMP threads then wait)
+    task = TaskConfig.load(tasks_over_one_world(tmp_path / "w", steps=20)[0])
     cache = tmp_path / "cache"
     killed: dict[str, object] = {}
 
     def kill_the_second_job() -> None:
         """Once the first detector is cached, SIGKILL the worker training the second."""
-        deadline = time.monotonic() + 300  # Ray's start and both jobs on a loaded 2-core CI
+        deadline = time.monotonic() + 900  # Ray's start and both jobs on a loaded 2-core CI
         while time.monotonic() < deadline and "pid" not in killed:
             finished = list((cache / "detectors").glob("*.pt"))
             pids = train_job_pids() if finished else []
@@ -162,7 +166,7 @@ def test_killed_worker_is_retried_and_finished_detector_kept(tmp_path):
                 killed["first"] = {p: p.read_bytes() for p in finished}
                 os.kill(pids[0], signal.SIGKILL)
                 killed["pid"] = pids[0]
-            time.sleep(0.02)
+            time.sleep(0.005)
 
     watcher = threading.Thread(target=kill_the_second_job, daemon=True)
     watcher.start()
