@@ -150,8 +150,9 @@ def train_job_pids() -> list[int]:
 def test_killed_worker_is_retried_and_finished_detector_kept(tmp_path):
     # 20 steps: the second job must still be running when the driver has cached the first
     # (at 6 steps it ran ~1.3 s after that here, at 30 ~3 s). One full-suite run missed it
-    # (2026-12-18), perhaps the deadline below: with another process busy on one of the 2
-    # cores, this test took 204 s instead of 20 (the job's two OpenMP threads then wait)
+    # (2026-12-18), perhaps by the deadline below: with another process busy on one of the
+    # 2 cores, this test took 200-204 s instead of 20 (cause not found; the test's own
+    # process used 8 s of CPU)
     task = TaskConfig.load(tasks_over_one_world(tmp_path / "w", steps=20)[0])
     cache = tmp_path / "cache"
     killed: dict[str, object] = {}
