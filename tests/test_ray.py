@@ -14,7 +14,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -147,38 +146,43 @@ def train_job_pids() -> list[int]:
     return pids
 
 
-def test_killed_worker_is_retried_and_finished_detector_kept(tmp_path):
-    # 20 steps: the second job must still be running when the driver has cached the first
-    # (at 6 steps it ran ~1.3 s after that here, at 30 ~3 s). One full-suite run missed it
-    # (2026-12-18), perhaps by the deadline below: with another process busy on one of the
-    # 2 cores, this test took 200-204 s instead of 20 (cause not found; the test's own
-    # process used 8 s of CPU)
-    task = TaskConfig.load(tasks_over_one_world(tmp_path / "w", steps=20)[0])
+def self_killing_second_job(log: Path):
+    """`ray_train._train_job` whose second job SIGKILLs its own worker on its first attempt.
+
+    Deterministic, unlike killing from outside at the right moment: each attempt appends its
+    positive video to `log`, and the first attempt of the second object's job dies as if the
+    node had killed it. Nested, so Ray pickles it by value (workers cannot import tests/).
+    """
+
+    def job(config, videos, threads):
+        from lfd_nemo import ray_train  # in the worker: the real job
+
+        positive = videos[0]["path"]
+        with open(log, "a") as fh:
+            fh.write(positive + "\n")
+        attempts = log.read_text().splitlines()
+        if len(set(attempts)) == 2 and attempts.count(positive) == 1:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return ray_train._train_job(config, videos, threads)
+
+    return job
+
+
+def test_killed_worker_is_retried_and_finished_detector_kept(tmp_path, monkeypatch):
+    from lfd_nemo import ray_train
+
+    task = TaskConfig.load(tasks_over_one_world(tmp_path / "w")[0])
+    log = tmp_path / "attempts.txt"
+    monkeypatch.setattr(ray_train, "_train_job", self_killing_second_job(log))
     cache = tmp_path / "cache"
-    killed: dict[str, object] = {}
-
-    def kill_the_second_job() -> None:
-        """Once the first detector is cached, SIGKILL the worker training the second."""
-        deadline = time.monotonic() + 900  # Ray's start and both jobs on a loaded 2-core CI
-        while time.monotonic() < deadline and "pid" not in killed:
-            finished = list((cache / "detectors").glob("*.pt"))
-            pids = train_job_pids() if finished else []
-            if pids:
-                killed["first"] = {p: p.read_bytes() for p in finished}
-                os.kill(pids[0], signal.SIGKILL)
-                killed["pid"] = pids[0]
-            time.sleep(0.005)
-
-    watcher = threading.Thread(target=kill_the_second_job, daemon=True)
-    watcher.start()
-    # cpus=2: one job at a time on the 2-CPU instance, so the second runs after the first
+    # cpus=2: one job at a time on the 2-CPU instance, so the first has finished when the
+    # second's worker dies
     result = run(task, tmp_path / "out", cache, ray=RayOptions(cpus=2, videos="path"))
-    watcher.join(timeout=5)
-    assert "pid" in killed, "no detector job was running once the first detector was cached"
-    assert sorted(result.trained) == ["blue", "red"]  # the killed job ran again
-    assert len(killed["first"]) == 1
-    for path, data in killed["first"].items():  # the finished one was kept, not retrained
-        assert path.read_bytes() == data
+    attempts = log.read_text().splitlines()
+    first, second = dict.fromkeys(attempts)  # positive videos in the order the jobs started
+    assert attempts == [first, second, second]  # the killed job ran again, the first did not
+    assert sorted(result.trained) == ["blue", "red"]
+    assert len(list((cache / "detectors").glob("*.pt"))) == 2
 
 
 def test_ctrl_c_cancels_pending_jobs_and_keeps_finished(tmp_path):
