@@ -21,6 +21,13 @@ from lfd_nemo.errors import InputError
 
 INSTALL_HINT = "pip install 'lfd-nemo[ray]'"
 VIDEO_MODES = ("auto", "path", "store")
+#: Ray's settings for a local instance started here. Ray runs its workers at nice 15 so that
+#: its own processes stay responsive; on a machine busy with other work that starves one of
+#: a multi-thread job's OpenMP threads, and the job waits for it at every barrier. With one
+#: of two cores busy, a `--ray-cpus 2` detector took 5.7x its idle time at nice 15 and 1.9x
+#: at nice 0 (benchmarks/studies/ray_niceness). At nice 0 the workers share the CPU as
+#: `extract` without Ray does.
+LOCAL_SYSTEM_CONFIG = {"worker_niceness": 0}
 
 logger = logging.getLogger(__name__)
 
@@ -78,7 +85,7 @@ def connect(options: RayOptions) -> Iterator[Any]:
     """The `ray` module, connected: to `options.address`, or a local instance started here.
 
     A Ray instance this process had already initialised is used and left running; one
-    started here is shut down on exit.
+    started here (`LOCAL_SYSTEM_CONFIG`) is shut down on exit.
     """
     ray = import_ray()
     started = False
@@ -86,8 +93,9 @@ def connect(options: RayOptions) -> Iterator[Any]:
         kwargs: dict[str, Any] = {"logging_level": logging.WARNING}
         if options.address is None and not os.environ.get("RAY_ADDRESS"):
             kwargs["include_dashboard"] = False  # a throw-away local instance
+            kwargs["_system_config"] = LOCAL_SYSTEM_CONFIG
         try:
-            ray.init(address=options.address, **kwargs)
+            _init(ray, options.address, kwargs)
         except ConnectionError as err:
             raise InputError(
                 f"cannot connect to the Ray cluster at {options.address!r} ({err}): start it "
@@ -99,6 +107,18 @@ def connect(options: RayOptions) -> Iterator[Any]:
     finally:
         if started:
             ray.shutdown()
+
+
+def _init(ray: Any, address: str | None, kwargs: dict[str, Any]) -> None:
+    """`ray.init`; without an address it joins a cluster that `ray start` runs here, whose
+    settings cannot be changed: that one is joined without `LOCAL_SYSTEM_CONFIG`."""
+    try:
+        ray.init(address=address, **kwargs)
+    except ValueError as err:
+        if "_system_config" not in kwargs or "existing cluster" not in str(err):
+            raise
+        logger.info("joining the Ray cluster running on this machine as it is")
+        ray.init(address=address, **{k: v for k, v in kwargs.items() if k != "_system_config"})
 
 
 def set_threads(n: int) -> None:
@@ -116,4 +136,12 @@ def single_machine(ray: Any) -> bool:
     return bool(nodes) and all(n.get("NodeManagerAddress") == here for n in nodes)
 
 
-__all__ = ["INSTALL_HINT", "RayOptions", "connect", "import_ray", "set_threads", "single_machine"]
+__all__ = [
+    "INSTALL_HINT",
+    "LOCAL_SYSTEM_CONFIG",
+    "RayOptions",
+    "connect",
+    "import_ray",
+    "set_threads",
+    "single_machine",
+]

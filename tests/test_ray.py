@@ -25,12 +25,13 @@ from test_hostile import one_thread
 from test_label import CAMERA, dataset, spec  # noqa: F401 - module fixtures used here
 from test_pipeline import TINY, Recorder, make_world, run
 
+from lfd_nemo import ray_backend
 from lfd_nemo.cli import main
 from lfd_nemo.config import TaskConfig
 from lfd_nemo.detector import Detector
 from lfd_nemo.label import label_dataset
 from lfd_nemo.pipeline import extract_tasks
-from lfd_nemo.ray_backend import RayOptions
+from lfd_nemo.ray_backend import LOCAL_SYSTEM_CONFIG, RayOptions, connect
 
 ray = pytest.importorskip("ray", reason="the 'ray' extra (pip install 'lfd-nemo[ray]')")
 
@@ -63,6 +64,52 @@ def test_ray_without_the_extra_exits_2(tmp_path, monkeypatch, capsys):
     assert not (tmp_path / "c" / "detectors").exists() or not any(
         (tmp_path / "c" / "detectors").iterdir()
     )  # nothing trained before the error
+
+
+def test_local_instance_runs_workers_at_the_drivers_niceness():
+    # Ray's default nice 15 starves a multi-thread job beside other work (5.7x its idle time
+    # with one of two cores busy, 1.9x at nice 0: benchmarks/studies/ray_niceness); the
+    # instance `connect` starts runs its workers at nice 0. A fresh process: this module's
+    # own instance is started by its fixture.
+    code = (
+        "import os; from lfd_nemo.ray_backend import RayOptions, connect\n"
+        "with connect(RayOptions()) as ray:\n"
+        "    print(ray.get(ray.remote(lambda: os.nice(0)).remote()), os.nice(0))"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    env["PYTHONPATH"] = str(ROOT)
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0, out.stderr
+    worker, driver = out.stdout.split()[-2:]
+    assert worker == driver
+
+
+def test_a_cluster_that_ray_start_runs_here_is_joined_as_it_is(monkeypatch):
+    # ray.init without an address joins such a cluster and refuses new settings for it
+    calls: list = []
+
+    class RayWithAClusterRunning:
+        def is_initialized(self) -> bool:
+            return False
+
+        def init(self, address=None, **kwargs) -> None:
+            calls.append(kwargs)
+            if "_system_config" in kwargs:
+                raise ValueError(
+                    "When connecting to an existing cluster, _system_config must not be provided."
+                )
+
+        def shutdown(self) -> None:
+            calls.append("shutdown")
+
+    monkeypatch.setattr(ray_backend, "import_ray", RayWithAClusterRunning)
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    with connect(RayOptions()):
+        pass
+    assert calls[0]["_system_config"] == LOCAL_SYSTEM_CONFIG
+    assert "_system_config" not in calls[1] and calls[2] == "shutdown"
 
 
 @pytest.fixture(scope="module", autouse=True)
