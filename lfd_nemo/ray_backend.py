@@ -110,12 +110,13 @@ def connect(options: RayOptions) -> Iterator[Any]:
 
 
 def _init(ray: Any, address: str | None, kwargs: dict[str, Any]) -> None:
-    """`ray.init`; without an address it joins a cluster that `ray start` runs here, whose
-    settings cannot be changed: that one is joined without `LOCAL_SYSTEM_CONFIG`."""
+    """`ray.init`; without an address it joins a cluster that `ray start` runs here, and
+    refuses settings for it (a ValueError): that one is joined without `LOCAL_SYSTEM_CONFIG`
+    (any other ValueError is raised again by the second call)."""
     try:
         ray.init(address=address, **kwargs)
-    except ValueError as err:
-        if "_system_config" not in kwargs or "existing cluster" not in str(err):
+    except ValueError:
+        if "_system_config" not in kwargs:
             raise
         logger.info("joining the Ray cluster running on this machine as it is")
         ray.init(address=address, **{k: v for k, v in kwargs.items() if k != "_system_config"})
