@@ -4,11 +4,20 @@ Both tasks use the same five object videos, negatives and training config, so th
 share fingerprints: the five are trained once, into a cache private to this test module (so
 the check always runs on detectors trained by the code under test), and reused by the second
 task.
+
+The detectors train without restarts (`BUDGET`): one run of the default's 120 steps each,
+instead of three restarts and 280 steps; everything else is the default config, the cable's
+larger input included. Trained cold, the default budget takes about 17 minutes on a 2-core
+machine without bf16, two thirds of the whole suite; how good it is, over seeds, is measured
+by `benchmarks.seeds` (docs/benchmarks.md). ``LFD_NEMO_E2E_BUDGET=default`` runs this module
+on the default budget.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +30,12 @@ from lfd_nemo.video import read_video
 
 ROOT = Path(__file__).resolve().parents[1]
 GOAL_TOLERANCE_PX = 8.0
+# TrainConfig overrides of every task here. Measured with them (seed 0, two threads, fp32,
+# 2026-12-18): a cold cow_top in 520 s (the default budget: 980 s), every goal within 1.8 px
+# of the truth, the LeRobot labels' correlation with the true reward 0.97-1.0. 80 steps
+# instead of 120 took 350 s and failed that correlation (0.70 on demo_02: the cow detector
+# lost the carried cow for 17 frames), though its goals were right at seeds 0-2.
+BUDGET = {} if os.environ.get("LFD_NEMO_E2E_BUDGET") == "default" else {"restarts": 1}
 
 pytestmark = pytest.mark.slow
 
@@ -29,7 +44,8 @@ def _task(name: str) -> TaskConfig:
     p = ROOT / "tasks" / f"{name}.yaml"
     if not (ROOT / "demos" / name).is_dir() or not (ROOT / "demos" / "objects").is_dir():
         pytest.skip("bundled demos not rendered (lfd-nemo render-demos)")
-    return TaskConfig.load(p)
+    task = TaskConfig.load(p)
+    return dataclasses.replace(task, detector={**task.detector, **BUDGET})
 
 
 def _ground_truth(task: TaskConfig) -> dict[str, np.ndarray]:
@@ -120,6 +136,7 @@ def test_cow_top_from_a_lerobot_av1_dataset(tmp_path, cache):
             "objects": {k: str(v) for k, v in task.objects.items()},
             "negatives": [str(p) for p in task.negatives],
             "demonstrations": [{"lerobot": str(root), "camera": camera}],
+            "detector": task.detector,
         }
     )
     mp4 = extract(task, tmp_path / "mp4", cache_dir=cache, recording=False)
@@ -150,7 +167,7 @@ def test_cow_top_from_a_lerobot_av1_dataset(tmp_path, cache):
         success = np.asarray(side.column("success"))[sel]
         assert reward[-1] > reward[0] and not success[0] and success[-1], video.name
         assert not truth.success[0] and truth.success[-1], video.name
-        # 0.998 with one draw of the detectors, 0.944 with the two-thread draw this module trains
+        # 0.998 with one draw of the detectors, 0.944 with the default budget's two-thread draw
         assert np.corrcoef(reward, truth.reward)[0, 1] > 0.9, video.name
         assert (success == truth.success).mean() > 0.95, video.name  # 0.99 measured
 

@@ -334,7 +334,10 @@ def test_finds_person_in_held_out_visitors():
 
     labels = label_clip(REAL_CLIP)
     train_pos, train_neg, test = labels.split()
-    cfg = TrainConfig(height=54, steps=250, restarts=2, rung_steps=40)
+    # one run of 120 steps (no restarts): at seeds 0-2 (one thread, 2026-12-18) 100 % of the
+    # held-out detections inside the box, present on 100 %, on none of the empty room; the
+    # previous budget (2 restarts, 330 steps) took 145 s of a 26-minute suite here.
+    cfg = TrainConfig(height=54, steps=120, restarts=1)
     v = read_video(REAL_CLIP, cfg.input_size((labels.width, labels.height)))
     pos = Video(v.frames[train_pos], v.original_size, v.fps, v.path)
     neg = Video(v.frames[train_neg], v.original_size, v.fps, v.path)
