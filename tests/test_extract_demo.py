@@ -169,7 +169,7 @@ def test_cow_top_from_a_lerobot_av1_dataset(tmp_path, cache):
         assert not truth.success[0] and truth.success[-1], video.name
         # 0.998 with one draw of the detectors, 0.944 with the default budget's two-thread draw
         assert np.corrcoef(reward, truth.reward)[0, 1] > 0.9, video.name
-        assert (success == truth.success).mean() > 0.95, video.name  # 0.99 measured
+        assert (success == truth.success).mean() > 0.95, video.name  # 0.97-1.0 measured
 
 
 # ------------------------------------------------------------------ relational goal (issue 15)
