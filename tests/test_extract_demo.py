@@ -34,7 +34,11 @@ GOAL_TOLERANCE_PX = 8.0
 # 2026-12-18): a cold cow_top in 520 s (the default budget: 980 s), every goal within 1.8 px
 # of the truth, the LeRobot labels' correlation with the true reward 0.97-1.0. 80 steps
 # instead of 120 took 350 s and failed that correlation (0.70 on demo_02: the cow detector
-# lost the carried cow for 17 frames), though its goals were right at seeds 0-2.
+# lost the carried cow for 17 frames), though its goals were right at seeds 0-2. Other draws
+# of this budget (seeds 1 and 2, one thread): goals within 1.9 px, cow_top's and
+# cow_right_of_cube's checks pass; at seed 1 all_top_left misses demo_06 and demo_08 (the
+# cable under its presence threshold, as the default budget's seed 1 does), and at seed 2
+# the cow's reward on demo_01's mp4 frames correlates 0.88 with the true one.
 BUDGET = {} if os.environ.get("LFD_NEMO_E2E_BUDGET") == "default" else {"restarts": 1}
 
 pytestmark = pytest.mark.slow
