@@ -194,8 +194,10 @@ def reward_dir(tmp_path_factory):
 
     write_frames(root / "pos", [noisy(draw(bg, p)) for p in zip(cx, cy, strict=True)])
     write_frames(root / "neg", [noisy(bg) for _ in range(120)])
-    # The detector engineer's known-good small budget (tests/test_train.py, slow test).
-    cfg = TrainConfig(height=48, steps=150, restarts=2, rung_steps=30)
+    # One run of 60 steps: every test of this module passed with it at seeds 0-4 (2026-12-18;
+    # 23 s at seeds 0-2, 41 s at seeds 3 and 4), against 57 s for the 2-restart, 150-step
+    # budget it replaced.
+    cfg = TrainConfig(height=48, steps=60, restarts=1)
     det = train_detector(root / "pos", [root / "neg"], cfg)
     det.save(root / "detectors" / "red.pt")
     spec = RewardSpec(

@@ -287,10 +287,11 @@ def test_learns_synthetic_square(synthetic_clip):
     """Issue 2 'Done when': error < 3 % of the diagonal, `present` separates the clips."""
     from conftest import make_synthetic_frames
 
-    # the default schedule (3 restarts, rung at 80, survivor to 120): seeds 0-2 measured 2.3,
-    # 2.0, 0.7 px. A cut-down one (2 restarts, rung at 30, to 150) ranks restarts by noise
-    # and gave 0.6-4.9 px over two seeds.
-    cfg = TrainConfig(height=48)
+    # One run of the default's 120 steps, no restarts (the default: 3 restarts, 280 steps in
+    # all; 96 s against 40 s here). Measured 2026-12-18, seeds 0-4, fp32: error 0.41-0.47 px,
+    # present 100 % / 0 % of the negatives, box centre 0.8-1.0 px off, IoU 0.63-0.68; seeds
+    # 3 and 4 passed through a redraw (their first draws agreed with motion on 6 % and 2 %).
+    cfg = TrainConfig(height=48, restarts=1)
     det = train_detector(synthetic_clip.positive, [synthetic_clip.negative_dir], cfg)
     # held-out clip: new background noise and trajectory phase (other seed)
     pos, neg, xy = make_synthetic_frames(seed=1)
