@@ -335,10 +335,11 @@ def test_finds_person_in_held_out_visitors():
 
     labels = label_clip(REAL_CLIP)
     train_pos, train_neg, test = labels.split()
-    # one run of 120 steps (no restarts): at seeds 0-2 (one thread, 2026-12-18) 100 % of the
-    # held-out detections inside the box, present on 100 %, on none of the empty room; the
-    # previous budget (2 restarts, 330 steps) took 145 s of a 26-minute suite here.
-    cfg = TrainConfig(height=54, steps=120, restarts=1)
+    # one run of 60 steps (no restarts): at seeds 0-4 (2026-12-18; seed 4 through a redraw)
+    # 100 % of the held-out detections inside the box, present on 100 %, on none of the empty
+    # room, training in 36-37 s at two threads (68 s with the redraw). 120 steps gave the same
+    # at seeds 0-2 and took 92 s in the suite; 2 restarts and 330 steps, 145 s.
+    cfg = TrainConfig(height=54, steps=60, restarts=1)
     v = read_video(REAL_CLIP, cfg.input_size((labels.width, labels.height)))
     pos = Video(v.frames[train_pos], v.original_size, v.fps, v.path)
     neg = Video(v.frames[train_neg], v.original_size, v.fps, v.path)
