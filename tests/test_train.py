@@ -12,7 +12,11 @@ from lfd_nemo.errors import InputError
 from lfd_nemo.train import TrainConfig, calibrate_threshold, train_detector
 from lfd_nemo.video import Video, read_video
 
-TINY = dict(height=24, depth=1, channels=4, steps=6, restarts=2, rung_steps=2, val_every=2)
+# redraws=0: a network this small fails the motion check and would be trained three times
+# (the redraws have their own tests, tests/test_agreement.py)
+TINY = dict(
+    height=24, depth=1, channels=4, steps=6, restarts=2, rung_steps=2, val_every=2, redraws=0
+)
 
 
 def _video(frames: np.ndarray, name: str = "v") -> Video:
