@@ -23,6 +23,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from lfd_nemo.coords import box_to_pixels, pixels_to_z, z_to_pixels  # noqa: F401 (re-exported)
+from lfd_nemo.malloc import keep_freed_memory
 
 logger = logging.getLogger(__name__)
 
@@ -153,6 +154,7 @@ class SpatialEncoder(nn.Module):
 
     def __init__(self, depth: int = 4, channels: int = 16, extent: bool = False) -> None:
         super().__init__()
+        keep_freed_memory()  # its activations outgrow malloc's mmap threshold (lfd_nemo.malloc)
         self.depth = depth
         self.channels = channels
         self.stem = nn.Sequential(
