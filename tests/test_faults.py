@@ -54,6 +54,9 @@ class Run:
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             env=ENV,
+            # a shell starts background jobs with SIGINT ignored, and Python then never raises
+            # KeyboardInterrupt: the Ctrl-C below would be lost (as in tests/test_label.py)
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
         )
         self.buf = bytearray()
         self.reader = threading.Thread(target=self._read, daemon=True)
