@@ -1,10 +1,10 @@
 """Keep freed memory for reuse: glibc's malloc would hand large tensors back to the kernel.
 
 A training step at 90x120 (the bundled cable) allocates 35 MB per activation, a detection
-batch 80 MB. glibc serves every allocation above its mmap threshold (at most 32 MB) with a
+batch at 60x80 79 MB. glibc serves every allocation above its mmap threshold (at most 32 MB) with a
 fresh ``mmap`` and returns it with ``munmap`` when freed, so each such tensor is paid again in
 page faults on first touch: on a 2-core fp32 machine a ReLU over 35 MB took 17 ms this way
-and 2.2 ms from reused memory, and a cable detector trained 1.8x faster with reuse
+and 2.2 ms from reused memory, and a default cable detector trained in 281 s instead of 566
 (docs/method.md, Speed). `keep_freed_memory` tells malloc to use its heap for every size and
 not to shrink it, so freed activations are reused by the next step. The numbers computed are
 the same bit for bit: only where the memory comes from changes.
@@ -17,7 +17,6 @@ malloc as it is, and so does any ``MALLOC_*`` setting of one's own in the enviro
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import logging
 import os
 import sys
@@ -53,7 +52,7 @@ def _apply() -> bool:
     if not sys.platform.startswith("linux"):
         return False
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        libc = ctypes.CDLL("libc.so.6")  # glibc's soname (musl's has none: OSError)
         mallopt = libc.mallopt
         libc.gnu_get_libc_version  # noqa: B018 - only glibc has it (musl has mallopt as a stub)
     except (OSError, AttributeError):

@@ -7,10 +7,11 @@ task.
 
 The detectors train without restarts (`BUDGET`): one run of the default's 120 steps each,
 instead of three restarts and 280 steps; everything else is the default config, the cable's
-larger input included. Trained cold, the default budget takes about 17 minutes on a 2-core
-machine without bf16, two thirds of the whole suite; how good it is, over seeds, is measured
-by `benchmarks.seeds` (docs/benchmarks.md). ``LFD_NEMO_E2E_BUDGET=default`` runs this module
-on the default budget.
+larger input included. Trained cold, the default budget takes about 12 minutes on a 2-core
+machine without bf16 (17 before freed memory was reused, `lfd_nemo.malloc`), more than the
+rest of the suite; how good it is, over seeds, is measured by `benchmarks.seeds`
+(docs/benchmarks.md). ``LFD_NEMO_E2E_BUDGET=default`` runs this module on the default
+budget.
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ from lfd_nemo.video import read_video
 ROOT = Path(__file__).resolve().parents[1]
 GOAL_TOLERANCE_PX = 8.0
 # TrainConfig overrides of every task here. Measured with them (seed 0, two threads, fp32,
-# 2026-12-18): a cold cow_top in 520 s (the default budget: 980 s), every goal within 1.8 px
+# 2026-12-18): a cold cow_top in 520 s (the default budget: 980 s; since freed memory is
+# reused, 345-362 s inside the suite), every goal within 1.8 px
 # of the truth, the LeRobot labels' correlation with the true reward 0.97-1.0. 80 steps
 # instead of 120 took 350 s and failed that correlation (0.70 on demo_02: the cow detector
 # lost the carried cow for 17 frames), though its goals were right at seeds 0-2. Other draws

@@ -3,9 +3,9 @@
 Trains default detectors of the demo world (``redraws`` off) once with
 ``LFD_NEMO_MALLOC=system`` (glibc as it is) and once with
 `lfd_nemo.malloc.keep_freed_memory` (the default), each in a fresh process, one after the
-other, and times `benchmarks.detect_speed` the same way. Each training prints its time and what shows whether the network changed (threshold,
-last validation loss, a hash of the weights and of its detections on the tabletop test
-video). Run on an idle machine::
+other, and times `benchmarks.detect_speed` the same way. Each training prints its time and
+what shows whether the network changed (threshold, last validation loss, a hash of the
+weights and of its detections on the tabletop test video). Run on an idle machine::
 
     python -m benchmarks.studies.malloc [--objects cable cow] [--out DIR]
 
