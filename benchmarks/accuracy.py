@@ -82,7 +82,7 @@ class Setting:
 
 
 def demo_settings(root: Path = ROOT) -> dict[str, Setting]:
-    """The demo world's two settings (DESIGN.md layout of ``demos/``)."""
+    """The demo world's two settings (docs/design.md layout of ``demos/``)."""
     d = root / "demos"
     return {
         "tabletop": Setting(

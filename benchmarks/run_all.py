@@ -1,4 +1,7 @@
-"""Reproduce every number of docs/benchmarks.md: ``python -m benchmarks.run_all``.
+"""Reproduce docs/benchmarks.md's generated sections: ``python -m benchmarks.run_all``.
+
+The accuracy, ablation and speed tables, and with ``--seeds`` the seed runs; sections that
+another script writes (ONNX, memory, LeRobot, Ray, the studies) name it there.
 
 Steps (each writes one JSON file under ``--out``, default ``out/bench/``, and is skipped
 when that file exists, so an interrupted run resumes where it stopped; ``--force`` redoes
@@ -23,7 +26,7 @@ them):
 6. ``accuracy_<setting>``: scores of every method (always recomputed from 4 and 5); bar
    chart ``docs/bench_<setting>.png``.
 7. ``ablations``: `benchmarks.ablations` on one tabletop object, every thread.
-8. ``seeds``, only with ``--seeds 0 1 2 3 4`` (about 55 min on two cores): `benchmarks.seeds`,
+8. ``seeds``, only with ``--seeds 0 1 2 3 4`` (hours: `benchmarks.seeds` gives the cost),
    issue 13's runs over seeds, tabletop, bin, bundled tasks and real-clip splits, two
    one-thread worker processes; records in ``<out>/seeds/``, resumable job by job.
 9. the generated sections of ``docs/benchmarks.md`` (text outside them is kept). The

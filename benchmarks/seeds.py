@@ -23,8 +23,11 @@ record exists is skipped, so an interrupted run resumes where it stopped.
 are cached in their own folder: run_all's cache holds the two-thread detectors of the timed
 ``lfd-nemo extract``, and these are all one-thread.
 
-Cost of seeds 0-4: 5 x (5 tabletop + 5 bin + 4 real) = 70 detectors at ~90 s each on one core
-(the bundled-task draws train nothing), ~55 min on two cores of a quiet machine.
+Cost of seeds 0-4: 5 x (5 tabletop + 5 bin + 4 real) = 70 detectors (the bundled-task draws
+train nothing). Estimated at ~90 s each on one bf16 core (~55 min on two); on the fp32 AMD
+EPYC of the committed records (one thread, a shared machine, before freed memory was reused)
+their medians were 336-512 s per detector, 10.7 CPU-hours in all: about 5.4 h on two
+workers.
 
 `benchmarks.targets` renders the ``seeds`` section of docs/benchmarks.md from a records
 folder: issue 13's targets with pass/fail computed from the records, then per-seed tables.
@@ -33,7 +36,7 @@ default, each config in its own ``--records`` folder)::
 
     python -m benchmarks.seeds --seeds 0 1 2 3 4 --records out/seeds  # train and score
     python -m benchmarks.seeds --seeds 1 --settings real --records out/seeds  # a part of it
-    python -m benchmarks.seeds --records benchmarks/results/seeds-2026-12-15 \\
+    python -m benchmarks.seeds --records benchmarks/results/seeds-2026-12-18-crop \\
         --docs docs/benchmarks.md  # only rewrite the section from committed records
 """
 

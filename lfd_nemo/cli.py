@@ -1,6 +1,6 @@
 """The `lfd-nemo` command line: parse arguments, set up logging and progress bars, call the library.
 
-Exit codes (DESIGN.md): 0 success; 2 bad input or usage (one line on stderr, no traceback);
+Exit codes (docs/design.md): 0 success; 2 bad input or usage (one line on stderr, no traceback);
 1 internal error (traceback); 130 interrupted by Ctrl-C (finished work is kept).
 
 Each subcommand has a `_cmd_<name>(args) -> int` handler that turns the argparse namespace

@@ -1,6 +1,6 @@
 """Task YAML (schema 1) -> `TaskConfig`: paths resolved, globs expanded, everything validated.
 
-The schema is fixed in DESIGN.md::
+The schema is fixed in docs/design.md::
 
     name: cow_top                  # required; [a-z0-9_-]+
     description: ...               # optional

@@ -16,7 +16,7 @@ from the positive video's motion masks (`lfd_nemo.motion`):
    the connected part of the head's mask at the location map's peak (`object_part`); its
    probability-weighted centroid is the location (the centre) and its extent the box.
 
-All maps are at the network's input size ``(h, w)``; `model.z_to_pixels` /
+All maps are at the network's input size ``(h, w)``; `coords.z_to_pixels` /
 `model.box_to_pixels` take the results to original pixels.
 """
 

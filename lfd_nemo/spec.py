@@ -4,7 +4,7 @@ Both are plain frozen dataclasses with a schema version, `to_dict` / `from_dict`
 round-trip exactly (``GoalSpec.from_dict(s.to_dict()) == s``), validation that names the
 offending field, and atomic writes (a temporary file in the same folder, then `os.replace`),
 so an interrupted run never leaves a half-written spec. Field names and layout are the
-contract of DESIGN.md; every location is in pixels of the original demo frame (x = column,
+contract of docs/design.md; every location is in pixels of the original demo frame (x = column,
 y = row, origin at the centre of the top-left pixel).
 """
 

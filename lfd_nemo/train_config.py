@@ -1,6 +1,6 @@
 """The training configuration: every knob of a NEMO detector's training, with its default.
 
-Its fields are the keys of a task YAML's ``detector:`` section (DESIGN.md); defaults follow
+Its fields are the keys of a task YAML's ``detector:`` section (docs/design.md); defaults follow
 the paper (section IV-B) except where `benchmarks/` measured better (noted per field).
 """
 
