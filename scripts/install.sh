@@ -24,7 +24,11 @@ fi
 
 python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-# torch first, pinned: a bare `torch` requirement would pull a multi-GB CUDA build.
-.venv/bin/python -m pip install -q "torch==2.13.0"
+# torch first, pinned: a bare `torch` requirement would pull a multi-GB CUDA build. Where the
+# package index's torch 2.13.0 is itself the CUDA build (public PyPI on Linux), name a CPU
+# index: LFD_NEMO_TORCH_INDEX=https://download.pytorch.org/whl/cpu bash scripts/install.sh
+torch_index=()
+[ -n "${LFD_NEMO_TORCH_INDEX:-}" ] && torch_index=(--index-url "$LFD_NEMO_TORCH_INDEX")
+.venv/bin/python -m pip install -q "${torch_index[@]}" "torch==2.13.0"
 .venv/bin/python -m pip install -q -e ".[sim,lerobot,onnx,ray,dev]"
 echo "install.sh: ready: $(.venv/bin/lfd-nemo --version)"
