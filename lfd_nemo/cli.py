@@ -366,7 +366,9 @@ def _cmd_label(args: argparse.Namespace) -> int:
     ds = LeRobotDataset.open(args.dataset)
     episodes = ds.episodes(args.camera, args.episodes)  # bad camera / episode: exit 2 now
     output = args.output if args.output is not None else ds.root / DEFAULT_OUTPUT
-    inputs = [args.spec, *sorted({ep.video for ep in episodes})]
+    # the dataset's own folders are inputs: a sidecar may sit at its root, not among its files
+    own = [ds.root / d for d in ("meta", "data", "videos", "images")]
+    inputs = [args.spec, *own, *sorted({ep.video for ep in episodes})]
     for rel in rf.spec.detectors.values():
         det = args.spec.parent / rel
         inputs += [det, metadata_path(det)]
@@ -419,6 +421,26 @@ def _cmd_label(args: argparse.Namespace) -> int:
         remove_parts(result.output)
         logger.info("wrote the dataset copy with next.reward/next.success to %s", args.into_dataset)
     return 0
+
+
+def _count(text: str, least: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = least - 1
+    if value < least:
+        raise argparse.ArgumentTypeError(f"'{text}' is not an integer >= {least}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    """``"32"`` -> 32; 0, negatives and non-integers are usage errors (argparse type)."""
+    return _count(text, 1)
+
+
+def _non_negative_int(text: str) -> int:
+    """``"0"`` -> 0; negatives and non-integers are usage errors (argparse type)."""
+    return _count(text, 0)
 
 
 def _episode_list(text: str) -> list[int]:
@@ -645,7 +667,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--episodes", type=_episode_list, metavar="0,1,2", help="only these episodes (default all)"
     )
     p.add_argument(
-        "--batch", type=int, default=32, metavar="N", help="frames decoded at a time (default 32)"
+        "--batch",
+        type=_positive_int,
+        default=32,
+        metavar="N",
+        help="frames decoded at a time (default 32)",
     )
     p.add_argument(
         "--into-dataset",
@@ -693,7 +719,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--seed",
-        type=int,
+        type=_non_negative_int,
         default=0,
         help="base seed; video k gets seed*1000+k (default 0, the bundled data)",
     )

@@ -75,6 +75,24 @@ def _check_path(path: str | Path) -> Path:
     return p
 
 
+def _opencv_path(path: Path, what: str = "video") -> str:
+    """`path` as the string OpenCV opens; a name that is not UTF-8 is an `InputError`.
+
+    Such a name (bytes that Python keeps as surrogates) crashes OpenCV's file functions
+    with a segmentation fault instead of failing.
+    """
+    name = str(path)
+    try:
+        name.encode("utf-8")
+    except UnicodeEncodeError:
+        shown = name.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
+        raise InputError(
+            f"{what} '{shown}' has a file name that is not valid UTF-8, which OpenCV cannot "
+            f"open: rename it (or its folder)"
+        ) from None
+    return name
+
+
 def _frame_files(folder: Path) -> list[Path]:
     files = sorted(f for f in folder.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
     if not files:
@@ -98,7 +116,7 @@ def _cache_key(path: Path, size: tuple[int, int] | None) -> tuple:
 
 def _iter_file_frames(path: Path) -> Iterator[np.ndarray]:
     """Yield the frames of a video file as ``(H, W, 3) uint8`` RGB."""
-    cap = cv2.VideoCapture(str(path))
+    cap = cv2.VideoCapture(_opencv_path(path))
     if not cap.isOpened():
         raise InputError(f"video '{path}' cannot be decoded: use a format OpenCV reads (e.g. .mp4)")
     try:
@@ -112,7 +130,7 @@ def _iter_file_frames(path: Path) -> Iterator[np.ndarray]:
 
 
 def _read_image(path: Path) -> np.ndarray:
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    bgr = cv2.imread(_opencv_path(path, "frame"), cv2.IMREAD_COLOR)
     if bgr is None:
         raise InputError(f"frame '{path}' cannot be decoded: use .jpg or .png images")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
@@ -129,7 +147,7 @@ def _iter_frames(path: Path) -> Iterator[np.ndarray]:
 def _fps(path: Path) -> float:
     if path.is_dir():
         return 0.0
-    cap = cv2.VideoCapture(str(path))
+    cap = cv2.VideoCapture(_opencv_path(path))
     try:
         fps = float(cap.get(cv2.CAP_PROP_FPS))
     finally:
@@ -383,7 +401,7 @@ def frame_count(path: str | Path) -> int:
     if p.is_dir():
         n = len(_frame_files(p))
     else:
-        cap = cv2.VideoCapture(str(p))
+        cap = cv2.VideoCapture(_opencv_path(p))
         if not cap.isOpened():
             raise InputError(
                 f"video '{p}' cannot be decoded: use a format OpenCV reads (e.g. .mp4)"

@@ -218,12 +218,20 @@ def test_cli_label_v21_h264_and_errors(spec, tmp_path, capsys):
         (["--camera", CAMERA, "--episodes", "0,0"], "name an episode twice"),
         (["--camera", CAMERA, "--episodes", "0", "--into-dataset", str(tmp_path / "c")], "every"),
         (["--camera", CAMERA, "-o", str(spec)], "also an input"),
+        (["--camera", CAMERA, "-o", str(root / "meta" / "info.json")], "inside the input"),
+        (["--camera", CAMERA, "-o", str(root / "data" / "new.parquet")], "inside the input"),
         (["--camera", CAMERA, "-o", str(out), "--into-dataset", str(root / "copy")], "inside"),
     ]
+    info = (root / "meta" / "info.json").read_bytes()
     for extra, message in bad:
         assert main(["-q", "label", str(spec), str(root), *extra]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0], err
+    assert (root / "meta" / "info.json").read_bytes() == info  # the dataset is untouched
+    assert not (root / "data" / "new.parquet").exists()
+    with pytest.raises(SystemExit) as exit_:  # a usage error, from argparse
+        main(["-q", "label", str(spec), str(root), "--camera", CAMERA, "--batch", "0"])
+    assert exit_.value.code == 2 and "integer >= 1" in capsys.readouterr().err
     video = next((root / "videos").rglob("*.mp4"))
     video.write_bytes(b"\x00" * 1000)
     assert main(["-q", "label", str(spec), str(root), "--camera", CAMERA, "-o", str(out)]) == 2

@@ -95,6 +95,46 @@ def test_undecodable_video(tmp_path):
         frame_count(bad)
 
 
+def test_a_file_name_that_is_not_utf8_is_an_input_error(synthetic_clip, tmp_path):
+    """OpenCV segfaults on such a name (a surrogate in the str): every reader refuses it first.
+
+    Run in a child interpreter, so that a crash fails this test instead of the whole suite.
+    """
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    folder = tmp_path / os.fsdecode(b"fr\xe9mes")  # a frame folder whose name is not UTF-8
+    shutil.copytree(synthetic_clip.positive_dir, folder)
+    video = tmp_path / os.fsdecode(b"d\xe9mo.mp4")
+    shutil.copy(synthetic_clip.positive, video)
+    code = (
+        "import os, sys\n"
+        "from lfd_nemo.errors import InputError\n"
+        "from lfd_nemo.video import frame_count, iter_video, read_ends, read_frames, read_video\n"
+        "from lfd_nemo.video import video_size\n"
+        "for name in sys.argv[1:]:\n"
+        "    path = os.fsdecode(os.fsencode(name))\n"
+        "    readers = [read_video, lambda p: next(iter_video(p)), lambda p: read_ends(p, 2),\n"
+        "               lambda p: read_frames(p, [0]), video_size]\n"
+        "    if not os.path.isdir(path):  # a folder's frames are counted, not opened\n"
+        "        readers.append(frame_count)\n"
+        "    for read in readers:\n"
+        "        try:\n"
+        "            read(path)\n"
+        "        except InputError as err:\n"
+        "            assert 'not valid UTF-8' in str(err), err\n"
+        "        else:\n"
+        "            raise SystemExit(f'no error for {name!r}')\n"
+        "print('ok')\n"
+    )
+    env = {**os.environ, "PYTHONFAULTHANDLER": "1"}
+    args = [sys.executable, "-c", code, os.fsencode(video), os.fsencode(folder)]
+    run = subprocess.run(args, capture_output=True, text=True, env=env, timeout=120)
+    assert run.returncode == 0 and run.stdout.strip() == "ok", run.stderr[-2000:]
+
+
 def test_empty_folder(tmp_path):
     with pytest.raises(InputError, match=r"no \.jpg/\.png frames"):
         read_video(tmp_path)
