@@ -30,11 +30,11 @@ from typing import Any
 import yaml
 
 from lfd_nemo.errors import InputError
+from lfd_nemo.spec import NAME_PATTERN
 
 logger = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
-NAME_PATTERN = re.compile(r"^[a-z0-9_-]+$")
 _GLOB_CHARS = re.compile(r"[*?\[]")
 _KEYS = (
     "schema",
@@ -433,7 +433,7 @@ def _kind(value: Any) -> str:
 
 def _check_name(value: Any, key: str, where: str, *, is_key: bool = False) -> str:
     what = f"object name {value!r} in '{key}'" if is_key else f"'{key}' {value!r}"
-    if not isinstance(value, str) or not NAME_PATTERN.match(value):
+    if not isinstance(value, str) or not NAME_PATTERN.fullmatch(value):
         raise InputError(
             f"{where}: {what} is not a valid name: use lowercase letters, digits, '_' and '-'"
         )

@@ -35,6 +35,9 @@ from lfd_nemo.errors import InputError
 from lfd_nemo.extent import read_extent, readout_level, typical_size
 from lfd_nemo.fileio import StagedFiles, metadata_path, output_error
 from lfd_nemo.model import (
+    MAX_CHANNELS,
+    MAX_DEPTH,
+    MAX_SIZE,
     OUTPUTS,
     SpatialEncoder,
     autocast,
@@ -88,17 +91,23 @@ def validate_metadata(meta: Any, path: str | Path) -> None:
     m = meta.get("model")
     if not isinstance(m, dict):
         raise bad("model", "an object", m)
-    for key in ("depth", "channels"):
-        if not positive_int(m.get(key)):
-            raise bad(f"model.{key}", "a positive integer", m.get(key))
+    for key, most in (("depth", MAX_DEPTH), ("channels", MAX_CHANNELS)):
+        if not positive_int(m.get(key)) or m[key] > most:
+            raise bad(f"model.{key}", f"an integer from 1 to {most}", m.get(key))
     size = m.get("input_size")
-    if not isinstance(size, list) or len(size) != 2 or not all(positive_int(v) for v in size):
-        raise bad("model.input_size", "a list [height, width] of 2 positive integers", size)
+    if (
+        not isinstance(size, list)
+        or len(size) != 2
+        or not all(positive_int(v) and v <= MAX_SIZE for v in size)
+    ):
+        raise bad(
+            "model.input_size", f"a list [height, width] of 2 integers from 1 to {MAX_SIZE}", size
+        )
     if m.get("readout", "global") not in READOUTS:
         raise bad("model.readout", f"one of {', '.join(READOUTS)}", m.get("readout"))
     radius = m.get("readout_radius", 2)
-    if isinstance(radius, bool) or not isinstance(radius, int) or radius < 0:
-        raise bad("model.readout_radius", "an integer >= 0", radius)
+    if isinstance(radius, bool) or not isinstance(radius, int) or not 0 <= radius <= MAX_SIZE:
+        raise bad("model.readout_radius", f"an integer from 0 to {MAX_SIZE}", radius)
     if not isinstance(m.get("tta", False), bool):
         raise bad("model.tta", "true or false", m.get("tta"))
     if not isinstance(m.get("extent", False), bool):

@@ -61,6 +61,11 @@ class ResidualBlock(nn.Module):
         return F.relu(y.add_(x), inplace=True)
 
 
+# The largest network a config or a detector file may ask for; larger only exhausts memory.
+MAX_SIZE = 2048  # px: input height or width
+MAX_DEPTH = 64  # residual blocks
+MAX_CHANNELS = 512  # channels per block
+
 OUTPUTS = 7  # per cell: mask logit; log distances to the box's left, top, right, bottom
 # edges (cells, from the cell's centre); the mask centroid's offset (dx, dy) from the cell (cells)
 

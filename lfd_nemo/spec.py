@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +23,9 @@ from lfd_nemo.fileio import write_text_atomic
 
 GOAL_SCHEMA = "lfd-nemo/goal/1"
 REWARD_SCHEMA = "lfd-nemo/reward/1"
+MAX_FRAME_SIZE = 100_000  # px: the largest frame width or height of a spec (8K video is 7680)
+# an object name, in a task file and in the specs: `fullmatch` (a `$` would let "cow\n" in)
+NAME_PATTERN = re.compile(r"[a-z0-9_-]+")
 
 Vec2 = tuple[float, float]
 Mat2 = tuple[Vec2, Vec2]
@@ -87,6 +91,16 @@ class _Reader:
             raise self.fail(key, "a string", v)
         return v
 
+    def name(self, v: Any, key: str) -> str:
+        """An object name, by the task file's rule (`NAME_PATTERN`)."""
+        if not isinstance(v, str) or not NAME_PATTERN.fullmatch(v):
+            raise self.fail(
+                key,
+                "an object name of lowercase letters, digits, '_' and '-' (as in the task file)",
+                v,
+            )
+        return v
+
     def std2(self, v: Any, key: str) -> Vec2:
         """A pair of standard deviations: finite and >= 0."""
         out = self.vec2(v, key)
@@ -95,20 +109,37 @@ class _Reader:
         return out
 
     def cov2(self, v: Any, key: str) -> Mat2:
-        """A 2x2 covariance: symmetric and positive semi-definite (up to rounding)."""
+        """A 2x2 covariance: symmetric and positive semi-definite (up to rounding), with a
+        finite determinant (so the reward's floored covariance can be inverted)."""
         c = self.mat2(v, key)
         scale = abs(c[0][0]) + abs(c[1][1]) + 1.0
         det = c[0][0] * c[1][1] - c[0][1] * c[1][0]
-        if (
-            c[0][0] < 0
-            or c[1][1] < 0
-            or abs(c[0][1] - c[1][0]) > 1e-9 * scale
-            or det < -1e-9 * scale * scale
+        if (  # `not x >= y`, not `x < y`: a NaN (inf - inf) fails the check
+            not (c[0][0] >= 0 and c[1][1] >= 0)
+            or not abs(c[0][1] - c[1][0]) <= 1e-9 * scale
+            or not math.isfinite(det)
+            or not det >= -1e-9 * scale * scale
         ):
             raise self.fail(
-                key, "a symmetric positive semi-definite 2x2 matrix", [list(x) for x in c]
+                key,
+                "a symmetric positive semi-definite 2x2 matrix with a finite determinant",
+                [list(x) for x in c],
             )
         return c
+
+
+def _invertible(c: Mat2) -> bool:
+    """Whether `c` has a finite determinant > 0 and numpy inverts it to a finite matrix."""
+    det = c[0][0] * c[1][1] - c[0][1] * c[1][0]
+    if not (math.isfinite(det) and det > 0):
+        return False
+    import numpy as np  # here: reading a spec stays cheap for the CLI
+
+    try:
+        inv = np.linalg.inv(np.array(c, dtype=np.float64))
+    except np.linalg.LinAlgError:
+        return False
+    return bool(np.isfinite(inv).all())
 
 
 def _check_schema(r: _Reader, d: Mapping[str, Any], schema: str) -> None:
@@ -143,8 +174,8 @@ class FrameSize:
         d = r.mapping(d, "frame_size")
         w, h = r.get(d, "width", "frame_size."), r.get(d, "height", "frame_size.")
         for key, v in (("frame_size.width", w), ("frame_size.height", h)):
-            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
-                raise r.fail(key, "a positive integer", v)
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 < v <= MAX_FRAME_SIZE:
+                raise r.fail(key, f"a positive integer <= {MAX_FRAME_SIZE} (px)", v)
         return cls(w, h)
 
 
@@ -411,7 +442,7 @@ class ObjectGoal:
         scores = d.get("frame_scores")
         if scores is not None:
             scores = {
-                r.string(k, f"{key}.frame_scores"): r.number(v, f"{key}.frame_scores.{k}")
+                r.name(k, f"{key}.frame_scores"): r.number(v, f"{key}.frame_scores.{k}")
                 for k, v in r.mapping(scores, f"{key}.frame_scores").items()
             }
         return cls(
@@ -435,7 +466,7 @@ def _read_frame(v: Any, r: _Reader, key: str) -> str | None:
     if v == "image":
         return None
     if isinstance(v, Mapping) and set(v) == {"relative_to"} and isinstance(v["relative_to"], str):
-        return v["relative_to"]
+        return r.name(v["relative_to"], f"{key}.relative_to")
     raise r.fail(key, '"image" or {"relative_to": "<object>"}', v)
 
 
@@ -480,7 +511,7 @@ class GoalSpec:
         _check_schema(r, d, GOAL_SCHEMA)
         objects = r.mapping(r.get(d, "objects", ""), "objects")
         parsed = {
-            r.string(k, "objects"): ObjectGoal.from_dict(v, r, f"objects.{k}")
+            r.name(k, "objects"): ObjectGoal.from_dict(v, r, f"objects.{k}")
             for k, v in objects.items()
         }
         for k, o in parsed.items():
@@ -574,19 +605,22 @@ class RewardTerm:
     def from_dict(cls, d: Any, r: _Reader, key: str) -> RewardTerm:
         d = r.mapping(d, key)
         weight = r.number(d.get("weight", 1.0), f"{key}.weight")
-        if weight <= 0:
+        if not weight > 0:
             raise r.fail(f"{key}.weight", "> 0", weight)
         cov = r.mat2(r.get(d, "cov", f"{key}."), f"{key}.cov")
-        det = cov[0][0] * cov[1][1] - cov[0][1] * cov[1][0]
-        if cov[0][0] <= 0 or det <= 0 or cov[0][1] != cov[1][0]:
-            raise r.fail(f"{key}.cov", "symmetric positive definite", [list(c) for c in cov])
+        if not (cov[0][0] > 0 and cov[1][1] > 0) or cov[0][1] != cov[1][0] or not _invertible(cov):
+            raise r.fail(
+                f"{key}.cov",
+                "symmetric positive definite with a finite determinant and inverse",
+                [list(c) for c in cov],
+            )
         ref = d.get("relative_to")
         return cls(
-            object=r.string(r.get(d, "object", f"{key}."), f"{key}.object"),
+            object=r.name(r.get(d, "object", f"{key}."), f"{key}.object"),
             mean=r.vec2(r.get(d, "mean", f"{key}."), f"{key}.mean"),
             cov=cov,
             weight=weight,
-            relative_to=None if ref is None else r.string(ref, f"{key}.relative_to"),
+            relative_to=None if ref is None else r.name(ref, f"{key}.relative_to"),
         )
 
 
@@ -641,6 +675,12 @@ class RewardSpec:
         if not isinstance(terms_raw, list):
             raise r.fail("terms", "a list", terms_raw)
         terms = [RewardTerm.from_dict(t, r, f"terms[{i}]") for i, t in enumerate(terms_raw)]
+        weight_sum = sum(t.weight for t in terms)  # as the reward adds them
+        if not math.isfinite(weight_sum):
+            raise InputError(
+                f"{what}: fields 'terms[*].weight' sum to {weight_sum!r}, too large for the "
+                f"reward's normalisation: use smaller weights (only their ratios matter)"
+            )
         seen: dict[str, int] = {}
         for i, t in enumerate(terms):
             if t.object not in detectors:
@@ -666,7 +706,7 @@ class RewardSpec:
                     )
                 )
         for k, v in detectors.items():
-            r.string(k, "detectors")
+            r.name(k, "detectors")
             if not isinstance(v, str) or not v.strip() or Path(v).suffix != ".pt":
                 raise r.fail(f"detectors.{k}", "the path of a detector's .pt file", v)
         success = r.mapping(d.get("success", {}), "success")

@@ -13,8 +13,26 @@ from typing import Any
 
 from lfd_nemo.detector import READOUTS
 from lfd_nemo.errors import InputError
+from lfd_nemo.model import MAX_CHANNELS, MAX_DEPTH, MAX_SIZE
 
-MAX_SIZE = 2048  # px: the largest network input height or width (larger only exhausts memory)
+__all__ = ["MAX_SIZE", "TrainConfig"]
+
+# Upper bounds of the integer fields: far above any useful value, below what exhausts memory
+# or overflows a seed (`seed * 1000 + restart` seeds torch; numpy seeds are unsigned).
+LIMITS = {
+    "height": MAX_SIZE,
+    "width": MAX_SIZE,
+    "depth": MAX_DEPTH,
+    "channels": MAX_CHANNELS,
+    "batch_size": 1000,
+    "restarts": 1000,
+    "clutter_max": 100,
+    "hard_negatives": 100,
+    "val_batches": 10_000,
+    "readout_radius": MAX_SIZE,
+    "redraws": 100,
+    "seed": 2**32 - 1,
+}
 
 
 @dataclass
@@ -98,10 +116,6 @@ class TrainConfig:
                 raise bad(f, "use a positive integer")
         if self.width is not None and (not is_int(self.width) or self.width < 1):
             raise bad("width", "use a positive integer or null")
-        for f in ("height", "width"):
-            v = getattr(self, f)
-            if v is not None and v > MAX_SIZE:
-                raise bad(f, f"use at most {MAX_SIZE} px (the network's input size)")
         if not is_int(self.d_min) or self.d_min < 1:
             raise bad("d_min", "use a positive integer")
         if not is_int(self.d_max) or self.d_max < self.d_min:
@@ -159,10 +173,17 @@ class TrainConfig:
             raise bad("readout_radius", "use an integer >= 0")
         if self.precision not in ("auto", "bf16", "fp32"):
             raise bad("precision", "use 'auto', 'bf16' or 'fp32'")
-        if not is_int(self.seed):
-            raise bad("seed", "use an integer")
+        if not is_int(self.seed) or self.seed < 0:
+            raise bad("seed", f"use an integer from 0 to {LIMITS['seed']}")
         if not is_int(self.redraws) or self.redraws < 0:
             raise bad("redraws", "use an integer >= 0 (0: keep the first draw)")
+        for f, most in LIMITS.items():  # every field's type is checked above
+            v = getattr(self, f)
+            if v is not None and v > most:
+                if f == "seed":
+                    raise bad(f, f"use an integer from 0 to {most}")
+                unit = " px (the network's input size)" if f in ("height", "width") else ""
+                raise bad(f, f"use at most {most}{unit}")
 
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> TrainConfig:

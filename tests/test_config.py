@@ -84,6 +84,7 @@ def test_single_string_demonstration(videos):
         ({"objects": KeyError}, "missing required key 'objects'"),
         ({"demonstrations": KeyError}, "missing required key 'demonstrations'"),
         ({"name": "Cow Top"}, "'name' 'Cow Top' is not a valid name"),
+        ({"name": "cow\n"}, "'name' 'cow\\n' is not a valid name"),  # `$` matched before "\n"
         ({"objects": {"Big Cow": "../objects/cow"}}, "object name 'Big Cow' in 'objects'"),
         ({"objects": ["../objects/cow"]}, "'objects' must be a non-empty mapping"),
         (

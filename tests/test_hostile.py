@@ -769,6 +769,18 @@ CASES = [
         ("'model.input_size'",),
     ),
     Case(
+        "input-size-huge",  # cv2 asked for 30 GB, torch for 60 GB (a hand-edited file)
+        _detect_with(_set("model.input_size", [100000, 100000])),
+        2,
+        ("'model.input_size'", "2048"),
+    ),
+    Case(
+        "radius-huge",  # overflowed in the readout, after the file had loaded
+        _detect_with(_set("model.readout_radius", 10**21)),
+        2,
+        ("'model.readout_radius'",),
+    ),
+    Case(
         "input-size-string",
         _detect_with(_set("model.input_size", "60x80")),
         2,

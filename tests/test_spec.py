@@ -263,3 +263,90 @@ def test_relative_frame_needs_its_goal():
     d["objects"]["cow"]["frame"] = {"relative_to": "cow"}
     with pytest.raises(InputError, match="relative_goal is missing"):
         GoalSpec.from_dict(d)
+
+
+# ------------------------------------------------------------- hostile hand edits
+
+
+def _two_terms() -> dict:
+    d = make_reward().to_dict()
+    d["detectors"]["cube"] = "detectors/cube.pt"
+    d["terms"].append({**d["terms"][0], "object": "cube"})
+    return d
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "message"),
+    [
+        # det = inf - inf = NaN: not positive definite, and numpy cannot invert it
+        (["terms", 0, "cov"], [[1e200, 1e200], [1e200, 1e200]], "'terms[0].cov' must be"),
+        (["terms", 0, "cov"], [[1e200, 0.0], [0.0, 1e200]], "finite determinant"),  # det = inf
+        (["terms", 0, "cov"], [[1e-170, 0.0], [0.0, 1e-170]], "finite determinant"),  # det = 0
+        (["frame_size", "width"], 10**400, "'frame_size.width' must be a positive integer <="),
+        (["frame_size", "height"], 100_001, "'frame_size.height' must be a positive integer <="),
+        (["terms", 0, "object"], "c,o\nw", "'terms[0].object' must be an object name"),
+        (["terms", 0, "relative_to"], "Cube", "'terms[0].relative_to' must be an object name"),
+        (["detectors"], {"cow": "detectors/cow.pt", "a b": "x.pt"}, "'detectors' must be an"),
+    ],
+)
+def test_reward_rejects_hostile_values(path, value, message):
+    d = _mutate(make_reward().to_dict(), path, value)
+    with pytest.raises(InputError) as err:
+        RewardSpec.from_dict(d)
+    assert message in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_reward_weights_must_have_a_finite_sum():
+    d = _two_terms()
+    assert len(RewardSpec.from_dict(d).terms) == 2
+    for t in d["terms"]:
+        t["weight"] = 1e308  # each finite, their sum inf
+    with pytest.raises(InputError, match=r"'terms\[\*\]\.weight' sum to inf"):
+        RewardSpec.from_dict(d)
+
+
+def test_frame_size_of_8k_video_is_fine():
+    d = make_reward().to_dict()
+    d["frame_size"] = {"width": 7680, "height": 4320}
+    assert RewardSpec.from_dict(d).frame_size == FrameSize(7680, 4320)
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "message"),
+    [
+        (
+            ["objects", "cow", "goal", "cov"],
+            [[1e200, 1e200], [1e200, 1e200]],  # det = inf - inf = NaN
+            "'objects.cow.goal.cov' must be a symmetric positive semi-definite 2x2 matrix",
+        ),
+        (["objects", "cow", "goal", "cov"], [[1e200, 0.0], [0.0, 1e200]], "finite determinant"),
+        (["frame_size", "width"], 10**400, "'frame_size.width' must be a positive integer <="),
+    ],
+)
+def test_goal_rejects_hostile_values(path, value, message):
+    d = _mutate(make_goal().to_dict(), path, value)
+    with pytest.raises(InputError) as err:
+        GoalSpec.from_dict(d)
+    assert message in str(err.value)
+
+
+@pytest.mark.parametrize("name", ["c,o\nw", "cow\n", "Cow", "", 3])
+def test_goal_object_names_follow_the_task_rule(name):
+    d = make_goal().to_dict()
+    d["objects"] = {name: d["objects"]["cow"], "ghost": d["objects"]["ghost"]}
+    with pytest.raises(InputError, match="field 'objects' must be an object name") as err:
+        GoalSpec.from_dict(d)
+    assert "\n" not in str(err.value)
+
+
+def test_goal_reference_names_follow_the_task_rule():
+    d = make_goal().to_dict()
+    d["objects"]["cow"]["frame"] = {"relative_to": "gh,ost"}
+    d["objects"]["cow"]["relative_goal"] = d["objects"]["cow"]["goal"]
+    with pytest.raises(InputError, match=r"'objects\.cow\.frame\.relative_to' must be an object"):
+        GoalSpec.from_dict(d)
+    d["objects"]["cow"]["frame"] = "image"
+    d["objects"]["cow"]["frame_scores"] = {"image": 1.0, "c,o": 2.0}
+    with pytest.raises(InputError, match=r"'objects\.cow\.frame_scores' must be an object name"):
+        GoalSpec.from_dict(d)

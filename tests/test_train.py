@@ -55,6 +55,13 @@ def test_config_unknown_key_names_it():
         ("distill_steps", -1),
         ("distill_steps", True),
         ("hard_negatives", 0),
+        # too large: exhausts memory or overflows a seed, so refused before training
+        ("seed", 10**23),
+        ("seed", -1),
+        ("batch_size", 10**9),
+        ("readout_radius", 10**21),
+        ("height", 4096),
+        ("channels", 10**6),
     ],
 )
 def test_config_invalid_value_names_field(key, value):
