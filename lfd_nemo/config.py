@@ -109,7 +109,10 @@ def load_yaml(text: str) -> Any:
     Raises:
         yaml.YAMLError: Invalid YAML; `yaml_error_line` formats it with its line number.
     """
-    return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+    try:
+        return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+    except RecursionError:  # lists or mappings nested thousands deep
+        raise yaml.YAMLError("nested too deeply to read") from None
 
 
 def yaml_error_line(err: yaml.YAMLError) -> str:

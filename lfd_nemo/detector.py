@@ -317,7 +317,7 @@ class Detector:
                 raise InputError(f"detector file '{f}' not found: train one with 'lfd-nemo train'")
         try:
             meta = json.loads(meta_file.read_text(encoding="utf-8"))
-        except (ValueError, OSError) as err:
+        except (ValueError, OSError, RecursionError) as err:  # RecursionError: nested too deep
             raise InputError(
                 f"'{path}' is not a readable lfd-nemo detector: '{meta_file}' is not JSON "
                 f"({type(err).__name__}): retrain it"

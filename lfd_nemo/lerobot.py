@@ -103,7 +103,7 @@ class LeRobotDataset:
             )
         try:
             info = json.loads(info_path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
             raise InputError(f"LeRobot dataset '{r}': {INFO_PATH} cannot be read: {err}") from None
         if not isinstance(info, dict):
             raise InputError(f"LeRobot dataset '{r}': {INFO_PATH} is not a JSON object")
@@ -265,7 +265,7 @@ class LeRobotDataset:
             try:
                 rec = json.loads(line)
                 raw.append((int(rec["episode_index"]), int(rec["length"])))
-            except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+            except (json.JSONDecodeError, KeyError, TypeError, ValueError, RecursionError):
                 raise InputError(
                     f"LeRobot dataset '{self.root}': {LEGACY_EPISODES_PATH} line {n} needs "
                     f"'episode_index' and 'length'"

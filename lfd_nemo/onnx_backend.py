@@ -192,7 +192,7 @@ def _parse_metadata(raw: str | None, path: Path) -> dict[str, Any]:
         raise InputError(f"'{path}' is an ONNX graph but not one lfd-nemo exported: {fix}")
     try:
         meta = json.loads(raw)
-    except ValueError:
+    except (ValueError, RecursionError):
         raise InputError(f"'{path}': its lfd-nemo metadata is not JSON: {fix}") from None
     if not isinstance(meta, dict) or meta.get("schema") != SCHEMA:
         got = meta.get("schema") if isinstance(meta, dict) else type(meta).__name__

@@ -806,3 +806,7 @@ def _parse_json(text: str, what: str) -> Any:
         raise InputError(
             f"{what} is not valid JSON ({err}): regenerate it with 'lfd-nemo extract'"
         ) from None
+    except RecursionError:
+        raise InputError(
+            f"{what} is nested too deeply to be a spec: regenerate it with 'lfd-nemo extract'"
+        ) from None

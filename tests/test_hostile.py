@@ -698,6 +698,12 @@ CASES = [
         2,
         ("task.yaml", "not valid YAML", "line 3"),
     ),
+    Case(  # the parser recursed into a RecursionError traceback
+        "yaml-nested-deep",
+        _extract_task("name: " + "[" * 100_000 + "]" * 100_000 + "\n"),
+        2,
+        ("task.yaml", "nested too deeply"),
+    ),
     Case(
         "lr-nan",
         _extract_task(task_yaml(detector="{lr: .nan}")),
@@ -806,6 +812,12 @@ CASES = [
         ("reward.json", "'detectors.red'", ".pt"),
     ),
     Case(
+        "spec-nested-deep",
+        _reward_file(b"[" * 100_000 + b"]" * 100_000),
+        2,
+        ("reward.json", "nested too deeply"),
+    ),
+    Case(
         "spec-utf16",
         _reward_file(json.dumps({"schema": "lfd-nemo/reward/1"}).encode("utf-16")),
         2,
@@ -883,6 +895,7 @@ CORRUPTIONS = {
     "json-no-threshold": lambda pt: _edit_json(pt, _set("threshold", KeyError)),
     # own cases: metadata that is not JSON, of another entry, or missing altogether
     "json-garbage": lambda pt: pt.with_suffix(".json").write_bytes(b"\xff\xfe{"),
+    "json-nested-deep": lambda pt: pt.with_suffix(".json").write_bytes(b"[" * 10**5 + b"]" * 10**5),
     "json-other-fingerprint": lambda pt: _edit_json(pt, _set("fingerprint", "f" * 64)),
     "json-missing": lambda pt: pt.with_suffix(".json").unlink(),
 }
