@@ -356,7 +356,7 @@ def _cmd_reward(args: argparse.Namespace) -> int:
 def _cmd_label(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from lfd_nemo.fileio import check_output, metadata_path
+    from lfd_nemo.fileio import check_folder, check_output, metadata_path
     from lfd_nemo.label import DEFAULT_OUTPUT, label_dataset, remove_parts, write_labelled_copy
     from lfd_nemo.lerobot import LeRobotDataset
     from lfd_nemo.reward import RewardFunction
@@ -386,6 +386,8 @@ def _cmd_label(args: argparse.Namespace) -> int:
             f"--into-dataset '{args.into_dataset}' lies inside the dataset: choose a folder "
             f"outside it"
         )
+    if args.into_dataset is not None:  # before labelling, not after: a read-only folder
+        check_folder(args.into_dataset.parent, what="--into-dataset folder")
     bar = tqdm(total=0, unit="frame", desc="label", disable=args.quiet, dynamic_ncols=True)
 
     def start(total: int) -> None:
@@ -421,6 +423,13 @@ def _cmd_label(args: argparse.Namespace) -> int:
         remove_parts(result.output)
         logger.info("wrote the dataset copy with next.reward/next.success to %s", args.into_dataset)
     return 0
+
+
+def _path(text: str) -> Path:
+    """A path argument; an empty one (``-o ""``, which `Path` reads as ``.``) is a usage error."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path: give a file or folder name")
+    return Path(text)
 
 
 def _count(text: str, least: int) -> int:
@@ -532,14 +541,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--positive",
         required=True,
-        type=Path,
+        type=_path,
         metavar="VIDEO",
         help="video of the object being moved around",
     )
     p.add_argument(
         "--negative",
         required=True,
-        type=Path,
+        type=_path,
         action="append",
         metavar="VIDEO",
         help="video of the same scene without the object (repeatable)",
@@ -548,7 +557,7 @@ def build_parser() -> argparse.ArgumentParser:
         "-o",
         "--output",
         required=True,
-        type=Path,
+        type=_path,
         metavar="DET.pt",
         help="where to write the detector (DET.pt + DET.json)",
     )
@@ -582,12 +591,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("detect", help="run a detector on every frame of a video (CSV)")
-    p.add_argument("detector", type=Path, metavar="DET.pt")
-    p.add_argument("video", type=Path, metavar="VIDEO")
+    p.add_argument("detector", type=_path, metavar="DET.pt")
+    p.add_argument("video", type=_path, metavar="VIDEO")
     p.add_argument(
         "-o",
         "--output",
-        type=Path,
+        type=_path,
         metavar="CSV",
         help="CSV file (frame,x,y,confidence,present,x0,y0,x1,y1); default: stdout",
     )
@@ -596,17 +605,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("extract", help="from demonstrations to goal spec, reward and recording")
     p.add_argument(
         "task",
-        type=Path,
+        type=_path,
         nargs="+",
         metavar="TASK.yaml",
         help="one or more tasks; tasks over the same objects train each detector once",
     )
     p.add_argument(
-        "--out", type=Path, metavar="DIR", help="output folder (default out/<name>/; one task)"
+        "--out", type=_path, metavar="DIR", help="output folder (default out/<name>/; one task)"
     )
     p.add_argument(
         "--cache-dir",
-        type=Path,
+        type=_path,
         metavar="DIR",
         help="detector cache (default $LFD_NEMO_CACHE or ~/.cache/lfd-nemo)",
     )
@@ -630,9 +639,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_extract)
 
     p = sub.add_parser("reward", help="the learned reward of every frame of a video (CSV)")
-    p.add_argument("spec", type=Path, metavar="reward.json")
-    p.add_argument("video", type=Path, metavar="VIDEO")
-    p.add_argument("-o", "--output", type=Path, metavar="CSV", help="default: stdout")
+    p.add_argument("spec", type=_path, metavar="reward.json")
+    p.add_argument("video", type=_path, metavar="VIDEO")
+    p.add_argument("-o", "--output", type=_path, metavar="CSV", help="default: stdout")
     p.add_argument(
         "--backend",
         choices=("torch", "onnx"),
@@ -641,7 +650,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--graph",
-        type=Path,
+        type=_path,
         metavar="reward.onnx",
         help="the onnx backend's graph (default: the spec's name with .onnx)",
     )
@@ -650,15 +659,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "label", help="the reward of every frame of a LeRobot dataset (sidecar parquet)"
     )
-    p.add_argument("spec", type=Path, metavar="reward.json")
-    p.add_argument("dataset", type=Path, metavar="DATASET", help="LeRobot dataset root (v2.1/v3.0)")
+    p.add_argument("spec", type=_path, metavar="reward.json")
+    p.add_argument(
+        "dataset", type=_path, metavar="DATASET", help="LeRobot dataset root (v2.1/v3.0)"
+    )
     p.add_argument(
         "--camera", required=True, metavar="KEY", help="video feature, e.g. observation.images.top"
     )
     p.add_argument(
         "-o",
         "--output",
-        type=Path,
+        type=_path,
         metavar="FILE.parquet",
         help="sidecar parquet (index, episode_index, frame_index, reward, success, term_<object>); "
         "default DATASET/lfd_nemo_rewards.parquet",
@@ -675,7 +686,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--into-dataset",
-        type=Path,
+        type=_path,
         metavar="OUT",
         help="also write a copy of the dataset with next.reward/next.success/next.done columns",
     )
@@ -698,14 +709,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "export", help="a detector or a reward's detectors as an ONNX graph (onnxruntime)"
     )
-    p.add_argument("source", type=Path, metavar="DET.pt|reward.json")
-    p.add_argument("-o", "--output", required=True, type=Path, metavar="OUT.onnx")
+    p.add_argument("source", type=_path, metavar="DET.pt|reward.json")
+    p.add_argument("-o", "--output", required=True, type=_path, metavar="OUT.onnx")
     p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser("render-demos", help="re-render the bundled demo videos (MuJoCo)")
     p.add_argument(
         "dir",
-        type=Path,
+        type=_path,
         nargs="?",
         default=Path("demos"),
         metavar="DIR",

@@ -219,8 +219,12 @@ def label_dataset(
         else:
             done = ((ep, _episode_table(rf, ep, ds.fps, max(1, int(batch)), tick)) for ep in todo)
         for ep, table in done:  # each finished episode is kept at once
-            with atomic_target(_part_path(parts, ep), what="label part") as tmp:
-                pq.write_table(table, tmp)
+            part = _part_path(parts, ep)
+            with atomic_target(part, what="label part") as tmp:
+                try:
+                    pq.write_table(table, tmp)
+                except OSError as err:  # pyarrow's message names no path
+                    raise output_error(part, err, "label part") from None
             tables[ep.index] = table
     except InputError:
         if not any(parts_dir(out).rglob("*.parquet")):  # nothing to resume: leave no folder

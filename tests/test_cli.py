@@ -22,3 +22,15 @@ def test_usage_error_is_one_line_exit_2():
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) <= 2  # argparse usage line + one error line
     assert "Traceback" not in proc.stderr
+
+
+def test_an_empty_path_is_a_usage_error(capsys):
+    """``-o ""`` is ``Path(".")``: `train` failed with a traceback, `extract` wrote into ``.``."""
+    for args in (["train", "pos.mp4", "neg.mp4", "-o", ""], ["extract", "task.yaml", "--out", ""]):
+        try:
+            main(["-q", *args])
+        except SystemExit as exc:
+            assert exc.code == 2
+        else:
+            raise AssertionError(f"{args} was accepted")
+        assert "an empty path" in capsys.readouterr().err

@@ -268,3 +268,30 @@ def test_label_with_the_onnx_backend_equals_torch(dataset, spec, tmp_path, capsy
         np.testing.assert_array_equal(
             np.asarray(o.column("success")), np.asarray(t.column("success"))
         )
+
+
+def test_a_full_disk_names_the_part_and_leaves_no_folder(dataset, spec, tmp_path, capsys):
+    """pyarrow's ENOSPC message names no file: `label` says which one, in one line."""
+    out = tmp_path / "r.parquet"
+
+    def full(table, where, **kwargs):
+        raise OSError("Error writing bytes to file. Detail: [errno 28] No space left on device")
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(pq, "write_table", full)
+        rc = main(["-q", "label", str(spec), str(dataset), "--camera", CAMERA, "-o", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert "cannot write label part" in err[0] and "episode_000000.parquet" in err[0], err
+    assert not out.exists() and not parts_dir(out).exists()
+
+
+def test_an_unwritable_copy_folder_is_refused_before_labelling(dataset, spec, tmp_path, capsys):
+    out = tmp_path / "r.parquet"
+    (tmp_path / "a_file").write_text("")
+    copy = tmp_path / "a_file" / "labelled"  # its folder cannot be made: a file is in the way
+    args = ["-q", "label", str(spec), str(dataset), "--camera", CAMERA, "-o", str(out)]
+    assert main([*args, "--into-dataset", str(copy)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--into-dataset folder" in err[0], err
+    assert not out.exists() and not parts_dir(out).exists()  # refused before any labelling
