@@ -27,7 +27,7 @@ import logging
 import os
 import shutil
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -223,8 +223,38 @@ def _plan(task: TaskConfig, cache: Path, retrain: bool) -> list[_Planned]:
             )
         elif not retrain:
             plan.detector = load_cached(plan.cached_pt, fp)
+        if plan.detector is None and plan.error is None:
+            plan.error = _untrainable(positive, negatives, digest, cfg.d_max + 1)
+            if plan.error is not None:  # said now; the others still train (`_train_all`)
+                logger.error("the detector of '%s' cannot be trained: %s", name, plan.error)
         plans.append(plan)
     return plans
+
+
+def _untrainable(
+    positive: Path, negatives: list[Path], digest: Callable[[Path], str], frames: int
+) -> str | None:
+    """Why `train_detector` would refuse these videos, found before anything trains (a
+    negative with the positive's content, a positive shorter than `frames`); None: none."""
+    from lfd_nemo.video import frame_count
+
+    for n in negatives:
+        if digest(n) == digest(positive):
+            return (
+                f"negative video '{n}' has the same content as the positive video "
+                f"'{positive}': pass a video without the object"
+            )
+    try:
+        count = frame_count(positive)
+    except InputError as err:
+        return str(err)
+    if count < frames:
+        return (
+            f"positive video '{positive}' has {count} frames but at least {frames} are needed "
+            f"(the variation loss compares frames that far apart): use a longer video or "
+            f"lower d_max"
+        )
+    return None
 
 
 def _train_all(

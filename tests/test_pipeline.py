@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -225,12 +226,18 @@ def test_cli_extract_and_reward(tmp_path, capsys):
     assert "never detected" in (out / "summary.md").read_text()
 
 
-def test_one_failed_object_keeps_the_others(tmp_path):
+def test_one_failed_object_keeps_the_others(tmp_path, caplog):
+    caplog.set_level(logging.INFO)
     task = TaskConfig.load(make_world(tmp_path / "w", short_blue=True))
     cache = tmp_path / "cache"
     rec = Recorder()
     with pytest.raises(InputError) as err:
         extract(task, tmp_path / "out", cache_dir=cache, progress=rec)
+    # said before anything trained, not only in the end's summary
+    said = [r for r in caplog.records if "cannot be trained" in r.getMessage()]
+    assert said and "'blue'" in said[0].getMessage() and "frames" in said[0].getMessage()
+    trained = [i for i, r in enumerate(caplog.records) if "trained in" in r.getMessage()]
+    assert trained and caplog.records.index(said[0]) < trained[0]
     msg = str(err.value)
     assert "1 of 2 detectors failed" in msg and "blue:" in msg and "(red)" in msg
     assert "\n" not in msg
