@@ -743,9 +743,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _ours_or_a_warning(record: logging.LogRecord) -> bool:
+    """lfd-nemo's own messages, and other libraries' warnings and errors."""
+    return record.levelno >= logging.WARNING or record.name.split(".")[0] == "lfd_nemo"
+
+
 def _setup_logging(verbose: bool, quiet: bool) -> None:
+    """lfd-nemo's messages at INFO (WARNING with -q); other libraries' INFO only with -v (the
+    ONNX exporter's optimiser logs some 30 lines of it per graph)."""
     level = logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO
+    root = logging.getLogger()
+    before = list(root.handlers)
     logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr)
+    for handler in root.handlers:
+        if handler not in before and not verbose:  # the one basicConfig made, if it made one
+            handler.addFilter(_ours_or_a_warning)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

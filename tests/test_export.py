@@ -144,6 +144,20 @@ def test_empty_batch(exported):
 # ------------------------------------------------------------------ one-line errors, exit 2
 
 
+def test_export_says_two_lines_not_the_exporters_log(exported, tmp_path):
+    """The exporter's optimiser logs ~30 INFO lines per graph; the CLI shows lfd-nemo's own."""
+    import subprocess
+    import sys
+
+    det = tmp_path / "d.pt"
+    exported["boxed"][0].save(det)
+    cmd = [sys.executable, "-m", "lfd_nemo.cli", "export", str(det), "-o", str(tmp_path / "d.onnx")]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    lines = run.stderr.strip().splitlines()
+    assert run.returncode == 0 and len(lines) == 2, lines
+    assert lines[0].startswith("exporting") and lines[1].startswith("wrote"), lines
+
+
 def test_export_refuses_other_files_and_its_input(exported, tmp_path, capsys):
     (tmp_path / "notes.txt").write_text("hi")
     assert main(["export", str(tmp_path / "notes.txt"), "-o", str(tmp_path / "x.onnx")]) == 2
