@@ -172,13 +172,14 @@ class _Detectors:
     files: dict[str, Path]  # object -> its .pt in the cache
 
 
-def load_cached(pt: Path, fp: str) -> Any:
+def load_cached(pt: Path, fp: str, warn: bool = True) -> Any:
     """A cached detector, or None when it is missing or unreadable (then it is retrained).
 
     Anything that is not a whole, valid detector of fingerprint `fp` counts as missing: a
     ``.pt`` of random bytes or zero length, a foreign pickle, a ``.json`` without
     ``input_size`` or ``threshold``, a pair written by two different runs. Each is logged as
-    a warning, and the retrained detector replaces it.
+    a warning (unless not `warn`: a second look at an entry already warned about), and the
+    retrained detector replaces it.
     """
     from lfd_nemo.detector import Detector
 
@@ -187,9 +188,12 @@ def load_cached(pt: Path, fp: str) -> Any:
     try:
         det = Detector.load(pt)
     except InputError as err:
-        logger.warning("cached detector %s is unreadable (%s): training it again", pt, err)
+        if warn:
+            logger.warning("cached detector %s is unreadable (%s): training it again", pt, err)
         return None
     if det.metadata.get("fingerprint") != fp:
+        if not warn:
+            return None
         logger.warning(
             "cached detector %s records fingerprint %r, not its file name: training it again",
             pt,
@@ -294,7 +298,7 @@ def _train_all(
 
                 with file_lock(lock, on_wait=waiting):
                     if not retrain:  # another run may have trained it while we waited
-                        det = load_cached(plan.cached_pt, plan.fingerprint)
+                        det = load_cached(plan.cached_pt, plan.fingerprint, warn=False)
                     progress.object_start(name, i, len(plans), cached=det is not None)
                     if det is None:
                         det = _train_one(plan, cfg, progress, train_detector)

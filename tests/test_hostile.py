@@ -922,7 +922,8 @@ def test_corrupt_cache_entry_is_retrained(corruption, base, tmp_path, capsys, ca
     # The retrained detector has a calibrated threshold: it may see nothing in 4 steps.
     assert rc == 0 or (rc == 2 and "never detected" in err), err
     warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
-    assert any(f"{fp}.pt" in w and "training it again" in w for w in warnings), warnings
+    said = [w for w in warnings if f"{fp}.pt" in w and "training it again" in w]
+    assert len(said) == 1, warnings  # once (it was said twice: planned, then under the lock)
     det = Detector.load(pt)  # replaced by a whole, valid entry
     assert det.metadata["fingerprint"] == fp and det.name == "red"
 
