@@ -363,6 +363,7 @@ def read_ends(path: str | Path, window: int) -> VideoEnds:
             tail.append(f)
             n += 1
         last = list(reversed(tail))
+        _warn_if_truncated(p, n, _declared_frames(p))
     if n == 0 or not first:
         raise InputError(f"video '{p}' has no frames that can be decoded: check the file")
     original = (int(first[0].shape[1]), int(first[0].shape[0]))
@@ -371,6 +372,31 @@ def read_ends(path: str | Path, window: int) -> VideoEnds:
             f"video '{p}' has frames of different sizes: resize all frames to one size"
         )
     return VideoEnds(np.stack(first), np.stack(last), n, original)
+
+
+def _warn_if_truncated(path: Path, decoded: int, declared: float) -> None:
+    """Warn when a video decodes fewer frames than its header declares (a cut-off file: its
+    last decodable frame is not the recording's last). Headers that estimate their count
+    (from duration and rate) are allowed 2 % or one frame of slack."""
+    if declared > 0 and decoded < declared - max(1.0, 0.02 * declared):
+        logger.warning(
+            "video '%s' decodes %d of the %d frames its header declares: it may be cut off "
+            "(its last frame here is frame %d); check the file",
+            path,
+            decoded,
+            int(declared),
+            decoded - 1,
+        )
+
+
+def _declared_frames(path: Path) -> float:
+    """The frame count a video file's header declares (0: it declares none)."""
+    cap = cv2.VideoCapture(_opencv_path(path))
+    try:
+        n = float(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if cap.isOpened() else 0.0
+    finally:
+        cap.release()
+    return n if np.isfinite(n) else 0.0
 
 
 def video_size(path: str | Path) -> tuple[int, int]:
@@ -408,10 +434,13 @@ def frame_count(path: str | Path) -> int:
             )
         n = 0
         try:
+            declared = float(cap.get(cv2.CAP_PROP_FRAME_COUNT))
             while cap.grab():
                 n += 1
         finally:
             cap.release()
+        if n:
+            _warn_if_truncated(p, n, declared if np.isfinite(declared) else 0.0)
     if n == 0:
         raise InputError(f"video '{p}' has no frames that can be decoded: check the file")
     _count_cache[key] = n

@@ -151,3 +151,26 @@ def test_require_frames_message(synthetic_clip):
     with pytest.raises(InputError, match="has 240 frames but at least 241 are needed") as e:
         require_frames(v, 241, "positive video")
     assert "\n" not in str(e.value)
+
+
+def test_a_cut_off_video_is_warned_about(tmp_path, caplog):
+    """An AVI cut at 40 % decodes 15 of the 40 frames its header declares: said, not silent
+    (a demonstration's "last" frame would otherwise be frame 14 without a word)."""
+    import cv2
+
+    whole, cut = tmp_path / "whole.avi", tmp_path / "cut.avi"
+    writer = cv2.VideoWriter(str(whole), cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 48))
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        writer.write(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8))
+    writer.release()
+    data = whole.read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 5])
+    from lfd_nemo.video import read_ends
+
+    assert frame_count(whole) == 40 and read_ends(whole, 2).num_frames == 40
+    assert not [r for r in caplog.records if r.levelname == "WARNING"]
+    n = frame_count(cut)
+    assert 0 < n < 40 and read_ends(cut, 2).num_frames == n
+    said = [r.getMessage() for r in caplog.records if "may be cut off" in r.getMessage()]
+    assert len(said) == 2 and f"decodes {n} of the 40 frames" in said[0], said
