@@ -226,9 +226,11 @@ class LeRobotDataset:
             try:
                 table = pq.read_table(f, columns=cols)
             except Exception as err:  # noqa: BLE001 - pyarrow raises many kinds; name the file
+                # its first line: pyarrow goes on with the whole schema
+                reason = (str(err).strip().splitlines() or [type(err).__name__])[0]
                 raise InputError(
                     f"LeRobot dataset '{self.root}': '{f}' cannot be read as episode metadata "
-                    f"with columns {', '.join(cols)}: {err}"
+                    f"with columns {', '.join(cols)}: {reason}"
                 ) from None
             d = table.to_pydict()
             for i in range(table.num_rows):

@@ -158,6 +158,20 @@ def test_not_a_dataset_and_unknown_version(tmp_path):
         LeRobotDataset.open(tmp_path / "ds")
 
 
+def test_episode_metadata_without_a_column_is_one_line(datasets, tmp_path):
+    """pyarrow's error goes on with the file's whole schema; the message keeps its first line."""
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    root = shutil.copytree(datasets[("v3.0", "libsvtav1")], tmp_path / "ds")
+    meta = next((root / "meta" / "episodes").rglob("*.parquet"))
+    pq.write_table(pq.read_table(meta).drop_columns(["length"]), meta)
+    with pytest.raises(InputError, match="cannot be read as episode metadata") as err:
+        LeRobotDataset.open(root).episodes(CAMERA)
+    assert "\n" not in str(err.value) and "length" in str(err.value)
+
+
 @pytest.mark.parametrize("damage", ["garbage", "truncated"])
 def test_undecodable_video_is_an_error_not_an_empty_demo(datasets, tmp_path, damage):
     import shutil
