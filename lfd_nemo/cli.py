@@ -190,13 +190,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _cmd_detect(args: argparse.Namespace) -> int:
     from lfd_nemo.detector import Detector
-    from lfd_nemo.fileio import check_output, metadata_path
+    from lfd_nemo.fileio import check_output, metadata_path, remove_stale_temps
     from lfd_nemo.streams import detect_chunks
 
     detector = Detector.load(args.detector)
     if args.output is not None:
         inputs = [args.detector, metadata_path(args.detector), args.video]
         check_output(args.output, inputs=inputs)
+        remove_stale_temps(args.output.parent)  # a killed run's half-written file
     n = 0
     with _csv_sink(args.output) as write:
         write("frame,x,y,confidence,present,x0,y0,x1,y1")
@@ -329,7 +330,7 @@ def _cmd_extract(args: argparse.Namespace) -> int:
 
 
 def _cmd_reward(args: argparse.Namespace) -> int:
-    from lfd_nemo.fileio import check_output, metadata_path
+    from lfd_nemo.fileio import check_output, metadata_path, remove_stale_temps
     from lfd_nemo.reward import RewardFunction
     from lfd_nemo.streams import reward_chunks
 
@@ -340,6 +341,7 @@ def _cmd_reward(args: argparse.Namespace) -> int:
             det = args.spec.parent / rel
             inputs += [det, metadata_path(det)]
         check_output(args.output, inputs=inputs)
+        remove_stale_temps(args.output.parent)  # a killed run's half-written file
     n = 0
     with _csv_sink(args.output) as write:
         write(",".join(["frame", "reward", *[f"term_{k}" for k in rf.objects], "success"]))
@@ -356,7 +358,7 @@ def _cmd_reward(args: argparse.Namespace) -> int:
 def _cmd_label(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from lfd_nemo.fileio import check_folder, check_output, metadata_path
+    from lfd_nemo.fileio import check_folder, check_output, metadata_path, remove_stale_temps
     from lfd_nemo.label import DEFAULT_OUTPUT, label_dataset, remove_parts, write_labelled_copy
     from lfd_nemo.lerobot import LeRobotDataset
     from lfd_nemo.reward import RewardFunction
@@ -375,6 +377,7 @@ def _cmd_label(args: argparse.Namespace) -> int:
     if rf.graph is not None:
         inputs.append(rf.graph.path)
     check_output(output, inputs=inputs, what="reward parquet")
+    remove_stale_temps(output.parent)  # a killed run's half-written file
     if args.into_dataset is not None and args.episodes is not None:
         raise InputError("--into-dataset needs every episode labelled: drop --episodes")
     if args.into_dataset is not None and args.into_dataset.exists():

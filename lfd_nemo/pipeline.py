@@ -41,6 +41,7 @@ from lfd_nemo.fileio import (
     check_output,
     file_lock,
     output_error,
+    refuse_special,
     remove_stale_temps,
     write_text_atomic,
 )
@@ -611,6 +612,9 @@ def extract_tasks(
     plans = [_plan(t, cache, retrain) for t in tasks]
     if any(p.detector is None for ps in plans for p in ps):
         check_folder(cache / "detectors", what="detector cache folder")
+    for plan in (p for ps in plans for p in ps if p.detector is None):
+        for f in (plan.cached_pt, plan.cached_pt.with_suffix(".json")):
+            refuse_special(f, "detector cache entry")  # a folder there: say so before training
     if ray is not None:
         from lfd_nemo.ray_train import train_on_ray
 

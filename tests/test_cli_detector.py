@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 import subprocess
 import sys
 
@@ -71,6 +72,21 @@ def test_detect_csv(trained, synthetic_clip, tmp_path):
     assert {r["present"] for r in rows} <= {"0", "1"}
     box = np.array([[float(r[k]) for k in ("x0", "y0", "x1", "y1")] for r in rows])
     assert (box[:, :2] <= box[:, 2:]).all()  # the trained detector has an extent head
+
+
+def test_detect_removes_a_killed_runs_temporary_file(trained, synthetic_clip, tmp_path):
+    """`kill -9` during a write leaves ``.det.csv.<pid>-xyz.tmp``; the next `detect` there
+    removes it (a live process's file is kept)."""
+    gone = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], text=True, capture_output=True
+    ).stdout.strip()  # a process that has ended
+    stale = tmp_path / f".det.csv.{gone}-abc123.tmp"
+    live = tmp_path / f".det.csv.{os.getpid()}-def456.tmp"
+    stale.write_text("half a csv")
+    live.write_text("being written")
+    out = tmp_path / "det.csv"
+    assert main(["-q", "detect", str(trained), str(synthetic_clip.positive), "-o", str(out)]) == 0
+    assert out.exists() and not stale.exists() and live.exists()
 
 
 def test_detect_stdout(trained, synthetic_clip, capsys):

@@ -901,6 +901,22 @@ CORRUPTIONS = {
 }
 
 
+def test_a_folder_in_place_of_a_cache_entry_is_said_before_training(base, tmp_path, capsys):
+    """It trained first and failed on the save; now nothing trains."""
+    cache = shutil.copytree(base.cache, tmp_path / "cache")
+    fp = json.loads(base.red.with_suffix(".json").read_text())["fingerprint"]
+    pt = cache / "detectors" / f"{fp}.pt"
+    pt.unlink()
+    pt.mkdir()
+    args = ["-q", "extract", str(base.task), "--out", str(tmp_path / "out")]
+    t0 = time.perf_counter()
+    assert main([*args, "--cache-dir", str(cache)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "detector cache entry" in err[0] and "a folder" in err[0], err
+    assert time.perf_counter() - t0 < 30  # refused, not trained (a tiny training takes ~5 s)
+    assert pt.is_dir() and not (tmp_path / "out" / "goal.json").exists()
+
+
 def _edit_json(pt: Path, mutate: Callable[[dict], None]) -> None:
     p = pt.with_suffix(".json")
     d = json.loads(p.read_text())
