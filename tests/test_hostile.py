@@ -601,6 +601,15 @@ def glob_chars_in_task_folder(ctx: Ctx) -> list[str]:
     return ctx.extract(odd / "task.yaml")  # reaches the relevance_px check: globs matched
 
 
+def corrupt_last_demo_frame(ctx: Ctx) -> list[str]:
+    """A frame-folder demo whose last image is broken: said before training, not after it."""
+    t = ctx.task(task_yaml())
+    last = sorted((t.parent / "demos" / "demo_01").iterdir())[-1]
+    last.write_bytes(b"not a png")
+    _no_cache(ctx)
+    return ctx.extract(t)
+
+
 def utf16_task(ctx: Ctx) -> list[str]:
     t = ctx.task("")
     t.write_bytes(task_yaml().encode("utf-16"))
@@ -730,6 +739,7 @@ CASES = [
     ),
     Case("task-folder-glob-chars", glob_chars_in_task_folder, 2, ("w[1]", "'relevance_px'")),
     Case("utf16-task", utf16_task, 2, ("task.yaml", "not UTF-8")),
+    Case("corrupt-demo-frame", corrupt_last_demo_frame, 2, ("demonstrations", "cannot be decoded")),
     Case("train-set-bool", train_set_bool, 2, ("'val_every' = True (a bool)",)),
     Case("train-time-budget-inf", train_time_budget_inf, 2, ("'time_budget' = inf",)),
     Case("train-height-zero", train_height_zero, 2, ("'height' = 0",)),
