@@ -539,8 +539,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
+    # -v and -q after the command too (`lfd-nemo extract task.yaml -q`); SUPPRESS: not given
+    # there, the value before the command stands
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS)
+    common.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS)
 
-    p = sub.add_parser("train", help="train a detector from a positive and negative videos")
+    def command(name: str, help: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=help, parents=[common])
+
+    p = command("train", help="train a detector from a positive and negative videos")
     p.add_argument(
         "--positive",
         required=True,
@@ -593,7 +601,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_train)
 
-    p = sub.add_parser("detect", help="run a detector on every frame of a video (CSV)")
+    p = command("detect", help="run a detector on every frame of a video (CSV)")
     p.add_argument("detector", type=_path, metavar="DET.pt")
     p.add_argument("video", type=_path, metavar="VIDEO")
     p.add_argument(
@@ -605,7 +613,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_detect)
 
-    p = sub.add_parser("extract", help="from demonstrations to goal spec, reward and recording")
+    p = command("extract", help="from demonstrations to goal spec, reward and recording")
     p.add_argument(
         "task",
         type=_path,
@@ -641,7 +649,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_extract)
 
-    p = sub.add_parser("reward", help="the learned reward of every frame of a video (CSV)")
+    p = command("reward", help="the learned reward of every frame of a video (CSV)")
     p.add_argument("spec", type=_path, metavar="reward.json")
     p.add_argument("video", type=_path, metavar="VIDEO")
     p.add_argument("-o", "--output", type=_path, metavar="CSV", help="default: stdout")
@@ -659,9 +667,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_reward)
 
-    p = sub.add_parser(
-        "label", help="the reward of every frame of a LeRobot dataset (sidecar parquet)"
-    )
+    p = command("label", help="the reward of every frame of a LeRobot dataset (sidecar parquet)")
     p.add_argument("spec", type=_path, metavar="reward.json")
     p.add_argument(
         "dataset", type=_path, metavar="DATASET", help="LeRobot dataset root (v2.1/v3.0)"
@@ -709,14 +715,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_label)
 
-    p = sub.add_parser(
-        "export", help="a detector or a reward's detectors as an ONNX graph (onnxruntime)"
-    )
+    p = command("export", help="a detector or a reward's detectors as an ONNX graph (onnxruntime)")
     p.add_argument("source", type=_path, metavar="DET.pt|reward.json")
     p.add_argument("-o", "--output", required=True, type=_path, metavar="OUT.onnx")
     p.set_defaults(func=_cmd_export)
 
-    p = sub.add_parser("render-demos", help="re-render the bundled demo videos (MuJoCo)")
+    p = command("render-demos", help="re-render the bundled demo videos (MuJoCo)")
     p.add_argument(
         "dir",
         type=_path,

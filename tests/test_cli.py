@@ -34,3 +34,13 @@ def test_an_empty_path_is_a_usage_error(capsys):
         else:
             raise AssertionError(f"{args} was accepted")
         assert "an empty path" in capsys.readouterr().err
+
+
+def test_quiet_and_verbose_after_the_command_too():
+    from lfd_nemo.cli import build_parser
+
+    parse = build_parser().parse_args
+    assert parse(["extract", "t.yaml", "-q"]).quiet and parse(["-q", "extract", "t.yaml"]).quiet
+    assert not parse(["extract", "t.yaml"]).quiet  # not given after it: the default stands
+    args = parse(["-v", "detect", "d.pt", "v.mp4"])
+    assert args.verbose and not args.quiet
