@@ -13,6 +13,7 @@ import contextlib
 import errno
 import hashlib
 import json
+import logging
 import os
 import pickle
 import shutil
@@ -911,19 +912,19 @@ CORRUPTIONS = {
 }
 
 
-def test_a_folder_in_place_of_a_cache_entry_is_said_before_training(base, tmp_path, capsys):
+def test_a_folder_in_place_of_a_cache_entry_is_said_before_training(base, tmp_path, capsys, caplog):
     """It trained first and failed on the save; now nothing trains."""
+    caplog.set_level(logging.INFO)
     cache = shutil.copytree(base.cache, tmp_path / "cache")
     fp = json.loads(base.red.with_suffix(".json").read_text())["fingerprint"]
     pt = cache / "detectors" / f"{fp}.pt"
     pt.unlink()
     pt.mkdir()
     args = ["-q", "extract", str(base.task), "--out", str(tmp_path / "out")]
-    t0 = time.perf_counter()
     assert main([*args, "--cache-dir", str(cache)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "detector cache entry" in err[0] and "a folder" in err[0], err
-    assert time.perf_counter() - t0 < 30  # refused, not trained (a tiny training takes ~5 s)
+    assert not [r for r in caplog.records if "trained in" in r.getMessage()]  # nothing trained
     assert pt.is_dir() and not (tmp_path / "out" / "goal.json").exists()
 
 
