@@ -533,17 +533,17 @@ def build_parser() -> argparse.ArgumentParser:
         description="Learn object detectors from motion (NEMO) and task goals from demonstrations.",
     )
     parser.add_argument("--version", action="version", version=f"lfd-nemo {__version__}")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
-    parser.add_argument(
-        "-q", "--quiet", action="store_true", help="no progress bars, warnings only"
-    )
+    verbose = {"action": "store_true", "help": "log debug messages, other libraries' too"}
+    quiet = {"action": "store_true", "help": "no progress bars, warnings only"}
+    parser.add_argument("-v", "--verbose", **verbose)
+    parser.add_argument("-q", "--quiet", **quiet)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     # -v and -q after the command too (`lfd-nemo extract task.yaml -q`); SUPPRESS: not given
     # there, the value before the command stands
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS)
-    common.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS)
+    common.add_argument("-v", "--verbose", default=argparse.SUPPRESS, **verbose)
+    common.add_argument("-q", "--quiet", default=argparse.SUPPRESS, **quiet)
 
     def command(name: str, help: str) -> argparse.ArgumentParser:
         return sub.add_parser(name, help=help, parents=[common])

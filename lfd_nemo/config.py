@@ -35,7 +35,6 @@ from lfd_nemo.spec import NAME_PATTERN
 logger = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
-DEMO_END_FRAMES = 15  # frames `extract` reads at each end of a demo (goals.FALLBACK_WINDOW)
 _GLOB_CHARS = re.compile(r"[*?\[]")
 _KEYS = (
     "schema",
@@ -315,12 +314,13 @@ class TaskConfig:
 
     def check_videos(self) -> None:
         """Open every video and decode one frame; of a demonstration that is a frame folder,
-        every frame `extract` reads (both ends: `DEMO_END_FRAMES` each), so that a bad one
-        stops the run before training, not after.
+        every frame `extract` reads (both ends: `goals.FALLBACK_WINDOW` each), so that a bad
+        one stops the run before training, not after.
 
         Raises:
             InputError: A video cannot be decoded; the message names its key and path.
         """
+        from lfd_nemo.goals import FALLBACK_WINDOW
         from lfd_nemo.video import read_ends, video_size
 
         demo_size: tuple[tuple[int, int], Path] | None = None
@@ -328,7 +328,7 @@ class TaskConfig:
             try:
                 size = video_size(path)  # decodes the first frame only
                 if key == "demonstrations" and path.is_dir():  # a few images: cheap
-                    read_ends(path, DEMO_END_FRAMES)
+                    read_ends(path, FALLBACK_WINDOW)
             except InputError as err:
                 raise InputError(f"'{key}': {err}") from None
             if key != "demonstrations":

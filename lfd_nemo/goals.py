@@ -35,7 +35,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from lfd_nemo.config import DEMO_END_FRAMES
 from lfd_nemo.frames import choose_frames
 from lfd_nemo.reward import default_min_std
 from lfd_nemo.spec import (
@@ -56,7 +55,7 @@ logger = logging.getLogger(__name__)
 
 # frames searched from an end of a demo when the object is not present there (what
 # `config.TaskConfig.check_videos` decodes of a frame-folder demo before training)
-FALLBACK_WINDOW = DEMO_END_FRAMES
+FALLBACK_WINDOW = 15
 MIN_DEMOS_FOR_OUTLIERS = 4  # fewer last locations than this: no outlier test
 OUTLIER_SIGMAS = 3.0  # an outlier is this many robust standard deviations from the median
 # For a 2-D Gaussian with per-axis std s the distance to the centre has median s*sqrt(2 ln 2).

@@ -230,8 +230,8 @@ def _plan(task: TaskConfig, cache: Path, retrain: bool) -> list[_Planned]:
             plan.detector = load_cached(plan.cached_pt, fp)
         if plan.detector is None and plan.error is None:
             plan.error = _untrainable(positive, negatives, digest, cfg.d_max + 1)
-            if plan.error is not None:  # said now; the others still train (`_train_all`)
-                logger.error("the detector of '%s' cannot be trained: %s", name, plan.error)
+        if plan.error is not None:  # said now, once; the others still train (`_train_all`)
+            logger.error("the detector of '%s' cannot be trained: %s", name, plan.error)
         plans.append(plan)
     return plans
 
@@ -241,7 +241,7 @@ def _untrainable(
 ) -> str | None:
     """Why `train_detector` would refuse these videos, found before anything trains (a
     negative with the positive's content, a positive shorter than `frames`); None: none."""
-    from lfd_nemo.video import frame_count
+    from lfd_nemo.video import declared_frame_count, frame_count
 
     for n in negatives:
         if digest(n) == digest(positive):
@@ -250,6 +250,8 @@ def _untrainable(
                 f"'{positive}': pass a video without the object"
             )
     try:
+        if not positive.is_dir() and declared_frame_count(positive) > 1.1 * frames + 2:
+            return None  # surely long enough: no decoding pass just to count (train decodes it)
         count = frame_count(positive)
     except InputError as err:
         return str(err)
@@ -282,8 +284,10 @@ def _train_all(
     for i, plan in enumerate(plans):
         name, t0 = plan.name, time.perf_counter()
         try:
-            if plan.error is not None:
-                raise InputError(plan.error)
+            if plan.error is not None:  # logged when it was found (planning, a Ray job)
+                failures.append(f"{name}: {plan.error}")
+                progress.object_done(name, "failed", time.perf_counter() - t0)
+                continue
             det, status = plan.detector, "trained" if plan.trained else "cached"
             if plan.trained:  # on Ray: its progress was reported as the job finished
                 result.trained.append(name)

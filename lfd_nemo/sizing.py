@@ -29,6 +29,7 @@ import logging
 import cv2
 import numpy as np
 
+from lfd_nemo.errors import InputError
 from lfd_nemo.motion import motion_targets
 from lfd_nemo.train_config import MAX_SIZE, TrainConfig
 
@@ -112,7 +113,10 @@ def choose_input_size(
     targets = motion_targets(positive, negatives)
     width = object_width(targets)
     scale = input_scale(width, cfg.min_object_width)
-    size = scaled_config(cfg, scale).input_size(original_size)
+    try:
+        size = scaled_config(cfg, scale).input_size(original_size)
+    except InputError:  # the larger input would be over MAX_SIZE wide: keep the configured one
+        scale, size = 1.0, base
     if size != base:
         logger.info(
             "the object is %.1f cells wide at %dx%d px: training at %dx%d px",

@@ -18,7 +18,7 @@ from lfd_nemo.model import MAX_CHANNELS, MAX_DEPTH, MAX_SIZE
 __all__ = ["MAX_SIZE", "TrainConfig"]
 
 # Upper bounds of the integer fields: far above any useful value, below what exhausts memory
-# or overflows a seed (`seed * 1000 + restart` seeds torch; numpy seeds are unsigned).
+# or overflows a seed (`seed * 1000 + restart` seeds torch, within +-2^63).
 LIMITS = {
     "height": MAX_SIZE,
     "width": MAX_SIZE,
@@ -173,15 +173,15 @@ class TrainConfig:
             raise bad("readout_radius", "use an integer >= 0")
         if self.precision not in ("auto", "bf16", "fp32"):
             raise bad("precision", "use 'auto', 'bf16' or 'fp32'")
-        if not is_int(self.seed) or self.seed < 0:
-            raise bad("seed", f"use an integer from 0 to {LIMITS['seed']}")
+        if not is_int(self.seed) or self.seed < -LIMITS["seed"]:
+            raise bad("seed", f"use an integer from -{LIMITS['seed']} to {LIMITS['seed']}")
         if not is_int(self.redraws) or self.redraws < 0:
             raise bad("redraws", "use an integer >= 0 (0: keep the first draw)")
         for f, most in LIMITS.items():  # every field's type is checked above
             v = getattr(self, f)
             if v is not None and v > most:
                 if f == "seed":
-                    raise bad(f, f"use an integer from 0 to {most}")
+                    raise bad(f, f"use an integer from -{most} to {most}")
                 unit = " px (the network's input size)" if f in ("height", "width") else ""
                 raise bad(f, f"use at most {most}{unit}")
 
@@ -225,4 +225,11 @@ class TrainConfig:
         if self.width is not None:
             return self.height, self.width
         w, h = original_size
-        return self.height, max(1, round(self.height * w / h))
+        width = max(1, round(self.height * w / h))
+        if width > MAX_SIZE:  # a detector file with it would not load (`detector.MAX_SIZE`)
+            raise InputError(
+                f"detector config 'height' = {self.height} makes the network input "
+                f"{width} px wide for {w}x{h} frames, over {MAX_SIZE}: lower 'height' or set "
+                f"'width'"
+            )
+        return self.height, width

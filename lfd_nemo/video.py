@@ -363,7 +363,7 @@ def read_ends(path: str | Path, window: int) -> VideoEnds:
             tail.append(f)
             n += 1
         last = list(reversed(tail))
-        _warn_if_truncated(p, n, _declared_frames(p))
+        _warn_if_truncated(p, n, declared_frame_count(p))
     if n == 0 or not first:
         raise InputError(f"video '{p}' has no frames that can be decoded: check the file")
     original = (int(first[0].shape[1]), int(first[0].shape[0]))
@@ -389,8 +389,9 @@ def _warn_if_truncated(path: Path, decoded: int, declared: float) -> None:
         )
 
 
-def _declared_frames(path: Path) -> float:
-    """The frame count a video file's header declares (0: it declares none)."""
+def declared_frame_count(path: Path) -> float:
+    """The frame count a video file's header declares, without decoding (0: none declared;
+    an estimate in some containers: `frame_count` decodes to be exact)."""
     cap = cv2.VideoCapture(_opencv_path(path))
     try:
         n = float(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if cap.isOpened() else 0.0

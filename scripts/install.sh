@@ -29,6 +29,7 @@ python3 -m venv .venv
 # index: LFD_NEMO_TORCH_INDEX=https://download.pytorch.org/whl/cpu bash scripts/install.sh
 torch_index=()
 [ -n "${LFD_NEMO_TORCH_INDEX:-}" ] && torch_index=(--index-url "$LFD_NEMO_TORCH_INDEX")
-.venv/bin/python -m pip install -q "${torch_index[@]}" "torch==2.13.0"
+# (the ${a[@]+...} form: bash before 4.4, macOS's, calls an empty array unbound under set -u)
+.venv/bin/python -m pip install -q ${torch_index[@]+"${torch_index[@]}"} "torch==2.13.0"
 .venv/bin/python -m pip install -q -e ".[sim,lerobot,onnx,ray,dev]"
 echo "install.sh: ready: $(.venv/bin/lfd-nemo --version)"

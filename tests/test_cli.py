@@ -26,7 +26,12 @@ def test_usage_error_is_one_line_exit_2():
 
 def test_an_empty_path_is_a_usage_error(capsys):
     """``-o ""`` is ``Path(".")``: `train` failed with a traceback, `extract` wrote into ``.``."""
-    for args in (["train", "pos.mp4", "neg.mp4", "-o", ""], ["extract", "task.yaml", "--out", ""]):
+    train = ["train", "--positive", "p.mp4", "--negative", "n.mp4"]
+    for args in (
+        [*train, "-o", ""],
+        ["train", "--positive", "", "--negative", "n.mp4", "-o", "d.pt"],
+        ["extract", "task.yaml", "--out", ""],
+    ):
         try:
             main(["-q", *args])
         except SystemExit as exc:

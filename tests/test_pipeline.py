@@ -234,8 +234,9 @@ def test_one_failed_object_keeps_the_others(tmp_path, caplog):
     with pytest.raises(InputError) as err:
         extract(task, tmp_path / "out", cache_dir=cache, progress=rec)
     # said before anything trained, not only in the end's summary
-    said = [r for r in caplog.records if "cannot be trained" in r.getMessage()]
-    assert said and "'blue'" in said[0].getMessage() and "frames" in said[0].getMessage()
+    said = [r for r in caplog.records if "'blue'" in r.getMessage() and r.levelname == "ERROR"]
+    assert len(said) == 1, [r.getMessage() for r in said]  # once, before the final summary
+    assert "cannot be trained" in said[0].getMessage() and "frames" in said[0].getMessage()
     trained = [i for i, r in enumerate(caplog.records) if "trained in" in r.getMessage()]
     assert trained and caplog.records.index(said[0]) < trained[0]
     msg = str(err.value)

@@ -57,7 +57,7 @@ def test_config_unknown_key_names_it():
         ("hard_negatives", 0),
         # too large: exhausts memory or overflows a seed, so refused before training
         ("seed", 10**23),
-        ("seed", -1),
+        ("seed", -(10**23)),
         ("batch_size", 10**9),
         ("readout_radius", 10**21),
         ("height", 4096),
@@ -67,6 +67,13 @@ def test_config_unknown_key_names_it():
 def test_config_invalid_value_names_field(key, value):
     with pytest.raises(InputError, match=f"'{key}'"):
         TrainConfig.from_dict({key: value})
+
+
+def test_a_derived_input_width_over_the_limit_is_refused_before_training():
+    """1200 px high on 1080p is 2133 px wide: the detector file would not load (limit 2048)."""
+    assert TrainConfig(height=1152).input_size((1920, 1080)) == (1152, 2048)
+    with pytest.raises(InputError, match="'height' = 1200 makes the network input 2133 px"):
+        TrainConfig(height=1200).input_size((1920, 1080))
 
 
 def test_config_tta_needs_flip():
