@@ -437,10 +437,10 @@ def _path(text: str) -> Path:
 
 def _count(text: str, least: int) -> int:
     try:
-        value = int(text)
+        value: int | None = int(text)
     except ValueError:
-        value = least - 1
-    if value < least:
+        value = None
+    if value is None or value < least:
         raise argparse.ArgumentTypeError(f"'{text}' is not an integer >= {least}")
     return value
 

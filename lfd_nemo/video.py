@@ -363,7 +363,7 @@ def read_ends(path: str | Path, window: int) -> VideoEnds:
             tail.append(f)
             n += 1
         last = list(reversed(tail))
-        _warn_if_truncated(p, n, declared_frame_count(p))
+        _warn_if_truncated(p, n)
     if n == 0 or not first:
         raise InputError(f"video '{p}' has no frames that can be decoded: check the file")
     original = (int(first[0].shape[1]), int(first[0].shape[0]))
@@ -374,10 +374,12 @@ def read_ends(path: str | Path, window: int) -> VideoEnds:
     return VideoEnds(np.stack(first), np.stack(last), n, original)
 
 
-def _warn_if_truncated(path: Path, decoded: int, declared: float) -> None:
-    """Warn when a video decodes fewer frames than its header declares (a cut-off file: its
-    last decodable frame is not the recording's last). Headers that estimate their count
-    (from duration and rate) are allowed 2 % or one frame of slack."""
+def _warn_if_truncated(path: Path, decoded: int) -> None:
+    """Warn when a video decodes some frames but fewer than its header declares (a cut-off
+    file: its last decodable frame is not the recording's last; none decoded is an error of
+    its own). Headers that estimate their count (from duration and rate) are allowed 2 % or
+    one frame of slack."""
+    declared = declared_frame_count(path) if decoded else 0.0
     if declared > 0 and decoded < declared - max(1.0, 0.02 * declared):
         logger.warning(
             "video '%s' decodes %d of the %d frames its header declares: it may be cut off "
@@ -435,13 +437,11 @@ def frame_count(path: str | Path) -> int:
             )
         n = 0
         try:
-            declared = float(cap.get(cv2.CAP_PROP_FRAME_COUNT))
             while cap.grab():
                 n += 1
         finally:
             cap.release()
-        if n:
-            _warn_if_truncated(p, n, declared if np.isfinite(declared) else 0.0)
+        _warn_if_truncated(p, n)
     if n == 0:
         raise InputError(f"video '{p}' has no frames that can be decoded: check the file")
     _count_cache[key] = n
