@@ -1,8 +1,9 @@
 """`extract`: from a task to detectors, goal spec, reward spec, recording and summary.
 
 Steps: train (or reuse from the cache) one detector per object; read both ends of every
-demonstration; detect every object there and compute the goal statistics (`goals`); write
-``goal.json``, ``reward.json``, ``recording.rrd`` and ``summary.md`` into the output folder.
+demonstration (before the training, if any: a bad demo is said before hours of it); detect
+every object there and compute the goal statistics (`goals`); write ``goal.json``,
+``reward.json``, ``recording.rrd`` and ``summary.md`` into the output folder.
 
 Detector cache: ``<cache>/detectors/<fingerprint>.pt`` + ``.json``, where the fingerprint is
 the sha256 of the positive video's content digest, the sorted negatives' digests, the
@@ -55,6 +56,9 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 FINGERPRINT_FORMAT = 1  # bump when what a cached detector depends on changes
+# demo ends read before training are kept for the goal stage up to this size (bundled
+# cow_top: 2 x 15 frames x 8 demos at 320x240, 55 MB), larger ones are read again after it
+EARLY_ENDS_BYTES = 512 * 2**20
 
 
 class ExtractProgress:
@@ -429,6 +433,25 @@ def read_demo_ends(
     return demos, FrameSize(width=size[0], height=size[1])
 
 
+def _read_demos_before_training(
+    tasks: Sequence[TaskConfig], plans: list[list[_Planned]], progress: ExtractProgress
+) -> list[tuple[list[DemoEnds], FrameSize] | None]:
+    """Every task's demonstration ends, read before any detector trains, so that a demo
+    that cannot be read, or one that is cut off, is said before the training and not after
+    it. Kept for the goal stage while they fit in `EARLY_ENDS_BYTES` in all (None: read
+    again there); with nothing to train, the goal stage is next and reads them itself."""
+    if all(p.detector is not None for ps in plans for p in ps):
+        return [None] * len(tasks)
+    progress.stage("reading demonstrations")
+    kept: list[tuple[list[DemoEnds], FrameSize] | None] = []
+    total = 0
+    for task in tasks:
+        ends = read_demo_ends(task.demonstrations, datasets=task.datasets)
+        total += sum(d.first_frames.nbytes + d.last_frames.nbytes for d in ends[0])
+        kept.append(ends if total <= EARLY_ENDS_BYTES else None)
+    return kept
+
+
 def _same_size(item: tuple[str, Any, Any], size: tuple[int, int] | None, first: str | None) -> None:
     w, h = item[1].original_size
     if size is not None and (w, h) != size:
@@ -619,6 +642,7 @@ def extract_tasks(
     for plan in (p for ps in plans for p in ps if p.detector is None):
         for f in (plan.cached_pt, plan.cached_pt.with_suffix(".json")):
             refuse_special(f, "detector cache entry")  # a folder there: say so before training
+    early = _read_demos_before_training(tasks, plans, progress)
     if ray is not None:
         from lfd_nemo.ray_train import train_on_ray
 
@@ -635,7 +659,9 @@ def extract_tasks(
         dets = _train_all(task, task_plans, retrain, progress)
         done.update({p.fingerprint: dets.detectors[p.name] for p in task_plans})
         try:
-            results.append(_goal_and_outputs(task, dets, out, paths, progress, recording, t0))
+            results.append(
+                _goal_and_outputs(task, dets, out, paths, progress, recording, t0, early[k])
+            )
         except ExtractError as err:
             results.append(err.result)
             first_error = first_error or err
@@ -687,10 +713,14 @@ def _goal_and_outputs(
     progress: ExtractProgress,
     recording: bool,
     t0: float,
+    ends: tuple[list[DemoEnds], FrameSize] | None = None,
 ) -> ExtractResult:
-    """From trained detectors to the task's goal, reward, recording and summary files."""
-    progress.stage("reading demonstrations")
-    demos, frame_size = read_demo_ends(task.demonstrations, datasets=task.datasets)
+    """From trained detectors to the task's goal, reward, recording and summary files
+    (`ends`: the demonstrations' ends if they were kept from before training)."""
+    if ends is None:
+        progress.stage("reading demonstrations")
+        ends = read_demo_ends(task.demonstrations, datasets=task.datasets)
+    demos, frame_size = ends
     progress.stage("detecting objects in the demonstrations")
     fingerprints = {n: str(d.metadata.get("fingerprint", "")) for n, d in dets.detectors.items()}
     goal = goal_spec(

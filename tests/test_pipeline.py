@@ -247,6 +247,63 @@ def test_one_failed_object_keeps_the_others(tmp_path, caplog):
     assert not (tmp_path / "out" / "goal.json").exists()
 
 
+def _cut_off_demo(world: Path) -> Path:
+    """`make_world`'s task, demo_02 an AVI cut off: it decodes fewer frames than it declares."""
+    import cv2
+
+    from lfd_nemo.video import read_video
+
+    make_world(world)
+    frames = read_video(world / "demos" / "demo_02").frames
+    whole = world / "whole.avi"
+    writer = cv2.VideoWriter(str(whole), cv2.VideoWriter_fourcc(*"MJPG"), 10, (W, H))
+    for f in frames:
+        writer.write(f[:, :, ::-1])
+    writer.release()
+    cut = world / "demos" / "demo_02.avi"
+    data = whole.read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 5])
+    task = json.loads((world / "task.yaml").read_text())
+    task["demonstrations"] = ["demos/demo_01", "demos/demo_02.avi"]
+    (world / "task.yaml").write_text(json.dumps(task))
+    return world / "task.yaml"
+
+
+def test_demos_are_read_before_training_and_once(tmp_path, caplog, monkeypatch):
+    """A cut-off demonstration is said before any detector trains, not after the training;
+    the ends read then are the ones the goal uses (each demo decoded once), unless they are
+    over the memory budget; with every detector cached, once too."""
+    import lfd_nemo.pipeline as pipeline
+    import lfd_nemo.video as video
+
+    caplog.set_level(logging.INFO)
+    task = TaskConfig.load(_cut_off_demo(tmp_path / "w"))
+    calls: list[str] = []
+    read_ends = video.read_ends
+
+    def counted(path, window):
+        calls.append(Path(path).name)
+        return read_ends(path, window)
+
+    monkeypatch.setattr(video, "read_ends", counted)
+    cache = tmp_path / "cache"
+    run(task, tmp_path / "out", cache)
+    said = [r.getMessage() for r in caplog.records]
+    cut = [i for i, m in enumerate(said) if "may be cut off" in m and "demo_02.avi" in m]
+    trained = [i for i, m in enumerate(said) if "trained in" in m]
+    assert len(cut) == 1 and trained and cut[0] < trained[0], said
+    assert sorted(calls) == ["demo_01", "demo_02.avi"]  # read once, before training
+
+    calls.clear()
+    run(task, tmp_path / "out", cache)  # all cached: read once, by the goal stage
+    assert sorted(calls) == ["demo_01", "demo_02.avi"]
+
+    calls.clear()
+    monkeypatch.setattr(pipeline, "EARLY_ENDS_BYTES", 0)
+    run(task, tmp_path / "out2", cache, retrain=True)  # over the budget: checked, read again
+    assert sorted(calls) == ["demo_01", "demo_01", "demo_02.avi", "demo_02.avi"]
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
