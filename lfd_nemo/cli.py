@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import logging
 import os
 import sys
@@ -131,21 +132,23 @@ def _detector_output(path: Path, inputs: list[Path]) -> None:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+    from tqdm.contrib.logging import logging_redirect_tqdm
+
     from lfd_nemo.fileio import remove_stale_temps
     from lfd_nemo.train import train_detector
 
     config = _train_config(args)
     _detector_output(args.output, [args.positive, *args.negative])
     remove_stale_temps(args.output.parent)
-    bar = None
-    if not args.quiet:
-        from tqdm import tqdm
-
-        bar = tqdm(total=1, desc="train", unit="step", dynamic_ncols=True, leave=True)
+    bar = None  # made at the first step: an error in the inputs comes without a bar before it
 
     def on_step(step: int, total: int, losses: dict[str, float]) -> None:
-        if bar is None:
+        nonlocal bar
+        if args.quiet:
             return
+        if bar is None:
+            bar = tqdm(total=total, desc="train", unit="step", dynamic_ncols=True, leave=True)
         bar.total = total
         bar.n = step
         if step % 5 == 0 or step == total:
@@ -157,9 +160,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             )
             bar.refresh()
 
-    from tqdm.contrib.logging import logging_redirect_tqdm
-
-    redirect = logging_redirect_tqdm() if bar is not None else contextlib.nullcontext()
+    redirect = logging_redirect_tqdm() if not args.quiet else contextlib.nullcontext()
     try:
         with redirect:
             detector = train_detector(args.positive, args.negative, config, on_step=on_step)
@@ -199,9 +200,11 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         check_output(args.output, inputs=inputs)
         remove_stale_temps(args.output.parent)  # a killed run's half-written file
     n = 0
-    with _csv_sink(args.output) as write:
+    chunks = detect_chunks(detector, args.video)
+    first = next(chunks, None)  # the video opened and decoded before any output: a bad one
+    with _csv_sink(args.output) as write:  # leaves stdout empty, not a lone header line
         write("frame,x,y,confidence,present,x0,y0,x1,y1")
-        for det in detect_chunks(detector, args.video):
+        for det in itertools.chain([] if first is None else [first], chunks):
             for i in range(len(det)):
                 x, y = det.xy[i]
                 box = ",,," if det.box is None else ",".join(f"{v:.2f}" for v in det.box[i])
@@ -765,6 +768,8 @@ def _setup_logging(verbose: bool, quiet: bool) -> None:
     for handler in root.handlers:
         if handler not in before and not verbose:  # the one basicConfig made, if it made one
             handler.addFilter(_ours_or_a_warning)
+    if not verbose:  # FFmpeg's own lines ("moov atom not found") before our one-line error
+        os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET; read at open
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -30,6 +30,7 @@ from typing import Any
 import yaml
 
 from lfd_nemo.errors import InputError
+from lfd_nemo.fileio import refuse_special_input
 from lfd_nemo.spec import NAME_PATTERN
 
 logger = logging.getLogger(__name__)
@@ -165,6 +166,7 @@ class TaskConfig:
                 missing video, empty glob, undecodable video.
         """
         p = Path(path)
+        refuse_special_input(p, "task file")
         if not p.is_file():
             raise InputError(f"task file '{p}' not found: check the path")
         try:
@@ -458,6 +460,7 @@ def _one_path(value: Any, key: str, base: Path, where: str) -> Path:
             f"{where}: '{key}' video '{value}' not found (resolved to '{p}'): check the path, "
             f"which is relative to the task file's folder"
         )
+    refuse_special_input(p, f"{where}: '{key}' video", folder_ok=True)
     return p
 
 

@@ -33,7 +33,7 @@ from lfd_nemo import __version__
 from lfd_nemo.detections import Detections
 from lfd_nemo.errors import InputError
 from lfd_nemo.extent import read_extent, readout_level, typical_size
-from lfd_nemo.fileio import StagedFiles, metadata_path, output_error
+from lfd_nemo.fileio import StagedFiles, metadata_path, output_error, refuse_special_input
 from lfd_nemo.model import (
     MAX_CHANNELS,
     MAX_DEPTH,
@@ -313,6 +313,7 @@ class Detector:
         path = Path(path)
         meta_file = metadata_path(path)
         for f in (path, meta_file):
+            refuse_special_input(f, "detector file")
             if not f.is_file():
                 raise InputError(f"detector file '{f}' not found: train one with 'lfd-nemo train'")
         try:

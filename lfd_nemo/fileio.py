@@ -122,6 +122,28 @@ def refuse_special(path: str | Path, what: str = "output") -> None:
         )
 
 
+def refuse_special_input(path: str | Path, what: str, folder_ok: bool = False) -> None:
+    """Raise `InputError` when the input `path` exists and is a pipe, socket or device (or a
+    folder, unless `folder_ok`).
+
+    Reading a named pipe blocks until something writes to it, a device such as
+    ``/dev/zero`` or a camera never ends, and an ``is_file()`` check would call either
+    missing. A missing or unreadable path passes: the caller's own check says which.
+    """
+    try:
+        st = os.stat(path)
+    except OSError:
+        return
+    if stat.S_ISREG(st.st_mode) or (folder_ok and stat.S_ISDIR(st.st_mode)):
+        return
+    fix = (
+        "give the path of a file in it"
+        if stat.S_ISDIR(st.st_mode)
+        else "save what it holds to a regular file and pass that"
+    )
+    raise InputError(f"{what} '{path}' is {_kind(st.st_mode)}, not a file: {fix}")
+
+
 def _same_file(a: Path, b: Path) -> bool:
     try:
         return os.path.samefile(a, b)  # hard links and symlinks included

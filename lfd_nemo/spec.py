@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from lfd_nemo.errors import InputError
-from lfd_nemo.fileio import write_text_atomic
+from lfd_nemo.fileio import refuse_special_input, write_text_atomic
 
 GOAL_SCHEMA = "lfd-nemo/goal/1"
 REWARD_SCHEMA = "lfd-nemo/reward/1"
@@ -766,6 +766,7 @@ def _read_fingerprints(d: Mapping[str, Any], r: _Reader) -> dict[str, str]:
 
 def _read(path: str | Path, what: str) -> str:
     p = Path(path)
+    refuse_special_input(p, what)
     if not p.is_file():
         raise InputError(f"{what} '{p}' not found: run 'lfd-nemo extract TASK.yaml' first")
     try:

@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from lfd_nemo.errors import InputError
+from lfd_nemo.fileio import refuse_special_input
 
 logger = logging.getLogger(__name__)
 
@@ -72,6 +73,7 @@ def _check_path(path: str | Path) -> Path:
     p = Path(path)
     if not p.exists():
         raise InputError(f"video '{p}' not found: check the path")
+    refuse_special_input(p, "video", folder_ok=True)  # a pipe would hang the decoder
     return p
 
 
@@ -95,6 +97,8 @@ def _opencv_path(path: Path, what: str = "video") -> str:
 
 def _frame_files(folder: Path) -> list[Path]:
     files = sorted(f for f in folder.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
+    for f in files:
+        refuse_special_input(f, "frame")
     if not files:
         raise InputError(
             f"video folder '{folder}' has no .jpg/.png frames: "

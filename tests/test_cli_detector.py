@@ -95,6 +95,24 @@ def test_detect_stdout(trained, synthetic_clip, capsys):
     assert lines[0] == "frame,x,y,confidence,present,x0,y0,x1,y1" and len(lines) == 241
 
 
+def test_detect_on_a_bad_video_writes_one_line_and_no_csv(trained, tmp_path):
+    """An .mp4 that is not one: stdout stays empty (not a lone header), and stderr has our
+    line only (FFmpeg's own "moov atom not found" came first; it is written by C code, so
+    the test runs the command in a child process)."""
+    bad = tmp_path / "bad.mp4"
+    bad.write_bytes(b"\x00garbage" * 500)
+    run = subprocess.run(
+        [sys.executable, "-m", "lfd_nemo.cli", "detect", str(trained), str(bad)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={k: v for k, v in os.environ.items() if k != "OPENCV_FFMPEG_LOGLEVEL"},
+    )
+    assert run.returncode == 2 and run.stdout == "", run.stdout
+    err = run.stderr.strip().splitlines()
+    assert len(err) == 1 and "bad.mp4' cannot be decoded" in err[0], err
+
+
 def _train_args(positive, negative, output, *extra: str) -> list[str]:
     """`lfd-nemo -q train` arguments for one positive and one negative video."""
     return [
@@ -130,6 +148,17 @@ def test_unreadable_video(tmp_path, synthetic_clip, capsys):
     bad.write_bytes(b"\x00garbage" * 500)
     err = _error(_train_args(synthetic_clip.positive, bad, tmp_path / "d.pt", *TINY), capsys)
     assert "bad.mp4" in err and "decoded" in err
+
+
+def test_a_bad_input_comes_without_a_progress_bar(tmp_path, synthetic_clip, capsys):
+    """Without -q, the bar starts with the first step: an input refused before it leaves
+    only the error line (the bar used to be drawn first)."""
+    bad = tmp_path / "bad.mp4"
+    bad.write_bytes(b"\x00garbage" * 500)
+    args = _train_args(synthetic_clip.positive, bad, tmp_path / "d.pt", *TINY)
+    assert args[0] == "-q"
+    err = _error(args[1:], capsys)
+    assert err.startswith("lfd-nemo: error:") and "bad.mp4" in err
 
 
 def test_too_short_video(tmp_path, synthetic_clip, capsys):

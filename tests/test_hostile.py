@@ -1113,6 +1113,50 @@ def test_stdout_to_dev_full_is_one_line(base):
     assert len(err.splitlines()) == 1 and "standard output" in err and "ENOSPC" in err
 
 
+def test_pipes_and_devices_as_inputs_are_refused_not_waited_on(base, tmp_path):
+    """A named pipe given as a video, a frame, a task, a detector or a spec: exit 2 naming
+    it; opening one used to block until a writer came (`train` hung). /dev/zero as a video:
+    a device, said so. Run in a child interpreter with a timeout, so a hang fails the test."""
+    fifo = tmp_path / "pipe.mp4"
+    os.mkfifo(fifo)
+    frames = shutil.copytree(base.demo, tmp_path / "frames")
+    last = sorted(frames.iterdir())[-1]
+    last.unlink()
+    os.mkfifo(last)
+    task = tmp_path / "w" / "task.yaml"
+    shutil.copytree(base.task.parent, task.parent)
+    task.write_text(base.task.read_text().replace("objects/red", str(fifo), 1))
+    task_fifo = tmp_path / "task_pipe.yaml"
+    os.mkfifo(task_fifo)
+    red = str(base.root / "w" / "objects" / "red")
+    train = ["-q", "train", "--negative", red, "-o", str(tmp_path / "d.pt"), "--positive"]
+    cases = [
+        ([*train, str(fifo)], f"video '{fifo}' is a named pipe"),
+        ([*train, str(frames)], f"frame '{last}' is a named pipe"),
+        ([*train, "/dev/zero"], "video '/dev/zero' is a character device"),
+        (["-q", "extract", str(task_fifo)], "task file"),
+        (["-q", "extract", str(task)], "'objects.red' video"),
+        (["-q", "detect", str(fifo), str(base.video)], "detector file"),
+        (["-q", "reward", str(fifo), str(base.video)], "reward spec"),
+    ]
+    code = (
+        "import json, sys\n"
+        "from lfd_nemo.cli import main\n"
+        "for argv in json.loads(sys.argv[1]):\n"
+        "    print(main(argv), flush=True)\n"
+    )
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    argv = json.dumps([c for c, _ in cases])
+    run = subprocess.run(
+        [sys.executable, "-c", code, argv], capture_output=True, text=True, env=env, timeout=120
+    )
+    assert run.stdout.split() == ["2"] * len(cases), run.stderr[-2000:]
+    said = run.stderr.strip().splitlines()
+    assert len(said) == len(cases) and "Traceback" not in run.stderr, said
+    for line, (_, part) in zip(said, cases, strict=True):
+        assert part in line and "not a file" in line, (part, line)
+
+
 def test_read_only_cache_with_everything_cached_still_works(base, tmp_path):
     """Own case: a shared read-only cache that has every detector is only read."""
     with tmpfs(tmp_path / "ro", "4m") as ro:
