@@ -200,9 +200,10 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         check_output(args.output, inputs=inputs)
         remove_stale_temps(args.output.parent)  # a killed run's half-written file
     n = 0
+    # the video opened and decoded before any output: a bad one leaves stdout empty
     chunks = detect_chunks(detector, args.video)
-    first = next(chunks, None)  # the video opened and decoded before any output: a bad one
-    with _csv_sink(args.output) as write:  # leaves stdout empty, not a lone header line
+    first = next(chunks, None)
+    with _csv_sink(args.output) as write:
         write("frame,x,y,confidence,present,x0,y0,x1,y1")
         for det in itertools.chain([] if first is None else [first], chunks):
             for i in range(len(det)):
@@ -346,9 +347,12 @@ def _cmd_reward(args: argparse.Namespace) -> int:
         check_output(args.output, inputs=inputs)
         remove_stale_temps(args.output.parent)  # a killed run's half-written file
     n = 0
+    # the video opened and decoded before any output: a bad one leaves stdout empty
+    chunks = reward_chunks(rf, args.video)
+    first = next(chunks, None)
     with _csv_sink(args.output) as write:
         write(",".join(["frame", "reward", *[f"term_{k}" for k in rf.objects], "success"]))
-        for res in reward_chunks(rf, args.video):
+        for res in itertools.chain([] if first is None else [first], chunks):
             for i in range(len(res.reward)):
                 terms = [f"{res.terms[k][i]:.6f}" for k in rf.objects]
                 write(",".join([str(n), f"{res.reward[i]:.6f}", *terms, str(int(res.success[i]))]))
@@ -768,14 +772,34 @@ def _setup_logging(verbose: bool, quiet: bool) -> None:
     for handler in root.handlers:
         if handler not in before and not verbose:  # the one basicConfig made, if it made one
             handler.addFilter(_ours_or_a_warning)
-    if not verbose:  # FFmpeg's own lines ("moov atom not found") before our one-line error
-        os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET; read at open
+
+
+@contextlib.contextmanager
+def _ffmpeg_quiet(quiet: bool) -> Iterator[None]:
+    """FFmpeg's own lines ("moov atom not found") would come before the one-line error: off
+    for the command unless -v or the user set ``OPENCV_FFMPEG_LOGLEVEL``, and unset after it
+    (OpenCV reads it at its first open; the process's children inherit it while it is set)."""
+    key = "OPENCV_FFMPEG_LOGLEVEL"
+    if not quiet or key in os.environ:
+        yield
+        return
+    os.environ[key] = "-8"  # AV_LOG_QUIET
+    try:
+        yield
+    finally:
+        os.environ.pop(key, None)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     _setup_logging(args.verbose, args.quiet)
+    with _ffmpeg_quiet(not args.verbose):
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
+    """`args.func`, its errors turned into exit codes and one line on stderr."""
     func: Callable[[argparse.Namespace], int] = args.func
     try:
         return func(args)

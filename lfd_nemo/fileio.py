@@ -96,7 +96,7 @@ def _kind(mode: int) -> str:
         (stat.S_ISDIR, "a folder"),
         (stat.S_ISCHR, "a character device"),
         (stat.S_ISBLK, "a block device"),
-        (stat.S_ISFIFO, "a named pipe"),
+        (stat.S_ISFIFO, "a pipe"),
         (stat.S_ISSOCK, "a socket"),
     ):
         if test(mode):
@@ -122,13 +122,16 @@ def refuse_special(path: str | Path, what: str = "output") -> None:
         )
 
 
-def refuse_special_input(path: str | Path, what: str, folder_ok: bool = False) -> None:
+def refuse_special_input(
+    path: str | Path, what: str, folder_ok: bool = False, fix: str | None = None
+) -> None:
     """Raise `InputError` when the input `path` exists and is a pipe, socket or device (or a
     folder, unless `folder_ok`).
 
-    Reading a named pipe blocks until something writes to it, a device such as
+    Reading a pipe blocks until something writes to it, a device such as
     ``/dev/zero`` or a camera never ends, and an ``is_file()`` check would call either
     missing. A missing or unreadable path passes: the caller's own check says which.
+    `fix`: what the message tells the user to do (default: save it to a regular file).
     """
     try:
         st = os.stat(path)
@@ -136,11 +139,12 @@ def refuse_special_input(path: str | Path, what: str, folder_ok: bool = False) -
         return
     if stat.S_ISREG(st.st_mode) or (folder_ok and stat.S_ISDIR(st.st_mode)):
         return
-    fix = (
-        "give the path of a file in it"
-        if stat.S_ISDIR(st.st_mode)
-        else "save what it holds to a regular file and pass that"
-    )
+    if fix is None:
+        fix = (
+            "give the path of a file in it"
+            if stat.S_ISDIR(st.st_mode)
+            else "save what it holds to a regular file and pass that"
+        )
     raise InputError(f"{what} '{path}' is {_kind(st.st_mode)}, not a file: {fix}")
 
 

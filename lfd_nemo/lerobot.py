@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from lfd_nemo.errors import InputError
+from lfd_nemo.fileio import refuse_special_input
 
 logger = logging.getLogger(__name__)
 
@@ -96,6 +97,7 @@ class LeRobotDataset:
         """
         r = Path(root)
         info_path = r / INFO_PATH
+        refuse_special_input(info_path, f"LeRobot dataset '{r}': {INFO_PATH}")
         if not info_path.is_file():
             raise InputError(
                 f"'{r}' is not a LeRobot dataset ({INFO_PATH} not found): point to the dataset "
@@ -223,6 +225,7 @@ class LeRobotDataset:
         cols += [v + k for k in ("chunk_index", "file_index", "from_timestamp", "to_timestamp")]
         out = []
         for f in files:
+            refuse_special_input(f, f"LeRobot dataset '{self.root}': episode metadata")
             try:
                 table = pq.read_table(f, columns=cols)
             except Exception as err:  # noqa: BLE001 - pyarrow raises many kinds; name the file
@@ -252,6 +255,7 @@ class LeRobotDataset:
 
     def _v21_rows(self, camera: str) -> list[Episode]:
         path = self.root / LEGACY_EPISODES_PATH
+        refuse_special_input(path, f"LeRobot dataset '{self.root}': {LEGACY_EPISODES_PATH}")
         try:
             lines = path.read_text(encoding="utf-8").splitlines()
         except OSError as err:

@@ -437,18 +437,24 @@ def _read_demos_before_training(
     tasks: Sequence[TaskConfig], plans: list[list[_Planned]], progress: ExtractProgress
 ) -> list[tuple[list[DemoEnds], FrameSize] | None]:
     """Every task's demonstration ends, read before any detector trains, so that a demo
-    that cannot be read, or one that is cut off, is said before the training and not after
-    it. Kept for the goal stage while they fit in `EARLY_ENDS_BYTES` in all (None: read
-    again there); with nothing to train, the goal stage is next and reads them itself."""
-    if all(p.detector is not None for ps in plans for p in ps):
+    that cannot be decoded (an error) or is cut off (a warning) is said before the training
+    and not after it. Kept for the goal stage while they fit in `EARLY_ENDS_BYTES` in all
+    (None: decoded again there, the warning said again); with nothing to train (all cached,
+    or only detectors that cannot train), the goal stage or the failure is next."""
+    if not any(p.detector is None and p.error is None for ps in plans for p in ps):
         return [None] * len(tasks)
     progress.stage("reading demonstrations")
     kept: list[tuple[list[DemoEnds], FrameSize] | None] = []
     total = 0
     for task in tasks:
-        ends = read_demo_ends(task.demonstrations, datasets=task.datasets)
-        total += sum(d.first_frames.nbytes + d.last_frames.nbytes for d in ends[0])
-        kept.append(ends if total <= EARLY_ENDS_BYTES else None)
+        try:
+            ends = read_demo_ends(task.demonstrations, datasets=task.datasets)
+        except InputError as err:
+            raise InputError(f"task '{task.name}': {err}" if len(tasks) > 1 else str(err)) from None
+        size = sum(d.first_frames.nbytes + d.last_frames.nbytes for d in ends[0])
+        fits = total + size <= EARLY_ENDS_BYTES
+        kept.append(ends if fits else None)
+        total += size if fits else 0
     return kept
 
 
@@ -587,7 +593,7 @@ def extract(
 
     Raises:
         InputError: A detector could not be trained (the others are kept in the cache), or
-            a demonstration cannot be read.
+            a demonstration cannot be read (said before any training).
         ExtractError: An object was never detected in the demonstrations; the outputs were
             written (with ``null`` locations) and are in ``err.result``.
     """
@@ -619,7 +625,8 @@ def extract_tasks(
         One `ExtractResult` per task, in order.
 
     Raises:
-        InputError: Two tasks write one folder; or as `extract`: a failed detector stops
+        InputError: Two tasks write one folder; a demonstration of any task cannot be read
+            (before any training); or as `extract`: a failed detector stops
             the run at its task (earlier tasks' outputs are written, later ones' are not;
             every finished detector is kept in the cache).
         ExtractError: Some task's object was never detected: the first such task's error,

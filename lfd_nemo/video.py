@@ -98,7 +98,7 @@ def _opencv_path(path: Path, what: str = "video") -> str:
 def _frame_files(folder: Path) -> list[Path]:
     files = sorted(f for f in folder.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
     for f in files:
-        refuse_special_input(f, "frame")
+        refuse_special_input(f, "frame", fix="make it an image file or move it out of the folder")
     if not files:
         raise InputError(
             f"video folder '{folder}' has no .jpg/.png frames: "

@@ -1116,7 +1116,8 @@ def test_stdout_to_dev_full_is_one_line(base):
 def test_pipes_and_devices_as_inputs_are_refused_not_waited_on(base, tmp_path):
     """A named pipe given as a video, a frame, a task, a detector or a spec: exit 2 naming
     it; opening one used to block until a writer came (`train` hung). /dev/zero as a video:
-    a device, said so. Run in a child interpreter with a timeout, so a hang fails the test."""
+    a device, said so; a folder as the task file too. Run in a child interpreter with a
+    timeout, so that a hang fails the test."""
     fifo = tmp_path / "pipe.mp4"
     os.mkfifo(fifo)
     frames = shutil.copytree(base.demo, tmp_path / "frames")
@@ -1131,10 +1132,11 @@ def test_pipes_and_devices_as_inputs_are_refused_not_waited_on(base, tmp_path):
     red = str(base.root / "w" / "objects" / "red")
     train = ["-q", "train", "--negative", red, "-o", str(tmp_path / "d.pt"), "--positive"]
     cases = [
-        ([*train, str(fifo)], f"video '{fifo}' is a named pipe"),
-        ([*train, str(frames)], f"frame '{last}' is a named pipe"),
+        ([*train, str(fifo)], f"video '{fifo}' is a pipe"),
+        ([*train, str(frames)], f"frame '{last}' is a pipe"),
         ([*train, "/dev/zero"], "video '/dev/zero' is a character device"),
         (["-q", "extract", str(task_fifo)], "task file"),
+        (["-q", "extract", str(tmp_path)], "is a folder"),
         (["-q", "extract", str(task)], "'objects.red' video"),
         (["-q", "detect", str(fifo), str(base.video)], "detector file"),
         (["-q", "reward", str(fifo), str(base.video)], "reward spec"),
@@ -1155,6 +1157,15 @@ def test_pipes_and_devices_as_inputs_are_refused_not_waited_on(base, tmp_path):
     assert len(said) == len(cases) and "Traceback" not in run.stderr, said
     for line, (_, part) in zip(said, cases, strict=True):
         assert part in line and "not a file" in line, (part, line)
+
+
+def test_reward_on_an_undecodable_video_writes_no_csv_header(base, tmp_path, capsys):
+    """The video is opened before the header: stdout stays empty, not a lone header line."""
+    bad = tmp_path / "bad.mp4"
+    bad.write_bytes(b"\x00garbage" * 500)
+    assert main(["-q", "reward", str(base.spec), str(bad)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and "bad.mp4' cannot be decoded" in err
 
 
 def test_read_only_cache_with_everything_cached_still_works(base, tmp_path):
