@@ -116,8 +116,8 @@ def task_reward(task: str, detectors: dict) -> tuple[list[Path], list, Any, Any]
         `goal_spec` and the `RewardFunction` over ``detectors`` (object -> `Detector`).
     """
     from lfd_nemo.config import TaskConfig
+    from lfd_nemo.demos import read_demo_ends
     from lfd_nemo.goals import goal_spec
-    from lfd_nemo.pipeline import read_demo_ends
     from lfd_nemo.reward import RewardFunction, build_reward_spec
 
     relevance_px = TaskConfig.load(ROOT / "tasks" / f"{task}.yaml").relevance_px

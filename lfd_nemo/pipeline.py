@@ -28,12 +28,13 @@ import logging
 import os
 import shutil
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from lfd_nemo.config import LeRobotDemos, TaskConfig
+from lfd_nemo.config import TaskConfig
+from lfd_nemo.demos import read_demo_ends
 from lfd_nemo.errors import InputError
 from lfd_nemo.fileio import (
     OutputError,
@@ -46,9 +47,9 @@ from lfd_nemo.fileio import (
     remove_stale_temps,
     write_text_atomic,
 )
-from lfd_nemo.goals import FALLBACK_WINDOW, DemoEnds, end_indices, goal_spec, never_detected
+from lfd_nemo.goals import DemoEnds, goal_spec, never_detected
 from lfd_nemo.reward import build_reward_spec
-from lfd_nemo.spec import EpisodeRef, FrameSize, GoalSpec, RewardSpec
+from lfd_nemo.spec import FrameSize, GoalSpec, RewardSpec
 
 if TYPE_CHECKING:
     from lfd_nemo.ray_backend import RayOptions
@@ -145,14 +146,6 @@ def fingerprint(positive_digest: str, negative_digests: list[str], config: dict[
         "config": config,
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
-
-
-def _display_path(p: Path) -> str:
-    """A path as written in specs: relative to the working directory when inside it."""
-    try:
-        return str(p.resolve().relative_to(Path.cwd().resolve()))
-    except ValueError:
-        return str(p.resolve())
 
 
 @dataclass
@@ -375,64 +368,6 @@ def cache_detector(det: Any, plan: _Planned) -> Any:
     return det
 
 
-def read_demo_ends(
-    paths: list[Path],
-    window: int = FALLBACK_WINDOW,
-    datasets: Sequence[LeRobotDemos] = (),
-) -> tuple[list[DemoEnds], FrameSize]:
-    """Read the frames at both ends of every demonstration: videos, then LeRobot episodes.
-
-    Each demo is decoded once and only ``2 * window`` frames are kept (`video.read_ends`), so
-    memory does not grow with the demos' length; a LeRobot episode is decoded only near its
-    ends (`lerobot.read_episode_ends`).
-
-    Args:
-        paths: Demonstration videos.
-        window: Frames to keep at each end for the not-present fallback.
-        datasets: LeRobot datasets whose episodes are demonstrations too.
-
-    Returns:
-        One `DemoEnds` per demo, and the common frame size.
-
-    Raises:
-        InputError: A demo cannot be read, or demos differ in frame size.
-    """
-    from lfd_nemo.video import read_ends
-
-    demos: list[DemoEnds] = []
-    size: tuple[int, int] | None = None
-    first_name: str | None = None
-    ends_of: list[tuple[str, Any, EpisodeRef | None]] = []
-    for p in paths:
-        try:
-            ends_of.append((_display_path(p), read_ends(p, window), None))
-        except InputError as err:
-            raise InputError(f"demonstration: {err}") from None
-        _same_size(ends_of[-1], size, first_name)
-        size, first_name = size or ends_of[-1][1].original_size, first_name or ends_of[-1][0]
-    for src in datasets:
-        for item in _dataset_ends(src, window):
-            _same_size(item, size, first_name)
-            size, first_name = size or item[1].original_size, first_name or item[0]
-            ends_of.append(item)
-    for name, ends, ref in ends_of:
-        n = ends.num_frames
-        first, last = end_indices(n, "first", window), end_indices(n, "last", window)
-        demos.append(
-            DemoEnds(
-                video=name,
-                first_frames=ends.first[: len(first)],
-                first_indices=first,
-                last_frames=ends.last[: len(last)],
-                last_indices=last,
-                episode=ref,
-            )
-        )
-    if size is None:
-        raise InputError("no demonstrations: list videos or a LeRobot dataset")
-    return demos, FrameSize(width=size[0], height=size[1])
-
-
 def _read_demos_before_training(
     tasks: Sequence[TaskConfig], plans: list[list[_Planned]], progress: ExtractProgress
 ) -> list[tuple[list[DemoEnds], FrameSize] | None]:
@@ -456,32 +391,6 @@ def _read_demos_before_training(
         kept.append(ends if fits else None)
         total += size if fits else 0
     return kept
-
-
-def _same_size(item: tuple[str, Any, Any], size: tuple[int, int] | None, first: str | None) -> None:
-    w, h = item[1].original_size
-    if size is not None and (w, h) != size:
-        raise InputError(
-            f"demonstration '{item[0]}' is {w}x{h} but '{first}' is {size[0]}x{size[1]}: "
-            f"record every demonstration at one size"
-        )
-
-
-def _dataset_ends(src: LeRobotDemos, window: int) -> Iterator[tuple[str, Any, EpisodeRef]]:
-    """``(name, EpisodeEnds, EpisodeRef)`` of every chosen episode of a LeRobot dataset."""
-    from lfd_nemo.lerobot import LeRobotDataset, read_episode_ends
-
-    try:
-        ds = LeRobotDataset.open(src.dataset)
-        episodes = ds.episodes(src.camera, src.episodes)
-    except InputError as err:
-        raise InputError(f"demonstration '{src.key}': {err}") from None
-    root = _display_path(src.dataset)
-    for ep in episodes:
-        what = f"demonstration '{src.key}' (LeRobot dataset '{root}')"
-        ends = read_episode_ends(ep, ds.fps, window, what=what)
-        ref = EpisodeRef(dataset=root, episode_index=ep.index, camera=src.camera)
-        yield f"{root}/episode_{ep.index:06d}", ends, ref
 
 
 def _fmt_xy(v: tuple[float, float] | None, digits: int = 1) -> str:

@@ -975,7 +975,7 @@ def test_reward_detect_and_demo_ends_never_decode_a_whole_video(base, tmp_path, 
         main(["-q", "detect", str(base.red), str(base.video), "-o", str(tmp_path / "d.csv")]) == 0
     )
     assert len((tmp_path / "d.csv").read_text().splitlines()) == 13
-    from lfd_nemo.pipeline import read_demo_ends
+    from lfd_nemo.demos import read_demo_ends
 
     demos, size = read_demo_ends([base.video, base.video], window=5)
     assert (size.width, size.height) == (64, 48) and demos[0].last_indices[0] == 11

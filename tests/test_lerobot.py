@@ -20,9 +20,9 @@ import yaml
 
 from benchmarks import lerobot_fixtures as lf
 from lfd_nemo.config import TaskConfig
+from lfd_nemo.demos import read_demo_ends
 from lfd_nemo.errors import InputError
 from lfd_nemo.lerobot import LeRobotDataset, iter_episode, read_episode_ends
-from lfd_nemo.pipeline import read_demo_ends
 from lfd_nemo.video import read_video
 
 pytest.importorskip("av")

@@ -142,8 +142,8 @@ def calibrate(seeds: Sequence[int], variant: dict, cache: Path) -> list[dict]:
     from benchmarks.accuracy import train_cached
     from benchmarks.baselines import load_ground_truth
     from lfd_nemo.batches import foreground_masks, small_parts
+    from lfd_nemo.demos import read_demo_ends
     from lfd_nemo.motion import evenly
-    from lfd_nemo.pipeline import read_demo_ends
     from lfd_nemo.train import TrainConfig, calibrate_threshold
     from lfd_nemo.video import read_video
 
