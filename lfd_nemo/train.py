@@ -532,15 +532,7 @@ def _train_draw(
     model, distill_loss, extent_fit, interrupted = _finish_network(
         race.best, data, cfg, precision, race.interrupted, race.out_of_time
     )
-    detector = Detector(
-        model,
-        size,
-        0.0,
-        readout=cfg.readout,
-        readout_radius=cfg.readout_radius,
-        precision=precision,
-        tta=cfg.tta,  # before calibration: the threshold belongs to the readout it is used with
-    )
+    detector = _uncalibrated_detector(model, size, cfg, precision)
     calibration = _calibrate_presence(detector, pos, negs)
     agreement = None
     if not interrupted:
@@ -727,6 +719,22 @@ def _finish_network(
             interrupted = True
             logger.warning("interrupted: keeping the trained network without an extent head")
     return model, distill_loss, extent_fit, interrupted
+
+
+def _uncalibrated_detector(
+    model: SpatialEncoder, size: tuple[int, int], cfg: TrainConfig, precision: str
+) -> Detector:
+    """The finished network as a `Detector` with the config's readout, before
+    `_calibrate_presence` sets its threshold (which belongs to that readout, tta included)."""
+    return Detector(
+        model,
+        size,
+        0.0,
+        readout=cfg.readout,
+        readout_radius=cfg.readout_radius,
+        precision=precision,
+        tta=cfg.tta,
+    )
 
 
 def _calibrate_presence(detector: Detector, pos: Video, negs: list[Video]) -> dict[str, float]:

@@ -61,7 +61,6 @@ def restarts_of(obj: str, seed: int) -> list[dict]:
     from lfd_nemo import train
     from lfd_nemo.agreement import AGREEMENT_MIN, motion_agreement
     from lfd_nemo.batches import TrainingData
-    from lfd_nemo.detector import Detector
     from lfd_nemo.model import resolve_precision
     from lfd_nemo.sizing import choose_input_size
     from lfd_nemo.train_config import TrainConfig
@@ -111,15 +110,7 @@ def restarts_of(obj: str, seed: int) -> list[dict]:
     records = []
     for run in runs:
         model, _, _, _ = train._finish_network(run, data, cfg, precision, False, False)
-        det = Detector(
-            model,
-            size,
-            0.0,
-            readout=cfg.readout,
-            readout_radius=cfg.readout_radius,
-            precision=precision,
-            tta=cfg.tta,
-        )
+        det = train._uncalibrated_detector(model, size, cfg, precision)
         calibration = train._calibrate_presence(det, pos, negs)
         agreement = motion_agreement(det, *checked, data.val)
         found = det.detect_video(setting.test_video)
