@@ -17,12 +17,14 @@ import os
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import TypeVar
 
 from lfd_nemo import __version__
 from lfd_nemo.errors import InputError
 from lfd_nemo.fileio import ENVIRONMENT_ERRNOS, describe_os_error
 
 logger = logging.getLogger("lfd_nemo")
+T = TypeVar("T")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -189,6 +191,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _started(chunks: Iterator[T]) -> Iterator[T]:
+    """`chunks` with its first item already taken: the video is opened and decoded before
+    any output, so a bad one leaves stdout empty instead of a lone CSV header."""
+    first = next(chunks, None)
+    return itertools.chain([] if first is None else [first], chunks)
+
+
 def _cmd_detect(args: argparse.Namespace) -> int:
     from lfd_nemo.detector import Detector
     from lfd_nemo.fileio import check_output, metadata_path, remove_stale_temps
@@ -200,12 +209,10 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         check_output(args.output, inputs=inputs)
         remove_stale_temps(args.output.parent)  # a killed run's half-written file
     n = 0
-    # the video opened and decoded before any output: a bad one leaves stdout empty
-    chunks = detect_chunks(detector, args.video)
-    first = next(chunks, None)
+    chunks = _started(detect_chunks(detector, args.video))
     with _csv_sink(args.output) as write:
         write("frame,x,y,confidence,present,x0,y0,x1,y1")
-        for det in itertools.chain([] if first is None else [first], chunks):
+        for det in chunks:
             for i in range(len(det)):
                 x, y = det.xy[i]
                 box = ",,," if det.box is None else ",".join(f"{v:.2f}" for v in det.box[i])
@@ -347,12 +354,10 @@ def _cmd_reward(args: argparse.Namespace) -> int:
         check_output(args.output, inputs=inputs)
         remove_stale_temps(args.output.parent)  # a killed run's half-written file
     n = 0
-    # the video opened and decoded before any output: a bad one leaves stdout empty
-    chunks = reward_chunks(rf, args.video)
-    first = next(chunks, None)
+    chunks = _started(reward_chunks(rf, args.video))
     with _csv_sink(args.output) as write:
         write(",".join(["frame", "reward", *[f"term_{k}" for k in rf.objects], "success"]))
-        for res in itertools.chain([] if first is None else [first], chunks):
+        for res in chunks:
             for i in range(len(res.reward)):
                 terms = [f"{res.terms[k][i]:.6f}" for k in rf.objects]
                 write(",".join([str(n), f"{res.reward[i]:.6f}", *terms, str(int(res.success[i]))]))
