@@ -455,12 +455,12 @@ def _one_path(value: Any, key: str, base: Path, where: str) -> Path:
         raise InputError(f"{where}: '{key}' must be a video path (a string), got {_kind(value)}")
     p = Path(value).expanduser()
     p = Path(os.path.abspath(p if p.is_absolute() else base / p))  # normalises "../"
+    refuse_special_input(p, f"{where}: '{key}' video", folder_ok=True)
     if not p.exists():
         raise InputError(
             f"{where}: '{key}' video '{value}' not found (resolved to '{p}'): check the path, "
             f"which is relative to the task file's folder"
         )
-    refuse_special_input(p, f"{where}: '{key}' video", folder_ok=True)
     return p
 
 

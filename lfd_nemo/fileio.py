@@ -130,12 +130,15 @@ def refuse_special_input(
 
     Reading a pipe blocks until something writes to it, a device such as
     ``/dev/zero`` or a camera never ends, and an ``is_file()`` check would call either
-    missing. A missing or unreadable path passes: the caller's own check says which.
+    missing. A symbolic link that leads nowhere (to a missing file, or round a loop) is
+    refused too, naming the link: an ``exists()`` check would call it "not found" while
+    ``ls`` lists it. A missing or unreadable path passes: the caller's own check says which.
     `fix`: what the message tells the user to do (default: save it to a regular file).
     """
     try:
         st = os.stat(path)
-    except OSError:
+    except OSError as err:
+        _refuse_dead_link(path, what, err)
         return
     if stat.S_ISREG(st.st_mode) or (folder_ok and stat.S_ISDIR(st.st_mode)):
         return
@@ -146,6 +149,25 @@ def refuse_special_input(
             else "save what it holds to a regular file and pass that"
         )
     raise InputError(f"{what} '{path}' is {_kind(st.st_mode)}, not a file: {fix}")
+
+
+def _refuse_dead_link(path: str | Path, what: str, err: OSError) -> None:
+    """Raise `InputError` when `path` could not be followed because of a symbolic link: it
+    is a link to something missing, or a link on the way loops (``ELOOP``)."""
+    if err.errno == errno.ELOOP:
+        raise InputError(
+            f"{what} '{path}' goes round a loop of symbolic links: point the link at the file "
+            f"itself, or give the file's own path"
+        )
+    try:
+        is_link = stat.S_ISLNK(os.lstat(path).st_mode)
+    except OSError:
+        return
+    if is_link and err.errno in (errno.ENOENT, errno.ENOTDIR):
+        raise InputError(
+            f"{what} '{path}' is a symbolic link to '{os.readlink(path)}', which does not "
+            f"exist: point the link at the file, or give the file's own path"
+        )
 
 
 def _same_file(a: Path, b: Path) -> bool:

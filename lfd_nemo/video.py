@@ -71,9 +71,9 @@ def clear_cache() -> None:
 
 def _check_path(path: str | Path) -> Path:
     p = Path(path)
+    refuse_special_input(p, "video", folder_ok=True)  # a pipe would hang the decoder
     if not p.exists():
         raise InputError(f"video '{p}' not found: check the path")
-    refuse_special_input(p, "video", folder_ok=True)  # a pipe would hang the decoder
     return p
 
 

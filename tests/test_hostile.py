@@ -1159,6 +1159,41 @@ def test_pipes_and_devices_as_inputs_are_refused_not_waited_on(base, tmp_path):
         assert part in line and "not a file" in line, (part, line)
 
 
+def test_dead_symbolic_links_as_inputs_are_named_not_called_missing(base, tmp_path, capsys):
+    """A link to a missing file, or a loop of links, given as a video, a frame, a task, a
+    task's video, a detector or a spec: exit 2, one line naming the link and what is wrong
+    with it (it used to say "not found" of a path that ``ls`` lists)."""
+    dangling = tmp_path / "moved.mp4"
+    dangling.symlink_to(tmp_path / "nowhere.mp4")
+    loop_a, loop_b = tmp_path / "a.yaml", tmp_path / "b.yaml"
+    loop_a.symlink_to(loop_b)
+    loop_b.symlink_to(loop_a)
+    frames = shutil.copytree(base.demo, tmp_path / "frames")
+    last = sorted(frames.iterdir())[-1]
+    last.unlink()
+    last.symlink_to(tmp_path / "gone.png")
+    task = tmp_path / "w" / "task.yaml"
+    shutil.copytree(base.task.parent, task.parent)
+    task.write_text(base.task.read_text().replace("objects/red", str(dangling), 1))
+    red = str(base.root / "w" / "objects" / "red")
+    train = ["-q", "train", "--negative", red, "-o", str(tmp_path / "d.pt"), "--positive"]
+    cases = [
+        ([*train, str(dangling)], f"video '{dangling}' is a symbolic link to"),
+        ([*train, str(frames)], f"frame '{last}' is a symbolic link to"),
+        (["-q", "extract", str(loop_a)], f"task file '{loop_a}' goes round a loop"),
+        (["-q", "extract", str(task)], "'objects.red' video"),
+        (["-q", "detect", str(loop_a), str(base.video)], "detector file"),
+        (["-q", "reward", str(dangling), str(base.video)], "reward spec"),
+    ]
+    for argv, part in cases:
+        assert main(argv) == 2, argv
+        out, err = capsys.readouterr()
+        line = err.strip()
+        assert len(line.splitlines()) == 1 and "Traceback" not in err, err
+        assert part in line and "not found" not in line, (part, line)
+        assert "symbolic link" in line and "give the file's own path" in line, line
+
+
 def test_reward_on_an_undecodable_video_writes_no_csv_header(base, tmp_path, capsys):
     """The video is opened before the header: stdout stays empty, not a lone header line."""
     bad = tmp_path / "bad.mp4"
