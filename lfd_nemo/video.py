@@ -1,7 +1,8 @@
 """Frames in: video files and image-frame folders as RGB uint8 arrays, resized and cached.
 
 A *video* is a file OpenCV can decode (``.mp4``, ``.avi``, ...) or a folder of ``.jpg`` /
-``.png`` frames sorted by name. Every reader returns RGB.
+``.png`` frames sorted by name, numbers by value (``frame_2.png`` before ``frame_10.png``, as
+``ffmpeg -i x.mp4 frame_%d.png`` numbers them). Every reader returns RGB.
 
 - `read_video`: a whole video as one array (training needs every frame, at network size).
   Decoded once per process: a small in-memory cache keyed by the resolved path, its
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import re
 import threading
 from collections import OrderedDict, deque
 from collections.abc import Iterator, Sequence
@@ -95,8 +97,19 @@ def _opencv_path(path: Path, what: str = "video") -> str:
     return name
 
 
+def frame_order(name: str) -> tuple:
+    """Sort key of a frame's file name: runs of digits by value, the rest as text, so
+    ``frame_9.png`` comes before ``frame_10.png``; zero-padded names keep their plain order
+    (a tie in value, ``01`` against ``1``, goes by the text)."""
+    parts = re.split(r"(\d+)", name)  # text, digits, text, ...: each position one kind
+    return tuple((int(p), p) if i % 2 else p for i, p in enumerate(parts))
+
+
 def _frame_files(folder: Path) -> list[Path]:
-    files = sorted(f for f in folder.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
+    files = sorted(
+        (f for f in folder.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES),
+        key=lambda f: frame_order(f.name),
+    )
     for f in files:
         refuse_special_input(f, "frame", fix="make it an image file or move it out of the folder")
     if not files:

@@ -7,6 +7,7 @@ from lfd_nemo.errors import InputError
 from lfd_nemo.video import (
     Video,
     clear_cache,
+    read_ends,
     file_digest,
     frame_count,
     read_frames,
@@ -133,6 +134,21 @@ def test_a_file_name_that_is_not_utf8_is_an_input_error(synthetic_clip, tmp_path
     args = [sys.executable, "-c", code, os.fsencode(video), os.fsencode(folder)]
     run = subprocess.run(args, capture_output=True, text=True, env=env, timeout=120)
     assert run.returncode == 0 and run.stdout.strip() == "ok", run.stderr[-2000:]
+
+
+def test_unpadded_frame_numbers_are_read_in_numeric_order(tmp_path):
+    """``ffmpeg -i x.mp4 frame_%d.png`` names frames 1, 2, ..., 12: frame_10 comes after
+    frame_9, not after frame_1 (the last frame was frame_9, so a goal came out wrong)."""
+    import cv2
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(1, 13):  # frame i is grey level 20 i
+        cv2.imwrite(str(folder / f"frame_{i}.png"), np.full((8, 8, 3), 20 * i, np.uint8))
+    levels = read_video(folder).frames[:, 0, 0, 0]
+    assert levels.tolist() == [20 * i for i in range(1, 13)]
+    ends = read_ends(folder, 1)
+    assert ends.first[0, 0, 0, 0] == 20 and ends.last[0, 0, 0, 0] == 240
 
 
 def test_empty_folder(tmp_path):
