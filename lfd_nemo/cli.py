@@ -203,6 +203,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     from lfd_nemo.fileio import check_output, metadata_path, remove_stale_temps
     from lfd_nemo.streams import detect_chunks
 
+    _stdout_open(args.output)
     detector = Detector.load(args.detector)
     if args.output is not None:
         inputs = [args.detector, metadata_path(args.detector), args.video]
@@ -345,6 +346,7 @@ def _cmd_reward(args: argparse.Namespace) -> int:
     from lfd_nemo.reward import RewardFunction
     from lfd_nemo.streams import reward_chunks
 
+    _stdout_open(args.output)
     rf = RewardFunction.from_spec(args.spec, backend=args.backend, graph=args.graph)
     if args.output is not None:
         inputs = [args.spec, args.video, *([rf.graph.path] if rf.graph is not None else [])]
@@ -445,6 +447,20 @@ def _path(text: str) -> Path:
     if not text.strip():
         raise argparse.ArgumentTypeError("an empty path: give a file or folder name")
     return Path(text)
+
+
+def _csv_path(text: str) -> Path | None:
+    """A CSV output argument: ``-`` is standard output, as without ``-o``."""
+    return None if text == "-" else _path(text)
+
+
+def _stdout_open(output: Path | None) -> None:
+    """Raise `InputError` before any work when CSV rows would go to a closed stdout
+    (``>&-``: Python then has no ``sys.stdout`` to write to)."""
+    if output is None and sys.stdout is None:
+        raise InputError(
+            "standard output is closed: give -o FILE.csv, or redirect it (e.g. > rows.csv)"
+        )
 
 
 def _count(text: str, least: int) -> int:
@@ -619,9 +635,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "-o",
         "--output",
-        type=_path,
+        type=_csv_path,
         metavar="CSV",
-        help="CSV file (frame,x,y,confidence,present,x0,y0,x1,y1); default: stdout",
+        help="CSV file (frame,x,y,confidence,present,x0,y0,x1,y1); default or '-': stdout",
     )
     p.set_defaults(func=_cmd_detect)
 
@@ -664,7 +680,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("reward", help="the learned reward of every frame of a video (CSV)")
     p.add_argument("spec", type=_path, metavar="reward.json")
     p.add_argument("video", type=_path, metavar="VIDEO")
-    p.add_argument("-o", "--output", type=_path, metavar="CSV", help="default: stdout")
+    p.add_argument("-o", "--output", type=_csv_path, metavar="CSV", help="default or '-': stdout")
     p.add_argument(
         "--backend",
         choices=("torch", "onnx"),

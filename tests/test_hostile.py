@@ -1194,6 +1194,36 @@ def test_dead_symbolic_links_as_inputs_are_named_not_called_missing(base, tmp_pa
         assert "symbolic link" in line and "give the file's own path" in line, line
 
 
+def test_csv_to_a_closed_stdout_is_refused_and_dash_is_stdout(base, tmp_path, monkeypatch):
+    """``>&-`` (no stdout at all): exit 2, one line, before any work (it was an
+    AttributeError traceback); ``-o -`` writes the rows to stdout, not to a file named -."""
+    for argv in (
+        ["-q", "detect", str(base.red), str(base.demo)],
+        ["-q", "reward", str(base.spec), str(base.demo)],
+    ):
+        run = subprocess.run(
+            [sys.executable, "-m", "lfd_nemo.cli", *argv],
+            capture_output=False,
+            stderr=subprocess.PIPE,
+            text=True,
+            preexec_fn=lambda: os.close(1),
+            timeout=120,
+        )
+        err = run.stderr.strip()
+        assert run.returncode == 2 and len(err.splitlines()) == 1, run.stderr[-2000:]
+        assert "standard output is closed" in err and "-o FILE.csv" in err, err
+    monkeypatch.chdir(tmp_path)
+    run = subprocess.run(
+        [sys.executable, "-m", "lfd_nemo.cli", "-q", "detect", str(base.red), str(base.demo)]
+        + ["-o", "-"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 0 and run.stdout.startswith("frame,x,y,"), run.stderr[-2000:]
+    assert not (tmp_path / "-").exists()
+
+
 def test_reward_on_an_undecodable_video_writes_no_csv_header(base, tmp_path, capsys):
     """The video is opened before the header: stdout stays empty, not a lone header line."""
     bad = tmp_path / "bad.mp4"
