@@ -33,7 +33,13 @@ from lfd_nemo import __version__
 from lfd_nemo.detections import Detections
 from lfd_nemo.errors import InputError
 from lfd_nemo.extent import read_extent, readout_level, typical_size
-from lfd_nemo.fileio import StagedFiles, metadata_path, output_error, refuse_special_input
+from lfd_nemo.fileio import (
+    StagedFiles,
+    check_readable,
+    metadata_path,
+    output_error,
+    refuse_special_input,
+)
 from lfd_nemo.model import (
     MAX_CHANNELS,
     MAX_DEPTH,
@@ -57,6 +63,22 @@ logger = logging.getLogger(__name__)
 SCHEMA = "lfd-nemo/detector/1"
 READOUTS = ("local", "global", "argmax")
 MIRRORS = ((), (3,), (2,), (2, 3))  # input dims flipped by each test-time view: none, x, y, both
+
+
+def _refuse_other_kind(path: Path) -> None:
+    """Raise `InputError` when `path` names the other file of a detector (its ``.json``) or
+    an exported graph (``.onnx``) instead of the ``.pt``: each would read as a broken
+    detector, with "retrain it" as the fix."""
+    suffix = path.suffix.lower()
+    if suffix == ".json" and path.with_suffix(".pt").is_file():
+        raise InputError(
+            f"'{path}' is a detector's metadata: give its weights, '{path.with_suffix('.pt')}'"
+        )
+    if suffix == ".onnx":
+        raise InputError(
+            f"'{path}' is an exported ONNX graph, not a detector: give the DET.pt it was "
+            f"exported from (a reward spec runs graphs with 'lfd-nemo reward --backend onnx')"
+        )
 
 
 def validate_metadata(meta: Any, path: str | Path) -> None:
@@ -311,11 +333,13 @@ class Detector:
             InputError: Either file is missing or not a detector.
         """
         path = Path(path)
+        _refuse_other_kind(path)
         meta_file = metadata_path(path)
         for f in (path, meta_file):
             refuse_special_input(f, "detector file")
             if not f.is_file():
                 raise InputError(f"detector file '{f}' not found: train one with 'lfd-nemo train'")
+            check_readable(f, "detector file")
         try:
             meta = json.loads(meta_file.read_text(encoding="utf-8"))
         except (ValueError, OSError, RecursionError) as err:  # RecursionError: nested too deep

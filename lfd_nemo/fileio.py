@@ -151,6 +151,25 @@ def refuse_special_input(
     raise InputError(f"{what} '{path}' is {_kind(st.st_mode)}, not a file: {fix}")
 
 
+def check_readable(path: str | Path, what: str) -> None:
+    """Raise `InputError` when the file `path` cannot be opened for reading (no permission,
+    an I/O error), naming it and the errno: OpenCV and torch would call it undecodable or
+    not a detector instead, with the wrong fix."""
+    try:
+        with open(path, "rb"):
+            pass
+    except OSError as err:
+        if err.errno not in ENVIRONMENT_ERRNOS:
+            raise
+        fix = (
+            "check its permissions (ls -l)"
+            if err.errno in (errno.EACCES, errno.EPERM)
+            else "check the file and its disk"
+        )
+        reason = describe_os_error(err)
+        raise InputError(f"{what} '{path}' cannot be read: {reason}: {fix}") from None
+
+
 def _refuse_dead_link(path: str | Path, what: str, err: OSError) -> None:
     """Raise `InputError` when `path` could not be followed because of a symbolic link: it
     is a link to something missing, or a link on the way loops (``ELOOP``)."""

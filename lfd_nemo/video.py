@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from lfd_nemo.errors import InputError
-from lfd_nemo.fileio import refuse_special_input
+from lfd_nemo.fileio import check_readable, refuse_special_input
 
 logger = logging.getLogger(__name__)
 
@@ -80,7 +80,8 @@ def _check_path(path: str | Path) -> Path:
 
 
 def _opencv_path(path: Path, what: str = "video") -> str:
-    """`path` as the string OpenCV opens; a name that is not UTF-8 is an `InputError`.
+    """`path` as the string OpenCV opens; a name that is not UTF-8 is an `InputError`, and
+    so is a file that cannot be read (`check_readable`: OpenCV would call it undecodable).
 
     Such a name (bytes that Python keeps as surrogates) crashes OpenCV's file functions
     with a segmentation fault instead of failing.
@@ -94,6 +95,8 @@ def _opencv_path(path: Path, what: str = "video") -> str:
             f"{what} '{shown}' has a file name that is not valid UTF-8, which OpenCV cannot "
             f"open: rename it (or its folder)"
         ) from None
+    if not path.is_dir():
+        check_readable(path, what)
     return name
 
 

@@ -1224,6 +1224,55 @@ def test_csv_to_a_closed_stdout_is_refused_and_dash_is_stdout(base, tmp_path, mo
     assert not (tmp_path / "-").exists()
 
 
+def test_unreadable_inputs_name_the_errno_and_wrong_files_say_what_they_are(
+    base, tmp_path, capsys, monkeypatch
+):
+    """A video, a frame or a detector that cannot be opened (EACCES): one line naming it
+    and the errno, with "check its permissions" (OpenCV called it undecodable, after a WARN
+    line of its own; torch "not a readable detector: retrain it"). A detector's .json or an
+    exported .onnx given as the detector: said so. Root reads every file, so there the
+    refusal is simulated at the one place that opens them; elsewhere a real chmod 000."""
+    import lfd_nemo.fileio as fileio
+
+    video = shutil.copy(base.video, tmp_path / "v.mp4")
+    frames = shutil.copytree(base.demo, tmp_path / "frames")
+    frame = sorted(frames.iterdir())[-1]
+    det = shutil.copy(base.red, tmp_path / "red.pt")
+    shutil.copy(base.red.with_suffix(".json"), tmp_path / "red.json")
+    locked = [Path(video), frame, Path(det)]
+    if os.geteuid() == 0:
+        real_open = open
+
+        def refusing_open(path, *args, **kwargs):
+            if Path(path) in locked:
+                raise PermissionError(errno.EACCES, "Permission denied", str(path))
+            return real_open(path, *args, **kwargs)
+
+        monkeypatch.setattr(fileio, "open", refusing_open, raising=False)
+    else:
+        for f in locked:
+            os.chmod(f, 0)
+    cases = [
+        (["-q", "detect", str(base.red), str(video)], f"video '{video}' cannot be read"),
+        (["-q", "detect", str(base.red), str(frames)], f"frame '{frame}' cannot be read"),
+        (["-q", "detect", str(det), str(base.video)], f"detector file '{det}' cannot be read"),
+    ]
+    for argv, part in cases:
+        assert main(argv) == 2, argv
+        out, err = capsys.readouterr()
+        assert out == "" and len(err.strip().splitlines()) == 1, err
+        assert part in err and "(EACCES)" in err and "check its permissions" in err, err
+    onnx = tmp_path / "red.onnx"
+    onnx.write_bytes(b"not read")
+    for given, part in (
+        (base.red.with_suffix(".json"), "is a detector's metadata: give its weights"),
+        (onnx, "is an exported ONNX graph, not a detector"),
+    ):
+        assert main(["-q", "detect", str(given), str(base.video)]) == 2
+        _, err = capsys.readouterr()
+        assert part in err and len(err.strip().splitlines()) == 1, err
+
+
 def test_reward_on_an_undecodable_video_writes_no_csv_header(base, tmp_path, capsys):
     """The video is opened before the header: stdout stays empty, not a lone header line."""
     bad = tmp_path / "bad.mp4"
