@@ -188,6 +188,11 @@ def export(source: str | Path, output: str | Path) -> Exported:
             packages missing, or an output that would overwrite an input.
     """
     source, output = Path(source), Path(output)
+    if output.suffix.lower() != ".onnx":  # a .pt or .json there would be another output
+        raise InputError(
+            f"ONNX output '{output}' must end in .onnx (a graph written over a detector or a "
+            f"spec would break what reads them): e.g. -o {output.with_suffix('.onnx')}"
+        )
     if source.suffix == ".pt":
         return export_detector(source, output)
     if source.suffix == ".json":

@@ -9,6 +9,7 @@ exports two detectors once.
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 import numpy as np
@@ -164,7 +165,13 @@ def test_export_refuses_other_files_and_its_input(exported, tmp_path, capsys):
     assert "give a detector (DET.pt) or a reward spec" in capsys.readouterr().err
     det, _ = exported["boxed"]
     det.save(tmp_path / "d.pt")
-    assert main(["export", str(tmp_path / "d.pt"), "-o", str(tmp_path / "d.json")]) == 2
+    for other in ("d.json", "e.pt", "goal.json"):  # another output: a detector, a spec
+        assert main(["export", str(tmp_path / "d.pt"), "-o", str(tmp_path / other)]) == 2
+        err = capsys.readouterr().err
+        assert "must end in .onnx" in err and err.count("\n") == 1, err
+        assert not (tmp_path / "e.pt").exists()
+    os.link(tmp_path / "d.pt", tmp_path / "alias.onnx")
+    assert main(["export", str(tmp_path / "d.pt"), "-o", str(tmp_path / "alias.onnx")]) == 2
     err = capsys.readouterr().err
     assert "is also an input" in err and err.count("\n") == 1
 
