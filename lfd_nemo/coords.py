@@ -40,11 +40,16 @@ def box_to_pixels(box: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 
     Returns:
         ``(N, 4)`` float64 ``(x0, y0, x1, y1)``: the outermost pixels inside the box
-        (inclusive, as a segmentation's bounding box), x = column, y = row.
+        (inclusive, as a segmentation's bounding box), x = column, y = row. A box narrower
+        than a pixel (a frame smaller than the network's grid) is the pixel at its centre:
+        ``x0 = x1``, inside the frame, never ``x0 > x1``.
     """
     box = np.asarray(box, dtype=np.float64).reshape(-1, 4)
     lo = z_to_pixels(box[:, :2], size) + 0.5  # an edge is half a pixel before the first centre
     hi = z_to_pixels(box[:, 2:], size) - 0.5
+    thin = hi < lo
+    mid = np.clip((lo + hi) / 2, 0.0, np.asarray(size, dtype=np.float64) - 1.0)
+    lo, hi = np.where(thin, mid, lo), np.where(thin, mid, hi)
     return np.concatenate([lo, hi], axis=1)
 
 

@@ -54,6 +54,19 @@ def test_read_extent_centre_and_box_by_hand():
     np.testing.assert_allclose(box_to_pixels(box, (120, 100))[0], [45, 35, 74, 54])
 
 
+def test_a_box_narrower_than_a_pixel_is_that_pixel_not_inverted():
+    """A 4x4 frame under a 12x10 grid: one cell is a third of a pixel wide, so the box's
+    inner edges crossed (x0 > x1, x1 < 0 at the border); now it is the pixel at its centre,
+    inside the frame. A box of several pixels is unchanged."""
+    corner = np.array([[-1.0, -1.0, -1 + 2 / 12, -1 + 2 / 10]])  # the top-left cell
+    np.testing.assert_allclose(box_to_pixels(corner, (4, 4))[0], [0, 0, 0, 0])
+    middle = np.array([[-2 / 12, -0.2, 0.0, 0.0]])  # column 5, row 4: centre (1.33, 1.3) px
+    np.testing.assert_allclose(
+        box_to_pixels(middle, (4, 4))[0], [1.3333, 1.3, 1.3333, 1.3], atol=1e-4
+    )
+    np.testing.assert_allclose(box_to_pixels(corner, (120, 100))[0], [0, 0, 9, 9])
+
+
 def test_part_edges_run_through_the_outermost_cells_centres():
     part = np.zeros((10, 12), bool)
     part[3:6, 4:8] = True  # rows 3-5, cols 4-7
