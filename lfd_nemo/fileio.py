@@ -204,6 +204,15 @@ def _inside(path: Path, folder: Path) -> bool:
     return True
 
 
+def through_link(path: Path) -> Path:
+    """Where writing `path` should land: the file a symbolic link points to (so a write
+    goes through the link, as a shell's ``>`` does, instead of replacing the link with a
+    file), else `path` itself."""
+    if path.is_symlink():
+        return Path(os.path.realpath(path))
+    return path
+
+
 def check_output(
     path: str | Path, *, inputs: Iterable[str | Path] = (), what: str = "output"
 ) -> Path:
@@ -216,14 +225,18 @@ def check_output(
         what: What the file is, for the message (``"output"``, ``"detector"``, ...).
 
     Returns:
-        `path` as a `Path`.
+        Where it will be written: `path`, or the file a symbolic link there points to.
 
     Raises:
         InputError: `path` is a folder, a device or another special file, or is an input.
-        OutputError: Its folder cannot be created or written.
+        OutputError: Its folder cannot be created or written, or it is a read-only file.
     """
-    p = Path(path)
-    refuse_special(p, what)
+    refuse_special(path, what)  # the name given: a link to a device is refused as itself
+    p = through_link(Path(path))
+    if p.is_file() and not os.access(p, os.W_OK):  # rename would replace it all the same
+        raise OutputError(
+            f"{what} '{p}' is read-only: make it writable (chmod u+w) or choose another path"
+        )
     for inp in inputs:
         q = Path(inp)
         if _same_file(p, q):
@@ -347,8 +360,8 @@ class StagedFiles:
             InputError: `final` exists and is not a regular file.
             OutputError: The temporary file cannot be created.
         """
-        f = Path(final)
-        refuse_special(f, self.what)
+        refuse_special(final, self.what)
+        f = through_link(Path(final))
         try:
             tmp = _new_temp(f)
         except OSError as err:

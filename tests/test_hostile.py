@@ -1273,6 +1273,26 @@ def test_unreadable_inputs_name_the_errno_and_wrong_files_say_what_they_are(
         assert part in err and len(err.strip().splitlines()) == 1, err
 
 
+def test_an_output_through_a_symbolic_link_writes_its_target(base, tmp_path, capsys):
+    """``-o link.csv`` where link.csv -> target.csv: the rows land in target.csv and the
+    link stays a link (the rename replaced the link with a file and left the target old).
+    A read-only output is refused, not replaced (only checkable without root)."""
+    target = tmp_path / "target.csv"
+    target.write_text("old\n")
+    link = tmp_path / "link.csv"
+    link.symlink_to("target.csv")
+    assert main(["-q", "detect", str(base.red), str(base.demo), "-o", str(link)]) == 0
+    assert link.is_symlink() and os.readlink(link) == "target.csv"
+    assert target.read_text().startswith("frame,x,y,") and not temp_files(tmp_path)
+    if os.geteuid() != 0:  # root may write any file
+        keep = tmp_path / "keep.csv"
+        keep.write_text("precious\n")
+        keep.chmod(0o444)
+        assert main(["-q", "detect", str(base.red), str(base.demo), "-o", str(keep)]) == 2
+        assert "is read-only" in capsys.readouterr().err
+        assert keep.read_text() == "precious\n"
+
+
 def test_reward_on_an_undecodable_video_writes_no_csv_header(base, tmp_path, capsys):
     """The video is opened before the header: stdout stays empty, not a lone header line."""
     bad = tmp_path / "bad.mp4"
