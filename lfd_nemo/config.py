@@ -18,6 +18,7 @@ YAML; every problem is an `InputError` with one line that names the key or path 
 
 from __future__ import annotations
 
+import datetime
 import glob
 import logging
 import math
@@ -441,7 +442,24 @@ def _kind(value: Any) -> str:
     )
 
 
+def _yaml_scalar(value: Any) -> str | None:
+    """What YAML made of an unquoted name that is not text, or None for text (and for
+    values that are no scalar at all)."""
+    if isinstance(value, bool):
+        return "a boolean (YAML reads yes, no, on, off, true and false so)"
+    if isinstance(value, (int, float)):
+        return "a number"
+    if isinstance(value, (datetime.date, datetime.datetime)):
+        return "a date"
+    return None
+
+
 def _check_name(value: Any, key: str, where: str, *, is_key: bool = False) -> str:
+    read_as = _yaml_scalar(value)
+    if read_as:  # YAML read 123, 2024-01-01 or no as a number, a date, a boolean
+        shown = str(value).lower() if isinstance(value, bool) else str(value)
+        what = f"object name {shown} in '{key}'" if is_key else f"'{key}' {shown}"
+        raise InputError(f"{where}: {what} reads as {read_as}, not as text: put it in quotes")
     what = f"object name {value!r} in '{key}'" if is_key else f"'{key}' {value!r}"
     if not isinstance(value, str) or not NAME_PATTERN.fullmatch(value):
         raise InputError(

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import datetime
 from pathlib import Path
 
 import numpy as np
@@ -86,6 +87,10 @@ def test_single_string_demonstration(videos):
         ({"name": "Cow Top"}, "'name' 'Cow Top' is not a valid name"),
         ({"name": "cow\n"}, "'name' 'cow\\n' is not a valid name"),  # `$` matched before "\n"
         ({"objects": {"Big Cow": "../objects/cow"}}, "object name 'Big Cow' in 'objects'"),
+        # unquoted YAML that is no text: said so, with the fix (was "123 is not a valid name")
+        ({"name": 123}, "'name' 123 reads as a number, not as text: put it in quotes"),
+        ({"name": datetime.date(2024, 1, 1)}, "'name' 2024-01-01 reads as a date"),
+        ({"objects": {False: "../objects/cow"}}, "object name false in 'objects' reads as a bo"),
         ({"objects": ["../objects/cow"]}, "'objects' must be a non-empty mapping"),
         (
             {"objects": {"cow": "../objects/horse"}},
