@@ -390,19 +390,10 @@ def _cmd_label(args: argparse.Namespace) -> int:
         inputs += [det, metadata_path(det)]
     if rf.graph is not None:
         inputs.append(rf.graph.path)
+    if args.into_dataset is not None:  # first: check_output below creates -o's folder
+        _check_into_dataset(args.into_dataset, args.episodes, ds.root, output)
     check_output(output, inputs=inputs, what="reward parquet")
     remove_stale_temps(output.parent)  # a killed run's half-written file
-    if args.into_dataset is not None and args.episodes is not None:
-        raise InputError("--into-dataset needs every episode labelled: drop --episodes")
-    if args.into_dataset is not None and args.into_dataset.exists():
-        raise InputError(
-            f"--into-dataset '{args.into_dataset}' exists: give a new folder for the copy"
-        )
-    if args.into_dataset is not None and args.into_dataset.resolve().is_relative_to(ds.root):
-        raise InputError(
-            f"--into-dataset '{args.into_dataset}' lies inside the dataset: choose a folder "
-            f"outside it"
-        )
     if args.into_dataset is not None:  # before labelling, not after: a read-only folder
         check_folder(args.into_dataset.parent, what="--into-dataset folder")
     bar = tqdm(total=0, unit="frame", desc="label", disable=args.quiet, dynamic_ncols=True)
@@ -440,6 +431,25 @@ def _cmd_label(args: argparse.Namespace) -> int:
         remove_parts(result.output)
         logger.info("wrote the dataset copy with next.reward/next.success to %s", args.into_dataset)
     return 0
+
+
+def _check_into_dataset(copy: Path, episodes: object, root: Path, output: Path) -> None:
+    """Raise `InputError`, before anything is written, when ``label --into-dataset`` cannot
+    make its copy: episodes left out, a folder that exists or lies inside the dataset, or
+    the reward parquet (`output`) inside the copy's folder-to-be."""
+    if episodes is not None:
+        raise InputError("--into-dataset needs every episode labelled: drop --episodes")
+    if copy.exists():
+        raise InputError(f"--into-dataset '{copy}' exists: give a new folder for the copy")
+    if copy.resolve().is_relative_to(root):
+        raise InputError(
+            f"--into-dataset '{copy}' lies inside the dataset: choose a folder outside it"
+        )
+    if output.resolve().is_relative_to(copy.resolve()):
+        raise InputError(
+            f"-o '{output}' lies inside --into-dataset '{copy}', which must be a new folder: "
+            f"put the reward parquet elsewhere, or leave -o out"
+        )
 
 
 def _path(text: str) -> Path:

@@ -221,12 +221,37 @@ def test_cli_label_v21_h264_and_errors(spec, tmp_path, capsys):
         (["--camera", CAMERA, "-o", str(root / "meta" / "info.json")], "inside the input"),
         (["--camera", CAMERA, "-o", str(root / "data" / "new.parquet")], "inside the input"),
         (["--camera", CAMERA, "-o", str(out), "--into-dataset", str(root / "copy")], "inside"),
+        # -o inside the copy-to-be: refused before labelling, nothing created (it was
+        # "'cp' exists" after writing cp, or an empty cp/meta/ left behind)
+        (
+            [
+                "--camera",
+                CAMERA,
+                "-o",
+                str(tmp_path / "cp"),
+                "--into-dataset",
+                str(tmp_path / "cp"),
+            ],
+            "lies inside --into-dataset",
+        ),
+        (
+            [
+                "--camera",
+                CAMERA,
+                "-o",
+                str(tmp_path / "cq" / "meta" / "r.parquet"),
+                "--into-dataset",
+                str(tmp_path / "cq"),
+            ],
+            "lies inside --into-dataset",
+        ),
     ]
     info = (root / "meta" / "info.json").read_bytes()
     for extra, message in bad:
         assert main(["-q", "label", str(spec), str(root), *extra]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0], err
+    assert not (tmp_path / "cp").exists() and not (tmp_path / "cq").exists()
     assert (root / "meta" / "info.json").read_bytes() == info  # the dataset is untouched
     assert not (root / "data" / "new.parquet").exists()
     with pytest.raises(SystemExit) as exit_:  # a usage error, from argparse
