@@ -417,16 +417,19 @@ def _lerobot_demos(key: str, value: dict, base: Path, where: str) -> LeRobotDemo
 
 
 def _check_distinct(objects: dict[str, Path], negatives: list[Path], where: str) -> None:
-    """Each object's positive video is its own: not another object's, not a negative."""
-    owner: dict[Path, str] = {}
-    for name, p in objects.items():
+    """Each object's positive video is its own: not another object's, not a negative (by
+    the file a path leads to: a symbolic link to an object's video is that video)."""
+    owner: dict[str, str] = {}
+    for name, path in objects.items():
+        p = os.path.realpath(path)
         if p in owner:
             raise InputError(
-                f"{where}: objects '{owner[p]}' and '{name}' have the same video '{p}': give "
-                f"each object a video of it moving"
+                f"{where}: objects '{owner[p]}' and '{name}' have the same video '{path}': "
+                f"give each object a video of it moving"
             )
         owner[p] = name
-    for i, p in enumerate(negatives):
+    for i, path in enumerate(negatives):
+        p = os.path.realpath(path)
         if p in owner:
             raise InputError(
                 f"{where}: 'negatives[{i}]' is the positive video of object '{owner[p]}': a "

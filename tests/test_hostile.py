@@ -299,6 +299,16 @@ def _no_cache(ctx: Ctx) -> None:
     ctx.checks.append(lambda: not (ctx.tmp / "cache").exists() or pytest.fail("it trained"))
 
 
+def negative_is_a_link_to_a_positive(ctx: Ctx) -> list[str]:
+    """A negative that is a symbolic link to an object's video: the same video, refused
+    with the task file's other checks (it was caught by content only, after the other
+    detectors trained)."""
+    _no_cache(ctx)
+    task = ctx.task(task_yaml().replace("[objects/hand]", "[objects/hand, redlink]"))
+    (task.parent / "redlink").symlink_to("objects/red")
+    return ctx.extract(task)
+
+
 def _extract_task(text: str) -> Callable[[Ctx], list[str]]:
     def build(ctx: Ctx) -> list[str]:
         _no_cache(ctx)  # every such error comes before any training
@@ -735,6 +745,12 @@ CASES = [
     Case(
         "negative-is-positive",
         _extract_task(task_yaml().replace("[objects/hand]", "[objects/hand, objects/red]")),
+        2,
+        ("'negatives[1]' is the positive video of object 'red'",),
+    ),
+    Case(
+        "negative-links-to-positive",
+        negative_is_a_link_to_a_positive,
         2,
         ("'negatives[1]' is the positive video of object 'red'",),
     ),
