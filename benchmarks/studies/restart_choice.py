@@ -50,21 +50,67 @@ ROOT = Path(__file__).resolve().parents[2]
 OBJECT = "cable"
 
 
+def demo_ends(det, obj: str, task: str = "all_top_left") -> list[dict]:
+    """`det`'s confidence, presence and distance to the truth (px) on the first and last
+    frame of every demo of `task`."""
+    from lfd_nemo.video import read_ends
+
+    ends = []
+    for demo in sorted((ROOT / "demos" / task).glob("*.mp4")):
+        first_last = read_ends(demo, 1)
+        xy = json.loads(demo.with_suffix(".json").read_text())["objects"][obj]["xy"]
+        r = det.detect(np.concatenate([first_last.first, first_last.last]))
+        ends.append(
+            {
+                "demo": demo.stem,
+                "conf": [round(float(c), 2) for c in r.confidence],
+                "present": [bool(p) for p in r.present],
+                "px": [
+                    round(float(np.hypot(*(r.xy[i] - np.array(xy[j])))), 1)
+                    for i, j in ((0, 0), (1, -1))
+                ],
+            }
+        )
+    return ends
+
+
+def score_detector(det, obj: str) -> dict:
+    """For measuring only: `det`'s tabletop test error (% of the diagonal) and box IoU
+    (`benchmarks.seed_study.record_one`'s), and its `demo_ends` in `all_top_left` with the
+    count of first and last frames where it calls `obj` present."""
+    from benchmarks.accuracy import _inits, demo_settings, eval_frames, normalised_errors
+    from benchmarks.baselines import load_ground_truth
+    from benchmarks.seed_study import mean_box_iou
+
+    setting = demo_settings(ROOT)["tabletop"]
+    truth = load_ground_truth(setting.ground_truth)
+    scored = eval_frames(truth.objects[obj], truth.segments, _inits({"methods": {}}, obj, truth))
+    found = det.detect_video(setting.test_video)
+    err = normalised_errors(found.xy[scored], truth.objects[obj].xy[scored], truth.diagonal)
+    ends = demo_ends(det, obj)
+    return {
+        "error": round(float(np.nanmean(err)) * 100, 3),
+        "iou": mean_box_iou(found.box, truth.objects[obj].box, scored),
+        "last_present": sum(e["present"][1] for e in ends),
+        "first_present": sum(e["present"][0] for e in ends),
+        "ends": ends,
+    }
+
+
 def restarts_of(obj: str, seed: int) -> list[dict]:
     """Every restart of `obj`'s default draw at `seed`, trained to the default's steps and
     scored (module docstring)."""
     import torch
 
-    from benchmarks.accuracy import _inits, demo_settings, eval_frames, normalised_errors
+    from benchmarks.accuracy import demo_settings
     from benchmarks.baselines import load_ground_truth
-    from benchmarks.seed_study import mean_box_iou
     from lfd_nemo import train
     from lfd_nemo.agreement import AGREEMENT_MIN, motion_agreement
     from lfd_nemo.batches import TrainingData
     from lfd_nemo.model import resolve_precision
     from lfd_nemo.sizing import choose_input_size
     from lfd_nemo.train_config import TrainConfig
-    from lfd_nemo.video import read_ends, video_size
+    from lfd_nemo.video import video_size
 
     torch.set_num_threads(1)
     setting = demo_settings(ROOT)["tabletop"]
@@ -105,32 +151,13 @@ def restarts_of(obj: str, seed: int) -> list[dict]:
         if run.val_history[-1][0] != run.steps:
             run.validate(val_batches)
     kept = min(runs, key=lambda r: rung[r.index]).index
-    scored = eval_frames(truth.objects[obj], truth.segments, _inits({"methods": {}}, obj, truth))
-    demos = sorted((ROOT / "demos" / "all_top_left").glob("*.mp4"))
     records = []
     for run in runs:
         model, _, _, _ = train._finish_network(run, data, cfg, precision, False, False)
         det = train._uncalibrated_detector(model, size, cfg, precision)
         calibration = train._calibrate_presence(det, pos, negs)
         agreement = motion_agreement(det, *checked, data.val)
-        found = det.detect_video(setting.test_video)
-        err = normalised_errors(found.xy[scored], truth.objects[obj].xy[scored], truth.diagonal)
-        ends = []
-        for demo in demos:
-            demo_ends = read_ends(demo, 1)
-            xy = json.loads(demo.with_suffix(".json").read_text())["objects"][obj]["xy"]
-            r = det.detect(np.concatenate([demo_ends.first, demo_ends.last]))
-            ends.append(
-                {
-                    "demo": demo.stem,
-                    "conf": [round(float(c), 2) for c in r.confidence],
-                    "present": [bool(p) for p in r.present],
-                    "px": [
-                        round(float(np.hypot(*(r.xy[i] - np.array(xy[j])))), 1)
-                        for i, j in ((0, 0), (1, -1))
-                    ],
-                }
-            )
+        score = score_detector(det, obj)
         records.append(
             {
                 "object": obj,
@@ -147,12 +174,8 @@ def restarts_of(obj: str, seed: int) -> list[dict]:
                 "threshold": round(det.threshold, 3),
                 **calibration,
                 "agreement": None if agreement is None else round(agreement, 4),
-                "error": round(float(np.nanmean(err)) * 100, 3),
-                "iou": mean_box_iou(found.box, truth.objects[obj].box, scored),
-                "last_present": sum(e["present"][1] for e in ends),
-                "first_present": sum(e["present"][0] for e in ends),
+                **score,
                 "seconds": round(time.perf_counter() - t0, 1),
-                "ends": ends,
             }
         )
     return records
