@@ -433,7 +433,7 @@ def _cmd_label(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_into_dataset(copy: Path, episodes: object, root: Path, output: Path) -> None:
+def _check_into_dataset(copy: Path, episodes: list[int] | None, root: Path, output: Path) -> None:
     """Raise `InputError`, before anything is written, when ``label --into-dataset`` cannot
     make its copy: episodes left out, a folder that exists or lies inside the dataset, or
     the reward parquet (`output`) inside the copy's folder-to-be."""

@@ -460,9 +460,13 @@ def _yaml_scalar(value: Any) -> str | None:
 def _check_name(value: Any, key: str, where: str, *, is_key: bool = False) -> str:
     read_as = _yaml_scalar(value)
     if read_as:  # YAML read 123, 2024-01-01 or no as a number, a date, a boolean
+        # YAML's value, not the text written (017 reads as 15): named as what YAML made of it
         shown = str(value).lower() if isinstance(value, bool) else str(value)
-        what = f"object name {shown} in '{key}'" if is_key else f"'{key}' {shown}"
-        raise InputError(f"{where}: {what} reads as {read_as}, not as text: put it in quotes")
+        what = f"an object name in '{key}'" if is_key else f"'{key}'"
+        raise InputError(
+            f"{where}: {what} is not text: YAML reads it as {read_as} ({shown}); write the "
+            f"name in quotes, with lowercase letters, digits, '_' and '-'"
+        )
     what = f"object name {value!r} in '{key}'" if is_key else f"'{key}' {value!r}"
     if not isinstance(value, str) or not NAME_PATTERN.fullmatch(value):
         raise InputError(

@@ -41,7 +41,7 @@ def box_to_pixels(box: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     Returns:
         ``(N, 4)`` float64 ``(x0, y0, x1, y1)``: the outermost pixels inside the box
         (inclusive, as a segmentation's bounding box), x = column, y = row. A box narrower
-        than a pixel (a frame smaller than the network's grid) is the pixel at its centre:
+        than a pixel (a one-cell part in a frame of under 2 px per cell) is its centre:
         ``x0 = x1``, inside the frame, never ``x0 > x1``.
     """
     box = np.asarray(box, dtype=np.float64).reshape(-1, 4)

@@ -56,7 +56,7 @@ from lfd_nemo import __version__
 from lfd_nemo.detector import MIRRORS, Detector, metadata_path
 from lfd_nemo.errors import InputError
 from lfd_nemo.extent import readout_level, typical_size
-from lfd_nemo.fileio import check_output, write_bytes_atomic
+from lfd_nemo.fileio import check_output, refuse_special, write_bytes_atomic
 from lfd_nemo.model import local_soft_argmax, mirror_mean_maps, soft_argmax, spatial_softmax
 from lfd_nemo.onnx_backend import EXTRA, METADATA_KEY, SCHEMA, weights_digest
 from lfd_nemo.reward import RewardFunction
@@ -188,10 +188,12 @@ def export(source: str | Path, output: str | Path) -> Exported:
             packages missing, or an output that would overwrite an input.
     """
     source, output = Path(source), Path(output)
+    refuse_special(output, "ONNX graph")  # a folder such as '.': said as such
     if output.suffix.lower() != ".onnx":  # a .pt or .json there would be another output
+        example = f": e.g. -o {output.with_suffix('.onnx')}" if output.stem else ""
         raise InputError(
             f"ONNX output '{output}' must end in .onnx (a graph written over a detector or a "
-            f"spec would break what reads them): e.g. -o {output.with_suffix('.onnx')}"
+            f"spec would break what reads them){example}"
         )
     if source.suffix == ".pt":
         return export_detector(source, output)

@@ -138,7 +138,7 @@ def refuse_special_input(
     try:
         st = os.stat(path)
     except OSError as err:
-        _refuse_dead_link(path, what, err)
+        _refuse_dead_link(path, what, err, fix)
         return
     if stat.S_ISREG(st.st_mode) or (folder_ok and stat.S_ISDIR(st.st_mode)):
         return
@@ -170,22 +170,21 @@ def check_readable(path: str | Path, what: str) -> None:
         raise InputError(f"{what} '{path}' cannot be read: {reason}: {fix}") from None
 
 
-def _refuse_dead_link(path: str | Path, what: str, err: OSError) -> None:
+def _refuse_dead_link(path: str | Path, what: str, err: OSError, fix: str | None) -> None:
     """Raise `InputError` when `path` could not be followed because of a symbolic link: it
-    is a link to something missing, or a link on the way loops (``ELOOP``)."""
+    leads to something missing (through any chain of links), or a link on the way loops
+    (``ELOOP``). `fix`: the caller's, else "point the link at the file"."""
+    fix = fix or "point the link at the file, or give the file's own path"
     if err.errno == errno.ELOOP:
-        raise InputError(
-            f"{what} '{path}' goes round a loop of symbolic links: point the link at the file "
-            f"itself, or give the file's own path"
-        )
+        raise InputError(f"{what} '{path}' goes round a loop of symbolic links: {fix}")
     try:
         is_link = stat.S_ISLNK(os.lstat(path).st_mode)
     except OSError:
         return
     if is_link and err.errno in (errno.ENOENT, errno.ENOTDIR):
         raise InputError(
-            f"{what} '{path}' is a symbolic link to '{os.readlink(path)}', which does not "
-            f"exist: point the link at the file, or give the file's own path"
+            f"{what} '{path}' is a symbolic link that leads to '{os.path.realpath(path)}', "
+            f"which does not exist: {fix}"
         )
 
 
@@ -204,13 +203,43 @@ def _inside(path: Path, folder: Path) -> bool:
     return True
 
 
-def through_link(path: Path) -> Path:
-    """Where writing `path` should land: the file a symbolic link points to (so a write
-    goes through the link, as a shell's ``>`` does, instead of replacing the link with a
-    file), else `path` itself."""
-    if path.is_symlink():
-        return Path(os.path.realpath(path))
-    return path
+def refuse_link(path: str | Path, what: str = "output") -> None:
+    """Raise `InputError` when the output `path` is a symbolic link.
+
+    The rename that writes it would replace the link with a file and leave its target as it
+    was; writing through it instead would split a detector's ``.pt`` from its ``.json``
+    (named after the link) and let two outputs land on one file. So neither: the user names
+    the file itself.
+    """
+    p = Path(path)
+    if p.is_symlink():
+        raise InputError(
+            f"{what} '{p}' is a symbolic link (to '{os.readlink(p)}'): give the path of the "
+            f"file itself, or remove the link"
+        )
+
+
+def _refuse_unwritable(p: Path, what: str) -> None:
+    """Raise `OutputError` when the existing file `p` cannot be opened for writing (a
+    read-only file, a read-only mount): the rename would replace it all the same."""
+    if not p.is_file():
+        return
+    try:
+        os.close(_open_for_writing(p))
+    except OSError as err:
+        hint = (
+            "make it writable (chmod u+w) or choose another path"
+            if err.errno in (errno.EACCES, errno.EPERM)
+            else _hint(err)
+        )
+        raise OutputError(
+            f"{what} '{p}' cannot be written: {describe_os_error(err)}; {hint}"
+        ) from None
+
+
+def _open_for_writing(p: Path) -> int:
+    """A descriptor of `p` opened for writing, without truncating or blocking."""
+    return os.open(p, os.O_WRONLY | getattr(os, "O_NONBLOCK", 0))
 
 
 def check_output(
@@ -225,18 +254,16 @@ def check_output(
         what: What the file is, for the message (``"output"``, ``"detector"``, ...).
 
     Returns:
-        Where it will be written: `path`, or the file a symbolic link there points to.
+        `path` as a `Path`.
 
     Raises:
-        InputError: `path` is a folder, a device or another special file, or is an input.
-        OutputError: Its folder cannot be created or written, or it is a read-only file.
+        InputError: `path` is a folder, a device or another special file, a symbolic link,
+            or is an input.
+        OutputError: Its folder cannot be created or written, or it is a file that cannot
+            be written (read-only).
     """
-    refuse_special(path, what)  # the name given: a link to a device is refused as itself
-    p = through_link(Path(path))
-    if p.is_file() and not os.access(p, os.W_OK):  # rename would replace it all the same
-        raise OutputError(
-            f"{what} '{p}' is read-only: make it writable (chmod u+w) or choose another path"
-        )
+    p = Path(path)
+    refuse_special(p, what)
     for inp in inputs:
         q = Path(inp)
         if _same_file(p, q):
@@ -248,6 +275,8 @@ def check_output(
             raise InputError(
                 f"{what} '{p}' lies inside the input folder '{q}': choose an output path outside it"
             )
+    refuse_link(p, what)
+    _refuse_unwritable(p, what)
     check_folder(p.parent, what=f"{what} folder")
     return p
 
@@ -357,11 +386,12 @@ class StagedFiles:
         """A temporary file (existing, empty) that becomes `final` on commit.
 
         Raises:
-            InputError: `final` exists and is not a regular file.
+            InputError: `final` exists and is not a regular file, or is a symbolic link.
             OutputError: The temporary file cannot be created.
         """
-        refuse_special(final, self.what)
-        f = through_link(Path(final))
+        f = Path(final)
+        refuse_special(f, self.what)
+        refuse_link(f, self.what)
         try:
             tmp = _new_temp(f)
         except OSError as err:

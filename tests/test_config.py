@@ -88,9 +88,9 @@ def test_single_string_demonstration(videos):
         ({"name": "cow\n"}, "'name' 'cow\\n' is not a valid name"),  # `$` matched before "\n"
         ({"objects": {"Big Cow": "../objects/cow"}}, "object name 'Big Cow' in 'objects'"),
         # unquoted YAML that is no text: said so, with the fix (was "123 is not a valid name")
-        ({"name": 123}, "'name' 123 reads as a number, not as text: put it in quotes"),
-        ({"name": datetime.date(2024, 1, 1)}, "'name' 2024-01-01 reads as a date"),
-        ({"objects": {False: "../objects/cow"}}, "object name false in 'objects' reads as a bo"),
+        ({"name": 123}, "'name' is not text: YAML reads it as a number (123); write the name in q"),
+        ({"name": datetime.date(2024, 1, 1)}, "YAML reads it as a date (2024-01-01)"),
+        ({"objects": {False: "../objects/cow"}}, "an object name in 'objects' is not text: YAML r"),
         ({"objects": ["../objects/cow"]}, "'objects' must be a non-empty mapping"),
         (
             {"objects": {"cow": "../objects/horse"}},

@@ -170,6 +170,8 @@ def test_export_refuses_other_files_and_its_input(exported, tmp_path, capsys):
         err = capsys.readouterr().err
         assert "must end in .onnx" in err and err.count("\n") == 1, err
         assert not (tmp_path / "e.pt").exists()
+    assert main(["export", str(tmp_path / "d.pt"), "-o", "."]) == 2  # was a ValueError traceback
+    assert "'.' exists and is a folder" in capsys.readouterr().err
     os.link(tmp_path / "d.pt", tmp_path / "alias.onnx")
     assert main(["export", str(tmp_path / "d.pt"), "-o", str(tmp_path / "alias.onnx")]) == 2
     err = capsys.readouterr().err

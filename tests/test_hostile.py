@@ -1194,8 +1194,8 @@ def test_dead_symbolic_links_as_inputs_are_named_not_called_missing(base, tmp_pa
     red = str(base.root / "w" / "objects" / "red")
     train = ["-q", "train", "--negative", red, "-o", str(tmp_path / "d.pt"), "--positive"]
     cases = [
-        ([*train, str(dangling)], f"video '{dangling}' is a symbolic link to"),
-        ([*train, str(frames)], f"frame '{last}' is a symbolic link to"),
+        ([*train, str(dangling)], f"video '{dangling}' is a symbolic link that leads to"),
+        ([*train, str(frames)], f"frame '{last}' is a symbolic link that leads to"),
         (["-q", "extract", str(loop_a)], f"task file '{loop_a}' goes round a loop"),
         (["-q", "extract", str(task)], "'objects.red' video"),
         (["-q", "detect", str(loop_a), str(base.video)], "detector file"),
@@ -1207,7 +1207,7 @@ def test_dead_symbolic_links_as_inputs_are_named_not_called_missing(base, tmp_pa
         line = err.strip()
         assert len(line.splitlines()) == 1 and "Traceback" not in err, err
         assert part in line and "not found" not in line, (part, line)
-        assert "symbolic link" in line and "give the file's own path" in line, line
+        assert "symbolic link" in line, line
 
 
 def test_csv_to_a_closed_stdout_is_refused_and_dash_is_stdout(base, tmp_path, monkeypatch):
@@ -1289,24 +1289,46 @@ def test_unreadable_inputs_name_the_errno_and_wrong_files_say_what_they_are(
         assert part in err and len(err.strip().splitlines()) == 1, err
 
 
-def test_an_output_through_a_symbolic_link_writes_its_target(base, tmp_path, capsys):
-    """``-o link.csv`` where link.csv -> target.csv: the rows land in target.csv and the
-    link stays a link (the rename replaced the link with a file and left the target old).
-    A read-only output is refused, not replaced (only checkable without root)."""
+def test_an_output_that_is_a_link_or_read_only_is_refused_not_replaced(
+    base, tmp_path, capsys, monkeypatch
+):
+    """``-o link.csv`` where link.csv -> target.csv: exit 2 naming the link, before any
+    work (the rename replaced the link with a file and left the target old; writing through
+    it would split a detector's .pt from its .json). A file that cannot be written (read-only:
+    simulated, as root writes any file) is refused with its errno, not replaced; an input
+    among the outputs is still said to be an input first."""
+    import lfd_nemo.fileio as fileio
+
     target = tmp_path / "target.csv"
     target.write_text("old\n")
     link = tmp_path / "link.csv"
     link.symlink_to("target.csv")
-    assert main(["-q", "detect", str(base.red), str(base.demo), "-o", str(link)]) == 0
-    assert link.is_symlink() and os.readlink(link) == "target.csv"
-    assert target.read_text().startswith("frame,x,y,") and not temp_files(tmp_path)
-    if os.geteuid() != 0:  # root may write any file
-        keep = tmp_path / "keep.csv"
-        keep.write_text("precious\n")
-        keep.chmod(0o444)
-        assert main(["-q", "detect", str(base.red), str(base.demo), "-o", str(keep)]) == 2
-        assert "is read-only" in capsys.readouterr().err
-        assert keep.read_text() == "precious\n"
+    train_link = tmp_path / "latest.pt"
+    train_link.symlink_to("models/v3.pt")
+    red = str(base.root / "w" / "objects" / "red")
+    for argv, named in (
+        (["-q", "detect", str(base.red), str(base.demo), "-o", str(link)], link),
+        (["-q", "train", "--positive", red, "--negative", red, "-o", str(train_link)], train_link),
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and f"'{named}' is a symbolic link" in err, err
+    assert link.is_symlink() and target.read_text() == "old\n" and not temp_files(tmp_path)
+
+    keep = tmp_path / "keep.csv"
+    keep.write_text("precious\n")
+
+    def read_only(p):
+        raise PermissionError(errno.EACCES, "Permission denied", str(p))
+
+    monkeypatch.setattr(fileio, "_open_for_writing", read_only)
+    assert main(["-q", "detect", str(base.red), str(base.demo), "-o", str(keep)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"'{keep}' cannot be written: Permission denied (EACCES); make it writable" in err
+    assert keep.read_text() == "precious\n" and len(err.splitlines()) == 1
+    video = shutil.copy(base.video, tmp_path / "v.mp4")
+    assert main(["-q", "detect", str(base.red), str(video), "-o", str(video)]) == 2
+    assert "is also an input" in capsys.readouterr().err
 
 
 def test_reward_on_an_undecodable_video_writes_no_csv_header(base, tmp_path, capsys):

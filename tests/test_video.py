@@ -7,9 +7,9 @@ from lfd_nemo.errors import InputError
 from lfd_nemo.video import (
     Video,
     clear_cache,
-    read_ends,
     file_digest,
     frame_count,
+    read_ends,
     read_frames,
     read_video,
     require_frames,
@@ -149,6 +149,25 @@ def test_unpadded_frame_numbers_are_read_in_numeric_order(tmp_path):
     assert levels.tolist() == [20 * i for i in range(1, 13)]
     ends = read_ends(folder, 1)
     assert ends.first[0, 0, 0, 0] == 20 and ends.last[0, 0, 0, 0] == 240
+
+
+def test_zero_padded_frame_folders_keep_their_order_and_fingerprint(tmp_path):
+    """Sorting numbers by value changes nothing for zero-padded names: the frames come in
+    plain name order and `file_digest` (the detector cache key) is the plain-sorted one."""
+    import hashlib
+
+    import cv2
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in (0, 9, 10, 99, 100, 101):
+        cv2.imwrite(str(folder / f"{i:06d}.png"), np.full((4, 4, 3), i, np.uint8))
+    plain = sorted(folder.iterdir())
+    h = hashlib.sha256()
+    for f in plain:
+        h.update(f.name.encode() + b"\0" + f.read_bytes())
+    assert file_digest(folder) == h.hexdigest()
+    assert read_video(folder).frames[:, 0, 0, 0].tolist() == [0, 9, 10, 99, 100, 101]
 
 
 def test_empty_folder(tmp_path):
