@@ -39,8 +39,6 @@ About 8-10 minutes per seed.
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
 from pathlib import Path
 
@@ -103,8 +101,11 @@ class SwappedData(TrainingData):
         return torch.from_numpy(m > 0)
 
 
-def swapped_cable(seed: int, share: float, obj: str = OBJECT) -> dict:
-    """Train `obj` at `seed` with the swap and score it (module docstring)."""
+def train_scored(data: type[TrainingData], seed: int, obj: str, count: str) -> dict:
+    """Train `obj`'s default detector at `seed` with `data` as its training data (a
+    `TrainingData` subclass, put in `lfd_nemo.train` for the run) and score it as the
+    module docstring says; `count`: the attribute of `data` that counts its changed pairs,
+    recorded per draw."""
     from benchmarks.accuracy import demo_settings
     from benchmarks.baselines import load_ground_truth
     from benchmarks.studies.restart_choice import demo_ends, score_detector
@@ -115,14 +116,13 @@ def swapped_cable(seed: int, share: float, obj: str = OBJECT) -> dict:
     setting = demo_settings(ROOT)["tabletop"]
     truth = load_ground_truth(setting.ground_truth)
     positive, negatives = setting.training_videos(obj, list(truth.objects))
-    made: list[SwappedData] = []
+    made: list[TrainingData] = []
 
-    class Data(SwappedData):
+    class Data(data):  # type: ignore[misc, valid-type]
         def __init__(self, *args, **kwargs) -> None:
             super().__init__(*args, **kwargs)
             made.append(self)
 
-    Data.share = share
     original, train.TrainingData = train.TrainingData, Data
     t0 = time.perf_counter()
     try:
@@ -130,36 +130,32 @@ def swapped_cable(seed: int, share: float, obj: str = OBJECT) -> dict:
     finally:
         train.TrainingData = original
     seconds = time.perf_counter() - t0
-    cow_top = demo_ends(det, obj, "cow_top")
     meta = det.metadata
     return {
         "object": obj,
         "seed": seed,
-        "share": share,
-        "swapped_pairs": [d.swapped for d in made],
+        f"{count}_pairs": [getattr(d, count) for d in made],
         "threshold": round(det.threshold, 3),
         "balanced_accuracy": meta.get("calibration", {}).get("balanced_accuracy"),
         "agreement": meta.get("agreement"),
         "draws": meta.get("draws"),
         **score_detector(det, obj),
-        "cow_top_ends": cow_top,
+        "cow_top_ends": demo_ends(det, obj, "cow_top"),
         "seconds": round(seconds, 1),
     }
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    from benchmarks.studies.restart_choice import append_record, study_parser
+
+    parser = study_parser(__doc__)
     parser.add_argument("--share", type=float, default=0.5)
-    parser.add_argument("--object", default=OBJECT)
-    parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
     args.out.parent.mkdir(parents=True, exist_ok=True)
+    SwappedData.share = args.share
     for seed in args.seeds:
-        record = swapped_cable(seed, args.share, args.object)
-        with args.out.open("a") as f:
-            f.write(json.dumps(record) + "\n")
-        print({k: v for k, v in record.items() if "ends" not in k}, flush=True)
+        record = train_scored(SwappedData, seed, args.object, "swapped")
+        append_record(args.out, {**record, "share": args.share})
 
 
 if __name__ == "__main__":

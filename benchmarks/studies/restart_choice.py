@@ -181,18 +181,29 @@ def restarts_of(obj: str, seed: int) -> list[dict]:
     return records
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def append_record(out: Path, record: dict) -> None:
+    """Append `record` to the JSON-lines file `out` and print it without its per-demo ends."""
+    with out.open("a") as f:
+        f.write(json.dumps(record) + "\n")
+    print({k: v for k, v in record.items() if "ends" not in k}, flush=True)
+
+
+def study_parser(doc: str) -> argparse.ArgumentParser:
+    """The cable studies' command line: ``--seeds``, ``--object`` and ``--out`` (a JSON-lines
+    file, appended to; `append_record`)."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--object", default=OBJECT)
     parser.add_argument("--out", type=Path, required=True)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = study_parser(__doc__).parse_args(argv)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     for seed in args.seeds:
         for record in restarts_of(args.object, seed):
-            with args.out.open("a") as f:
-                f.write(json.dumps(record) + "\n")
-            print({k: v for k, v in record.items() if k != "ends"}, flush=True)
+            append_record(args.out, record)
 
 
 if __name__ == "__main__":
