@@ -452,7 +452,7 @@ def _yaml_scalar(value: Any) -> str | None:
         return "a boolean (YAML reads yes, no, on, off, true and false so)"
     if isinstance(value, (int, float)):
         return "a number"
-    if isinstance(value, (datetime.date, datetime.datetime)):
+    if isinstance(value, datetime.date):  # a datetime too
         return "a date"
     return None
 

@@ -83,6 +83,8 @@ def describe_os_error(err: OSError) -> str:
 def _hint(err: OSError) -> str:
     if err.errno in (errno.ENOSPC, getattr(errno, "EDQUOT", -1), errno.EFBIG):
         return "free some space or choose another folder"
+    if err.errno in (errno.EACCES, errno.EPERM):
+        return "make it writable (chmod u+w) or choose another path"
     return "choose a writable path"
 
 
@@ -227,14 +229,7 @@ def _refuse_unwritable(p: Path, what: str) -> None:
     try:
         os.close(_open_for_writing(p))
     except OSError as err:
-        hint = (
-            "make it writable (chmod u+w) or choose another path"
-            if err.errno in (errno.EACCES, errno.EPERM)
-            else _hint(err)
-        )
-        raise OutputError(
-            f"{what} '{p}' cannot be written: {describe_os_error(err)}; {hint}"
-        ) from None
+        raise output_error(p, err, what) from None
 
 
 def _open_for_writing(p: Path) -> int:

@@ -1324,7 +1324,7 @@ def test_an_output_that_is_a_link_or_read_only_is_refused_not_replaced(
     monkeypatch.setattr(fileio, "_open_for_writing", read_only)
     assert main(["-q", "detect", str(base.red), str(base.demo), "-o", str(keep)]) == 2
     err = capsys.readouterr().err.strip()
-    assert f"'{keep}' cannot be written: Permission denied (EACCES); make it writable" in err
+    assert f"cannot write output '{keep}': Permission denied (EACCES); make it writable" in err
     assert keep.read_text() == "precious\n" and len(err.splitlines()) == 1
     video = shutil.copy(base.video, tmp_path / "v.mp4")
     assert main(["-q", "detect", str(base.red), str(video), "-o", str(video)]) == 2
