@@ -136,6 +136,14 @@ def record_draw(seed: int, overrides: dict, cache: Path, threads: int) -> dict:
         The record (module docstring): ``wrong``, ``cow_goal_px``, one success count per
         task, and ``tasks``: task -> `score_task`.
     """
+    detectors = draw_detectors(seed, overrides, cache, threads)
+    row: dict = {"variant": variant_name(overrides), "seed": seed, "threads": threads}
+    return {**row, **score_draw(detectors)}
+
+
+def draw_detectors(seed: int, overrides: dict, cache: Path, threads: int) -> dict:
+    """The draw's five tabletop detectors (object -> `Detector`), trained or loaded from
+    ``cache`` (`benchmarks.accuracy.train_cached`) on `threads` torch threads."""
     import torch
 
     from benchmarks.accuracy import demo_settings, train_cached
@@ -152,7 +160,12 @@ def record_draw(seed: int, overrides: dict, cache: Path, threads: int) -> dict:
     for obj in objects:
         positive, negatives = setting.training_videos(obj, objects)
         detectors[obj], _ = train_cached(positive, negatives, cfg, cache, obj)
-    row: dict = {"variant": variant_name(overrides), "seed": seed, "threads": threads}
+    return detectors
+
+
+def score_draw(detectors: dict) -> dict:
+    """`record_draw`'s scores of `detectors` (object -> `Detector`) on both demo tasks."""
+    row: dict = {}
     wrong = 0
     tasks = {}
     for task in TASKS:

@@ -101,11 +101,19 @@ class SwappedData(TrainingData):
         return torch.from_numpy(m > 0)
 
 
-def train_scored(data: type[TrainingData], seed: int, obj: str, count: str) -> dict:
+def train_scored(
+    data: type[TrainingData],
+    seed: int,
+    obj: str,
+    count: str | None,
+    config: dict | None = None,
+    save: Path | None = None,
+) -> dict:
     """Train `obj`'s default detector at `seed` with `data` as its training data (a
     `TrainingData` subclass, put in `lfd_nemo.train` for the run) and score it as the
     module docstring says; `count`: the attribute of `data` that counts its changed pairs,
-    recorded per draw."""
+    recorded per draw (None: none); `config`: `TrainConfig` fields other than the
+    default's; `save`: where to save the detector (None: nowhere)."""
     from benchmarks.accuracy import demo_settings
     from benchmarks.baselines import load_ground_truth
     from benchmarks.studies.restart_choice import demo_ends, score_detector
@@ -126,15 +134,19 @@ def train_scored(data: type[TrainingData], seed: int, obj: str, count: str) -> d
     original, train.TrainingData = train.TrainingData, Data
     t0 = time.perf_counter()
     try:
-        det = train.train_detector(positive, negatives, TrainConfig.from_dict({"seed": seed}))
+        cfg = TrainConfig.from_dict({**(config or {}), "seed": seed})
+        det = train.train_detector(positive, negatives, cfg)
     finally:
         train.TrainingData = original
     seconds = time.perf_counter() - t0
+    if save is not None:
+        det.save(save)
     meta = det.metadata
     return {
         "object": obj,
         "seed": seed,
-        f"{count}_pairs": [getattr(d, count) for d in made],
+        **({f"{count}_pairs": [getattr(d, count) for d in made]} if count else {}),
+        "input_size": list(det.input_size),
         "threshold": round(det.threshold, 3),
         "balanced_accuracy": meta.get("calibration", {}).get("balanced_accuracy"),
         "agreement": meta.get("agreement"),
