@@ -115,6 +115,8 @@ def main(argv: list[str] | None = None) -> None:
         "default's five, through the product's goal and reward code (`full_scores`)",
     )
     args = parser.parse_args(argv)
+    if (args.goals or args.full is not None) and args.save is None:
+        parser.error("--goals and --full score the detectors in --save: give it")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     if args.full is not None:
         for seed in args.seeds:
