@@ -3,10 +3,10 @@ in `all_top_left`'s heap?
 
 Answer (2026-12-23, seeds 0-4, one thread; records in ``cable_size/``): nearly. The cable is
 present in 40 of 40 last frames (37 with the default's cables). Through the product's goal
-and reward code with the seed's other default detectors (``full.jsonl``, seeds 1 and 3,
-where the default misses) seed 1 succeeds on 8 of 8 (6 with the default) and seed 3 on 7
-of 8 again, its miss moved to demo_07 (the cable read on the phone); seeds 0, 2 and 4
-succeed on 8 of 8 with the cable as the only detector (``goals.jsonl``): 39 of 40. Tabletop
+and reward code with the seed's other default detectors (``full.jsonl``, seeds 1-4) the
+task succeeds on 8, 8, 7 and 8 last frames (6, 8, 7 and 8 with the default's cable; seed
+3's miss moved to demo_07, the cable read on the phone); seed 0 on 8 of 8 with the cable as
+the only detector (``goals.jsonl``): 39 of 40. Tabletop
 cable error 1.14 % mean against 1.24 % (worse on seeds 0 and 3), box IoU 0.78 against
 0.70; a training step costs about 1.8x as much. Not adopted yet (docs/method.md, "What is left").
 
@@ -31,8 +31,8 @@ processes; ``--height 0`` trains the default's cable instead)::
         --out benchmarks/studies/cable_size/cable.jsonl
     python -m benchmarks.studies.cable_size --goals --seeds 0 1 2 3 4 --save DIR \\
         --out benchmarks/studies/cable_size/goals.jsonl
-    python -m benchmarks.studies.cable_size --full CACHE --seeds 1 3 --save DIR \\
-        --out benchmarks/studies/cable_size/full.jsonl  # trains the other four: ~30 min
+    python -m benchmarks.studies.cable_size --full CACHE --seeds 1 2 3 4 --save DIR \\
+        --out benchmarks/studies/cable_size/full.jsonl  # trains the default's five: ~30 min
 """
 
 from __future__ import annotations
