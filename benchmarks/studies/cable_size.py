@@ -32,7 +32,7 @@ processes; ``--height 0`` trains the default's cable instead)::
     python -m benchmarks.studies.cable_size --goals --seeds 0 1 2 3 4 --save DIR \\
         --out benchmarks/studies/cable_size/goals.jsonl
     python -m benchmarks.studies.cable_size --full CACHE --seeds 1 2 3 4 --save DIR \\
-        --out benchmarks/studies/cable_size/full.jsonl  # trains the default's five: ~30 min
+        --out benchmarks/studies/cable_size/full.jsonl  # trains the default's 5: 30-40 min a seed
 """
 
 from __future__ import annotations
