@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 import logging
 import sys
@@ -88,9 +89,15 @@ class NotCarried(RuntimeError):
     """No earlier cache holds the detector (``carry --train-missing`` trains it)."""
 
 
-def carry_from(caches: Sequence[Path], train_missing: bool) -> None:
+def carry_from(
+    caches: Sequence[Path], train_missing: bool, before_min_widths: Sequence[float] = ()
+) -> None:
     """Make `benchmarks.accuracy.train_cached` load an earlier detector trained as the new
-    default would train it (module docstring), or train it (``train_missing``)."""
+    default would train it (module docstring), or train it (``train_missing``).
+
+    ``before_min_widths``: the ``min_object_width`` values the earlier detectors' configs may
+    hold, tried in turn (none: they had no such field, the code before the sizing). Any
+    value at which the earlier config's size is not scaled trains the same network."""
     import lfd_nemo.train
     from benchmarks.accuracy import _frames_digest
     from lfd_nemo.detector import Detector
@@ -106,9 +113,12 @@ def carry_from(caches: Sequence[Path], train_missing: bool) -> None:
     def carried(positive: Any, negatives: Sequence[Any], config: Any, **kwargs: Any) -> Any:
         sizing = _sizing_of(positive, negatives, config)
         before = scaled_config(config, sizing.scale).to_dict()
-        before.pop("min_object_width")  # the field the earlier detectors' code did not have
-        fp = fingerprint(digest(positive), [digest(n) for n in negatives], before)
-        for cache in caches:
+        befores = [{**before, "min_object_width": w} for w in before_min_widths]
+        if not befores:
+            before.pop("min_object_width")  # the field the earlier detectors' code did not have
+            befores = [before]
+        fps = [fingerprint(digest(positive), [digest(n) for n in negatives], b) for b in befores]
+        for fp, cache in itertools.product(fps, caches):
             path = cache / "detectors" / f"{fp}.pt"
             if path.is_file() and path.with_suffix(".json").is_file():
                 det = Detector.load(path)
@@ -118,7 +128,8 @@ def carry_from(caches: Sequence[Path], train_missing: bool) -> None:
                 logger.info("carried %s (%dx%d px)", path.name, *sizing.size[::-1])
                 return det
         if not train_missing:
-            raise NotCarried(f"no earlier cache holds {fp} ({sizing.size[1]}x{sizing.size[0]})")
+            held = ", ".join(fps)
+            raise NotCarried(f"no earlier cache holds {held} ({sizing.size[1]}x{sizing.size[0]})")
         return train(positive, negatives, config, **kwargs)
 
     lfd_nemo.train.train_detector = carried
@@ -131,6 +142,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     carry = sub.add_parser("carry", help="benchmarks.seeds with earlier detectors carried over")
     carry.add_argument("--from", dest="caches", type=Path, nargs="+", required=True)
     carry.add_argument("--train-missing", action="store_true", help="train what no cache has")
+    carry.add_argument(
+        "--before-min-width",
+        type=float,
+        nargs="+",
+        default=[],
+        help="min_object_width values the earlier detectors' configs may hold, tried in turn "
+        "(default: they had no such field)",
+    )
     carry.add_argument("seeds_args", nargs=argparse.REMAINDER, help="-- then benchmarks.seeds'")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
@@ -141,7 +160,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     from benchmarks import seeds
 
-    carry_from(args.caches, args.train_missing)
+    carry_from(args.caches, args.train_missing, args.before_min_width)
     rest = [a for a in args.seeds_args if a != "--"]
     return seeds.main([*rest, "--workers", "0"])  # in this process, where the carry is set
 
