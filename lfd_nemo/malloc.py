@@ -1,14 +1,14 @@
 """Keep freed memory for reuse: glibc's malloc would hand large tensors back to the kernel.
 
-A training step at 90x120 (the bundled cable) allocates 35 MB per activation, a detection
-batch of 256 frames at 60x80 79 MB. glibc serves every allocation above its mmap threshold
-(at most 32 MB) with a fresh ``mmap`` and returns it with ``munmap`` when freed, so each such
-tensor is paid again in page faults on first touch: on a 2-core fp32 machine a ReLU over
-35 MB took 17 ms this way and 2.2 ms from reused memory, and a default cable detector
-trained in 281 s instead of 566 (docs/method.md, Speed). `keep_freed_memory` tells malloc to
-use its heap for every size and not to shrink it, so freed activations are reused by the
-next step. Only where the memory comes from changes: the study's detectors came out the
-same bit for bit.
+A training step at 90x120 allocates 35 MB per activation (61 MB at 120x160, where the
+bundled cable trains), a detection batch of 256 frames at 60x80 79 MB. glibc serves every
+allocation above its mmap threshold (at most 32 MB) with a fresh ``mmap`` and returns it
+with ``munmap`` when freed, so each such tensor is paid again in page faults on first touch:
+on a 2-core fp32 machine a ReLU over 35 MB took 17 ms this way and 2.2 ms from reused
+memory, and a default cable detector trained in 281 s instead of 566 at 90x120
+(docs/method.md, Speed). `keep_freed_memory` tells malloc to use its heap for every size and
+not to shrink it, so freed activations are reused by the next step. Only where the memory
+comes from changes: the study's detectors came out the same bit for bit.
 
 The cost is that a process keeps the memory it has freed (its peak stays resident until it
 exits; measured peaks are 10-15 % higher). ``LFD_NEMO_MALLOC=system`` leaves malloc as it

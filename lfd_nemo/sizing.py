@@ -16,9 +16,10 @@ and a thinner object than ``min_object_width`` cells gets a larger input, at mos
   configured one times the scale, the width follows the video's aspect ratio as before (or
   the configured width times the scale).
 
-In the bundled worlds only the cable is thinner (2.0 cells; the marker is 4.0, every other
-object 5.7 or more, the real clip's person 13-17); docs/method.md "Choosing the input size"
-has the measurements.
+In the bundled worlds only the cable is thinner: 2.0 cells, so it trains at twice the size
+(120x160, where it is 4 cells wide). The marker is 4.0 and keeps the configured size, every
+other object is 5.7 or more, the real clip's person 13-17. docs/method.md "Choosing the
+input size" has the measurements.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from lfd_nemo.train_config import MAX_SIZE, TrainConfig
 
 logger = logging.getLogger(__name__)
 
-MAX_UPSCALE = 1.5  # largest input scale for a thin object (2.25x the network's work per frame)
+MAX_UPSCALE = 2.0  # largest input scale for a thin object (4x the network's work per frame)
 
 
 def object_width(targets: np.ndarray) -> float | None:

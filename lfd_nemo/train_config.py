@@ -40,7 +40,7 @@ class TrainConfig:
     """Training configuration; its fields are the keys of a task YAML's ``detector:`` section."""
 
     height: int = 60  # network input height, px (frames are resized to it)
-    min_object_width: float = 3.0  # cells: a thinner object gets up to 1.5x the input (0: off)
+    min_object_width: float = 4.0  # cells: a thinner object gets up to 2x the input (0: off)
     width: int | None = None  # network input width, px; None: from the video's aspect ratio
     depth: int = 4  # residual blocks (paper: 8)
     channels: int = 16  # channels per block (paper: 32)

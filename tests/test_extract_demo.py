@@ -7,11 +7,10 @@ task.
 
 The detectors train without restarts (`BUDGET`): one run of the default's 120 steps each,
 instead of three restarts and 280 steps; everything else is the default config, the cable's
-larger input included. Trained cold, the default budget takes about 12 minutes on a 2-core
-machine without bf16 (17 before freed memory was reused, `lfd_nemo.malloc`), more than the
-rest of the suite; how good it is, over seeds, is measured by `benchmarks.seeds`
-(docs/benchmarks.md). ``LFD_NEMO_E2E_BUDGET=default`` runs this module on the default
-budget.
+larger input included (120x160). Trained cold, the default budget takes 15-20 minutes on a
+2-core machine without bf16 (1178 s on 2026-12-23), more than the rest of the suite; how
+good it is, over seeds, is measured by `benchmarks.seeds` (docs/benchmarks.md).
+``LFD_NEMO_E2E_BUDGET=default`` runs this module on the default budget.
 """
 
 from __future__ import annotations
@@ -40,7 +39,10 @@ GOAL_TOLERANCE_PX = 8.0
 # of this budget (seeds 1 and 2, one thread): goals within 1.9 px, cow_top's and
 # cow_right_of_cube's checks pass; at seed 1 all_top_left misses demo_06 and demo_08 (the
 # cable under its presence threshold, as the default budget's seed 1 does), and at seed 2
-# the cow's reward on demo_01's mp4 frames correlates 0.88 with the true one.
+# the cow's reward on demo_01's mp4 frames correlates 0.88 with the true one. With the cable
+# at 120x160 (2026-12-23, seed 0, a slower machine): test_cow_top 508 s in the suite, every
+# check passes on two threads; on one thread the cow's draw differs and its LeRobot labels
+# correlate 0.86 on demo_02.
 BUDGET = {} if os.environ.get("LFD_NEMO_E2E_BUDGET") == "default" else {"restarts": 1}
 
 pytestmark = pytest.mark.slow

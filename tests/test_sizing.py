@@ -50,7 +50,8 @@ def test_object_width_is_the_median_over_frames_with_a_mask():
         (None, 3.0, 1.0),  # no frame to measure: the configured size
         (3.8, 3.0, 1.0),  # wide enough
         (2.8, 3.0, 3.0 / 2.8),
-        (1.9, 3.0, sizing.MAX_UPSCALE),  # at most MAX_UPSCALE
+        (2.5, 4.0, 4.0 / 2.5),
+        (1.9, 5.0, sizing.MAX_UPSCALE),  # at most MAX_UPSCALE
         (1.9, 0.0, 1.0),  # off
     ],
 )
@@ -78,7 +79,7 @@ def _moving(thickness: int, n: int = 40, h: int = 30, w: int = 40) -> tuple:
     return pos, table
 
 
-@pytest.mark.parametrize(("thickness", "size"), [(1, (45, 60)), (6, (30, 40))])
+@pytest.mark.parametrize(("thickness", "size"), [(1, (60, 80)), (6, (30, 40))])
 def test_choose_input_size_enlarges_a_thin_object_only(thickness, size):
     pos, table = _moving(thickness)
     cfg = TrainConfig(height=30)
@@ -110,15 +111,15 @@ def test_a_thin_object_trains_as_if_the_larger_height_were_configured(tmp_path, 
     monkeypatch.setattr(tr, "motion_agreement", check)
     small = dict(steps=4, restarts=1, val_every=2, val_batches=1, redraws=0, d_min=5, d_max=10)
     auto = train_detector(p, [n], TrainConfig(height=40, precision="fp32", **small))
-    fixed = TrainConfig(height=60, min_object_width=0.0, precision="fp32", **small)
+    fixed = TrainConfig(height=80, min_object_width=0.0, precision="fp32", **small)
     manual = train_detector(p, [n], fixed)
-    assert auto.input_size == manual.input_size == (60, 72)
+    assert auto.input_size == manual.input_size == (80, 96)
     assert auto.metadata["sizing"]["scale"] == sizing.MAX_UPSCALE
     assert manual.metadata["sizing"] == {"object_width": None, "scale": 1.0}
     a, b = auto.model.state_dict(), manual.model.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert auto.threshold == manual.threshold
-    assert checked == [(40, 48), (60, 72)]  # each at its configured size
+    assert checked == [(40, 48), (80, 96)]  # each at its configured size
 
 
 def test_an_object_wide_enough_reuses_the_sizings_motion_targets(tmp_path, monkeypatch):

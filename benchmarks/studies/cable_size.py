@@ -1,14 +1,14 @@
 """Does a still larger input (the cable at 120x160, twice the configured 60x80) fix its misses
 in `all_top_left`'s heap?
 
-Answer (2026-12-23, seeds 0-4, one thread; records in ``cable_size/``): nearly. The cable is
-present in 40 of 40 last frames (37 with the default's cables). Through the product's goal
-and reward code with the seed's other default detectors (``full.jsonl``, seeds 1-4) the
-task succeeds on 8, 8, 7 and 8 last frames (6, 8, 7 and 8 with the default's cable; seed
-3's miss moved to demo_07, the cable read on the phone); seed 0 on 8 of 8 with the cable as
-the only detector (``goals.jsonl``): 39 of 40. Tabletop
-cable error 1.14 % mean against 1.24 % (worse on seeds 0 and 3), box IoU 0.78 against
-0.70; a training step costs about 1.8x as much. Not adopted yet (docs/method.md, "What is left").
+Answer (2026-12-23, seeds 0-4, one thread; records in ``cable_size/``): nearly, and adopted
+(`lfd_nemo.sizing`: ``min_object_width: 4``, cap 2). The cable is present in 40 of 40 last
+frames (37 with the 90x120 cables). Through the product's goal and reward code with the
+seed's other default detectors (``full.jsonl``) the task succeeds on 8, 8, 8, 7 and 8 last
+frames (8, 6, 8, 7 and 8 with the 90x120 cable; seed 3's miss moved to demo_07, the cable
+read on the phone): 39 of 40. Tabletop cable error 1.14 % mean against 1.24 % (worse on
+seeds 0 and 3), box IoU 0.78 against 0.70; the cable trains 1.88x as long (589 s against 313
+s in a cold ``cow_top``). docs/method.md, "Input size", has the rest.
 
 Since 2026-12-18 a thin object trains at up to 1.5 times the configured input
 (`lfd_nemo.sizing`, ``min_object_width: 3``): the cable, 2.0 cells wide at 60x80, at 90x120.
@@ -21,18 +21,30 @@ else the default's, and scores it as the other cable studies do
 cable's presence and distance at both ends of every `all_top_left` and `cow_top` demo).
 Training at a size the config sets is, bit for bit, the training of a sizing rule that picks
 that size (tests/test_sizing.py), so the records are what such a rule would train. The
-default's cables are `benchmarks.studies.restart_choice`'s kept restarts (same code, same
-seeds; ``restart_choice/cable.jsonl``).
+90x120 cables compared with are `benchmarks.studies.restart_choice`'s kept restarts (same
+code, same seeds; ``restart_choice/cable.jsonl``), and ``full.jsonl``'s "default" rows are
+the default of the day the records were made, the cable at 90x120 (since the adoption a
+rerun's default is the study's size).
 
 One-off (not in ``run_all``), one thread per process (about 16 minutes per seed with two
-processes; ``--height 0`` trains the default's cable instead)::
+processes; ``--height 0`` trains the default config's cable instead, 120x160 since
+2026-12-23)::
 
     python -m benchmarks.studies.cable_size --seeds 0 1 2 3 4 --height 120 --save DIR \\
         --out benchmarks/studies/cable_size/cable.jsonl
     python -m benchmarks.studies.cable_size --goals --seeds 0 1 2 3 4 --save DIR \\
         --out benchmarks/studies/cable_size/goals.jsonl
-    python -m benchmarks.studies.cable_size --full CACHE --seeds 1 2 3 4 --save DIR \\
+    python -m benchmarks.studies.cable_size --full CACHE --seeds 0 1 2 3 4 --save DIR \\
         --out benchmarks/studies/cable_size/full.jsonl  # trains the default's 5: 30-40 min a seed
+
+The seed records of the new default (``benchmarks/results/seeds-2026-12-23-cable``) score
+these detectors with nothing trained: ``--into-cache CACHE`` puts the study's cables in the
+cache ``--full`` filled, then `benchmarks.studies.input_size` carries them over::
+
+    python -m benchmarks.studies.cable_size --into-cache CACHE --seeds 0 1 2 3 4 --save DIR \\
+        --out /dev/null
+    python -m benchmarks.studies.input_size carry --from CACHE --before-min-width 3 0 -- \\
+        --seeds 0 1 2 3 4 --settings tabletop demos --records benchmarks/results/seeds-NEW
 """
 
 from __future__ import annotations
@@ -40,6 +52,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from lfd_nemo.batches import TrainingData
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def goal_scores(det, obj: str) -> dict:
@@ -89,6 +103,33 @@ def full_scores(seed: int, obj: str, save: Path, cache: Path) -> list[dict]:
     return records
 
 
+def into_cache(seed: int, obj: str, height: int, save: Path, cache: Path) -> Path:
+    """Put ``save/<obj>_seed<seed>.pt`` in `cache` under the key `train_cached` gives the
+    config it was trained with (``height``, ``min_object_width: 0``), so that
+    `benchmarks.studies.input_size` ``carry`` finds it. Returns the cached path."""
+    from benchmarks.accuracy import demo_settings
+    from benchmarks.baselines import load_ground_truth
+    from lfd_nemo.detector import Detector
+    from lfd_nemo.pipeline import fingerprint
+    from lfd_nemo.train_config import TrainConfig
+    from lfd_nemo.video import file_digest
+
+    setting = demo_settings(ROOT)["tabletop"]
+    positive, negatives = setting.training_videos(
+        obj, list(load_ground_truth(setting.ground_truth).objects)
+    )
+    cfg = TrainConfig.from_dict({"height": height, "min_object_width": 0, "seed": seed})
+    fp = fingerprint(file_digest(positive), [file_digest(n) for n in negatives], cfg.to_dict())
+    det = Detector.load(save / f"{obj}_seed{seed}.pt")
+    if det.metadata.get("config") != cfg.to_dict():
+        raise RuntimeError(f"{obj}_seed{seed}.pt was not trained with {cfg.to_dict()}")
+    det.name = obj  # as `train_cached` names what it trains
+    det.metadata.update(fingerprint=fp)
+    path = cache / "detectors" / f"{fp}.pt"
+    det.save(path)
+    return path
+
+
 def main(argv: list[str] | None = None) -> None:
     from benchmarks.studies.background_swap import train_scored
     from benchmarks.studies.restart_choice import append_record, study_parser
@@ -98,7 +139,7 @@ def main(argv: list[str] | None = None) -> None:
         "--height",
         type=int,
         default=120,
-        help="the cable's input height, px (0: the default config, whose sizing gives 90)",
+        help="the cable's input height, px (0: the default config, whose sizing gives 120)",
     )
     parser.add_argument("--save", type=Path, help="a folder for the detectors (cable_seed<N>.pt)")
     parser.add_argument(
@@ -114,9 +155,20 @@ def main(argv: list[str] | None = None) -> None:
         "other default detectors (trained into or loaded from CACHE, one thread), and the "
         "default's five, through the product's goal and reward code (`full_scores`)",
     )
+    parser.add_argument(
+        "--into-cache",
+        type=Path,
+        metavar="CACHE",
+        help="train nothing: put the detectors in --save (trained at --height) in CACHE, "
+        "keyed by their config, for `benchmarks.studies.input_size` carry",
+    )
     args = parser.parse_args(argv)
-    if (args.goals or args.full is not None) and args.save is None:
-        parser.error("--goals and --full score the detectors in --save: give it")
+    if (args.goals or args.full is not None or args.into_cache is not None) and args.save is None:
+        parser.error("--goals, --full and --into-cache read the detectors in --save: give it")
+    if args.into_cache is not None:
+        for seed in args.seeds:
+            print(into_cache(seed, args.object, args.height, args.save, args.into_cache))
+        return
     args.out.parent.mkdir(parents=True, exist_ok=True)
     if args.full is not None:
         for seed in args.seeds:
