@@ -243,7 +243,7 @@ def _when(meta: dict | None) -> str:
     if not sessions:
         return ""
     threads = "/".join(str(t) for t in sorted({s.get("threads") for s in sessions}))
-    workers = "/".join(str(w or 1) for w in sorted({s.get("workers") for s in sessions}))
+    workers = "/".join(str(w) for w in sorted({s.get("workers") or 1 for s in sessions}))
     end = sessions[-1].get("finished") or "unfinished"
     n = len(sessions)
     return (

@@ -8,7 +8,8 @@ centre a good detector reports lies on that foreground. `motion_agreement` is th
 held-out positive frames with any foreground where the reported centre lies within
 `TOLERANCE` cells of it. It is made at the configured input size (``height``) even where a
 thin object trains at a larger one (`lfd_nemo.sizing`): at 90 px the bundled cable's good
-draws agreed on only 0.84-0.88 of their frames, the same detectors at 60 px on 0.91-0.94.
+draws agreed on only 0.84-0.88 of their frames, the same detectors at 60 px on 0.91-0.94
+(2026-12-18; the 120x160 cables of 2026-12-23 agree on 0.95-0.99 at 60 px).
 
 Measured on the 18 detectors of issue 13's seed records (tabletop objects and the real
 clip's splits, seeds 0 and 1; `benchmarks/studies/agreement.py`): every good draw agrees on

@@ -38,7 +38,7 @@ GOAL_TOLERANCE_PX = 8.0
 # lost the carried cow for 17 frames), though its goals were right at seeds 0-2. Other draws
 # of this budget (seeds 1 and 2, one thread): goals within 1.9 px, cow_top's and
 # cow_right_of_cube's checks pass; at seed 1 all_top_left misses demo_06 and demo_08 (the
-# cable under its presence threshold, as the default budget's seed 1 does), and at seed 2
+# cable under its presence threshold, as the default budget's seed 1 did at 90x120), and at seed 2
 # the cow's reward on demo_01's mp4 frames correlates 0.88 with the true one. With the cable
 # at 120x160 (2026-12-23, seed 0, a slower machine): test_cow_top 508 s in the suite, every
 # check passes on two threads; on one thread the cow's draw differs and its LeRobot labels

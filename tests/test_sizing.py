@@ -49,6 +49,7 @@ def test_object_width_is_the_median_over_frames_with_a_mask():
     [
         (None, 3.0, 1.0),  # no frame to measure: the configured size
         (3.8, 3.0, 1.0),  # wide enough
+        (4.0, 4.0, 1.0),  # exactly as wide: kept (the bundled marker, at the default)
         (2.8, 3.0, 3.0 / 2.8),
         (2.5, 4.0, 4.0 / 2.5),
         (1.9, 5.0, sizing.MAX_UPSCALE),  # at most MAX_UPSCALE
@@ -57,6 +58,13 @@ def test_object_width_is_the_median_over_frames_with_a_mask():
 )
 def test_input_scale(width, min_width, scale):
     assert sizing.input_scale(width, min_width) == pytest.approx(scale)
+
+
+def test_the_default_enlarges_an_object_without_an_inner_cell_to_four_cells_wide():
+    # the bundled cable: 2.0 cells at 60x80, so 120x160; the marker (4.0) keeps 60x80
+    assert TrainConfig().min_object_width == 4.0
+    assert sizing.input_scale(2.0, TrainConfig().min_object_width) == 2.0 == sizing.MAX_UPSCALE
+    assert sizing.input_scale(4.0, TrainConfig().min_object_width) == 1.0
 
 
 def test_scaled_config_scales_height_and_a_set_width_within_max_size():

@@ -10,12 +10,12 @@ read on the phone): 39 of 40. Tabletop cable error 1.14 % mean against 1.24 % (w
 seeds 0 and 3), box IoU 0.78 against 0.70; the cable trains 1.88x as long (589 s against 313
 s in a cold ``cow_top``). docs/method.md, "Input size", has the rest.
 
-Since 2026-12-18 a thin object trains at up to 1.5 times the configured input
+From 2026-12-18 to 2026-12-23 a thin object trained at up to 1.5 times the configured input
 (`lfd_nemo.sizing`, ``min_object_width: 3``): the cable, 2.0 cells wide at 60x80, at 90x120.
 That took `all_top_left` from 34 to 37-38 of 40 last frames over seeds 0-4; what is left is
 the cable in the heap, found where it lies but scored under its presence threshold (seeds 1
 and 3, demo_08; seed 1 also demo_06). This study trains the cable at 120x160 (4.0 cells
-wide, what ``min_object_width: 4`` with a cap of 2 instead of 1.5 would give it), everything
+wide, what ``min_object_width: 4`` with a cap of 2 instead of 1.5 gives it), everything
 else the default's, and scores it as the other cable studies do
 (`benchmarks.studies.background_swap.train_scored`: tabletop error and box IoU, the
 cable's presence and distance at both ends of every `all_top_left` and `cow_top` demo).
@@ -45,6 +45,13 @@ cache ``--full`` filled, then `benchmarks.studies.input_size` carries them over:
         --out /dev/null
     python -m benchmarks.studies.input_size carry --from CACHE --before-min-width 3 0 -- \\
         --seeds 0 1 2 3 4 --settings tabletop demos --records benchmarks/results/seeds-NEW
+
+The study's cables made their motion check at 120 px, the default's sizing makes it at the
+configured 60 px; ``--agreement`` makes the second (``cable_size/agreement.jsonl``: 0.95-0.99
+on every seed, each a first draw, so the default keeps the same draws)::
+
+    python -m benchmarks.studies.cable_size --agreement --seeds 0 1 2 3 4 --save DIR \\
+        --out benchmarks/studies/cable_size/agreement.jsonl
 """
 
 from __future__ import annotations
@@ -130,6 +137,42 @@ def into_cache(seed: int, obj: str, height: int, save: Path, cache: Path) -> Pat
     return path
 
 
+def agreement_at_configured_size(seed: int, obj: str, save: Path) -> dict:
+    """For measuring only: the motion check of ``save/<obj>_seed<seed>.pt`` made as the
+    sizing makes it, at the configured 60 px (`lfd_nemo.train`; the study trained with
+    ``height`` set, so its own check ran at that height). A draw agreeing on at least
+    `lfd_nemo.agreement.AGREEMENT_MIN` is one the default keeps too."""
+    from benchmarks.accuracy import demo_settings
+    from benchmarks.baselines import load_ground_truth
+    from lfd_nemo.agreement import AGREEMENT_MIN, motion_agreement
+    from lfd_nemo.batches import val_mask
+    from lfd_nemo.detector import Detector
+    from lfd_nemo.train import _load
+    from lfd_nemo.train_config import TrainConfig
+    from lfd_nemo.video import video_size
+
+    setting = demo_settings(ROOT)["tabletop"]
+    positive, negatives = setting.training_videos(
+        obj, list(load_ground_truth(setting.ground_truth).objects)
+    )
+    cfg = TrainConfig()
+    size = cfg.input_size(video_size(positive))
+    pos = _load(positive, size, "positive video").frames
+    negs = [_load(n, size, "negative video").frames for n in negatives]
+    det = Detector.load(save / f"{obj}_seed{seed}.pt")
+    agreement = motion_agreement(det, pos, negs, val_mask(len(pos), cfg.val_fraction))
+    return {
+        "object": obj,
+        "seed": seed,
+        "input_size": list(det.input_size),
+        "checked_at": list(size),
+        "agreement": None if agreement is None else round(agreement, 4),
+        "agreement_at_input_size": det.metadata["agreement"],
+        "draws": len(det.metadata["draws"]),
+        "kept_by_default": agreement is None or agreement >= AGREEMENT_MIN,
+    }
+
+
 def main(argv: list[str] | None = None) -> None:
     from benchmarks.studies.background_swap import train_scored
     from benchmarks.studies.restart_choice import append_record, study_parser
@@ -162,9 +205,23 @@ def main(argv: list[str] | None = None) -> None:
         help="train nothing: put the detectors in --save (trained at --height) in CACHE, "
         "keyed by their config, for `benchmarks.studies.input_size` carry",
     )
+    parser.add_argument(
+        "--agreement",
+        action="store_true",
+        help="train nothing: the motion check of the detectors in --save at the configured "
+        "size, where the default's sizing makes it (`agreement_at_configured_size`)",
+    )
     args = parser.parse_args(argv)
-    if (args.goals or args.full is not None or args.into_cache is not None) and args.save is None:
-        parser.error("--goals, --full and --into-cache read the detectors in --save: give it")
+    if args.into_cache is not None and not args.height:
+        parser.error("--into-cache keys the detectors by --height: give the one they trained at")
+    reads_save = args.agreement or args.goals or (args.full or args.into_cache) is not None
+    if reads_save and args.save is None:
+        parser.error("--goals, --full, --into-cache and --agreement read the detectors in --save")
+    if args.agreement:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        for seed in args.seeds:
+            append_record(args.out, agreement_at_configured_size(seed, args.object, args.save))
+        return
     if args.into_cache is not None:
         for seed in args.seeds:
             print(into_cache(seed, args.object, args.height, args.save, args.into_cache))

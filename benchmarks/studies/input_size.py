@@ -96,8 +96,9 @@ def carry_from(
     default would train it (module docstring), or train it (``train_missing``).
 
     ``before_min_widths``: the ``min_object_width`` values the earlier detectors' configs may
-    hold, tried in turn (none: they had no such field, the code before the sizing). Any
-    value at which the earlier config's size is not scaled trains the same network."""
+    hold, tried in turn (none: they had no such field, the code before the sizing). Not
+    checked here: the caller vouches that each leaves the earlier config's size unscaled
+    (then it trains the same network as the new default, tests/test_sizing.py)."""
     import lfd_nemo.train
     from benchmarks.accuracy import _frames_digest
     from lfd_nemo.detector import Detector

@@ -33,7 +33,8 @@ records' cables: validation loss and tabletop error equal)::
     python -m benchmarks.studies.restart_choice --seeds 0 1 2 3 4 \\
         --out benchmarks/studies/restart_choice/cable.jsonl
 
-About 12 minutes per seed on one thread (three restarts of the 90x120 cable to 120 steps);
+About 12 minutes per seed on one thread (three restarts of the 90x120 cable, the default
+until 2026-12-23, to 120 steps; a rerun now trains the default's 120x160 cable);
 a restart whose loss is not finite stops the study (none did).
 """
 
