@@ -219,6 +219,18 @@ def _frames_digest(frames: np.ndarray) -> str:
     return "frames:" + hashlib.sha256(np.ascontiguousarray(frames).tobytes()).hexdigest()
 
 
+def cache_key(positive: Any, negatives: Sequence[Any], config: dict[str, Any]) -> str:
+    """`train_cached`'s key: `lfd_nemo.pipeline.fingerprint` of the videos' contents (paths
+    or `lfd_nemo.video.Video` objects) and ``config`` (a `TrainConfig.to_dict()`)."""
+    from lfd_nemo.pipeline import fingerprint
+    from lfd_nemo.video import Video, file_digest
+
+    def digest(v: Any) -> str:
+        return _frames_digest(v.frames) if isinstance(v, Video) else file_digest(v)
+
+    return fingerprint(digest(positive), [digest(n) for n in negatives], config)
+
+
 def train_cached(
     positive: Any, negatives: Sequence[Any], config: Any, cache_dir: Path, name: str
 ) -> tuple[Any, bool]:
@@ -239,14 +251,9 @@ def train_cached(
         ``(detector, was_cached)``.
     """
     from lfd_nemo.detector import Detector
-    from lfd_nemo.pipeline import fingerprint
     from lfd_nemo.train import train_detector
-    from lfd_nemo.video import Video, file_digest
 
-    def digest(v: Any) -> str:
-        return _frames_digest(v.frames) if isinstance(v, Video) else file_digest(v)
-
-    fp = fingerprint(digest(positive), [digest(n) for n in negatives], config.to_dict())
+    fp = cache_key(positive, negatives, config.to_dict())
     path = cache_dir / "detectors" / f"{fp}.pt"
     if path.is_file() and path.with_suffix(".json").is_file():
         try:

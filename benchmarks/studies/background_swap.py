@@ -2,8 +2,8 @@
 its misses in `all_top_left`? No.
 
 Answer (2026-12-23, records in ``background_swap/cable.jsonl``, seeds 0-4): the cable is
-present in 38 of 40 last frames against the 90x120 default's 37 (seed 1's demo_06 passes, demo_08
-still misses at seeds 1 and 3); its tabletop error is 1.14 % mean against 1.24 %, but worse
+present in 38 of 40 last frames against the 90x120 default's 37 (seed 1's demo_06 passes,
+demo_08 still misses at seeds 1 and 3); its tabletop error is 1.14 % mean against 1.24 %, but worse
 on four seeds of five (seed 4 alone gains, 1.90 to 0.86 %). The swap lowers the cable's
 confidence everywhere, and its presence threshold with it, so the heap's cable is no nearer
 its bar (docs/method.md, "What is left").

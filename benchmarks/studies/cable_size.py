@@ -110,23 +110,26 @@ def full_scores(seed: int, obj: str, save: Path, cache: Path) -> list[dict]:
     return records
 
 
+def _tabletop_videos(obj: str) -> tuple[Path, list[Path]]:
+    """`obj`'s positive and negative training videos in the tabletop setting."""
+    from benchmarks.accuracy import demo_settings
+    from benchmarks.baselines import load_ground_truth
+
+    setting = demo_settings(ROOT)["tabletop"]
+    return setting.training_videos(obj, list(load_ground_truth(setting.ground_truth).objects))
+
+
 def into_cache(seed: int, obj: str, height: int, save: Path, cache: Path) -> Path:
     """Put ``save/<obj>_seed<seed>.pt`` in `cache` under the key `train_cached` gives the
     config it was trained with (``height``, ``min_object_width: 0``), so that
     `benchmarks.studies.input_size` ``carry`` finds it. Returns the cached path."""
-    from benchmarks.accuracy import demo_settings
-    from benchmarks.baselines import load_ground_truth
+    from benchmarks.accuracy import cache_key
     from lfd_nemo.detector import Detector
-    from lfd_nemo.pipeline import fingerprint
     from lfd_nemo.train_config import TrainConfig
-    from lfd_nemo.video import file_digest
 
-    setting = demo_settings(ROOT)["tabletop"]
-    positive, negatives = setting.training_videos(
-        obj, list(load_ground_truth(setting.ground_truth).objects)
-    )
+    positive, negatives = _tabletop_videos(obj)
     cfg = TrainConfig.from_dict({"height": height, "min_object_width": 0, "seed": seed})
-    fp = fingerprint(file_digest(positive), [file_digest(n) for n in negatives], cfg.to_dict())
+    fp = cache_key(positive, negatives, cfg.to_dict())
     det = Detector.load(save / f"{obj}_seed{seed}.pt")
     if det.metadata.get("config") != cfg.to_dict():
         raise RuntimeError(f"{obj}_seed{seed}.pt was not trained with {cfg.to_dict()}")
@@ -142,8 +145,6 @@ def agreement_at_configured_size(seed: int, obj: str, save: Path) -> dict:
     sizing makes it, at the configured 60 px (`lfd_nemo.train`; the study trained with
     ``height`` set, so its own check ran at that height). A draw agreeing on at least
     `lfd_nemo.agreement.AGREEMENT_MIN` is one the default keeps too."""
-    from benchmarks.accuracy import demo_settings
-    from benchmarks.baselines import load_ground_truth
     from lfd_nemo.agreement import AGREEMENT_MIN, motion_agreement
     from lfd_nemo.batches import val_mask
     from lfd_nemo.detector import Detector
@@ -151,10 +152,7 @@ def agreement_at_configured_size(seed: int, obj: str, save: Path) -> dict:
     from lfd_nemo.train_config import TrainConfig
     from lfd_nemo.video import video_size
 
-    setting = demo_settings(ROOT)["tabletop"]
-    positive, negatives = setting.training_videos(
-        obj, list(load_ground_truth(setting.ground_truth).objects)
-    )
+    positive, negatives = _tabletop_videos(obj)
     cfg = TrainConfig()
     size = cfg.input_size(video_size(positive))
     pos = _load(positive, size, "positive video").frames

@@ -100,16 +100,11 @@ def carry_from(
     checked here: the caller vouches that each leaves the earlier config's size unscaled
     (then it trains the same network as the new default, tests/test_sizing.py)."""
     import lfd_nemo.train
-    from benchmarks.accuracy import _frames_digest
+    from benchmarks.accuracy import cache_key
     from lfd_nemo.detector import Detector
-    from lfd_nemo.pipeline import fingerprint
     from lfd_nemo.sizing import scaled_config
-    from lfd_nemo.video import Video, file_digest
 
     train = lfd_nemo.train.train_detector
-
-    def digest(v: Any) -> str:
-        return _frames_digest(v.frames) if isinstance(v, Video) else file_digest(v)
 
     def carried(positive: Any, negatives: Sequence[Any], config: Any, **kwargs: Any) -> Any:
         sizing = _sizing_of(positive, negatives, config)
@@ -118,7 +113,7 @@ def carry_from(
         if not befores:
             before.pop("min_object_width")  # the field the earlier detectors' code did not have
             befores = [before]
-        fps = [fingerprint(digest(positive), [digest(n) for n in negatives], b) for b in befores]
+        fps = [cache_key(positive, negatives, b) for b in befores]
         for fp, cache in itertools.product(fps, caches):
             path = cache / "detectors" / f"{fp}.pt"
             if path.is_file() and path.with_suffix(".json").is_file():
