@@ -116,6 +116,9 @@ def validate_metadata(meta: Any, path: str | Path) -> None:
     for key, most in (("depth", MAX_DEPTH), ("channels", MAX_CHANNELS)):
         if not positive_int(m.get(key)) or m[key] > most:
             raise bad(f"model.{key}", f"an integer from 1 to {most}", m.get(key))
+    half = m.get("half_blocks", 0)
+    if isinstance(half, bool) or not isinstance(half, int) or not 0 <= half <= m["depth"]:
+        raise bad("model.half_blocks", f"an integer from 0 to model.depth ({m['depth']})", half)
     size = m.get("input_size")
     if (
         not isinstance(size, list)
@@ -293,6 +296,7 @@ class Detector:
             model={
                 "depth": self.model.depth,
                 "channels": self.model.channels,
+                "half_blocks": self.model.half_blocks,
                 "input_size": list(self.input_size),
                 "readout": self.readout,
                 "readout_radius": self.readout_radius,
@@ -357,6 +361,7 @@ class Detector:
                 depth=int(m["depth"]),
                 channels=int(m["channels"]),
                 extent=bool(m.get("extent", False)),  # files from before issue 13 have none
+                half_blocks=int(m.get("half_blocks", 0)),  # files before 2026-12-24: none
             )
             model.load_state_dict(state)
         except Exception as err:  # random bytes, empty, a foreign pickle, other shapes, ...

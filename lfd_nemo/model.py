@@ -1,8 +1,8 @@
 """The spatial encoder of NEMO (paper section III-A), its readouts, and the coordinate boundary.
 
-The network maps an RGB image to one logit map of the same size (no striding, no pooling);
-a spatial softmax turns it into a distribution over the object's location, its mean (the
-soft-argmax) is the location and its maximum logit the confidence.
+The network maps an RGB image to one logit map of the same size (by default no striding, no
+pooling); a spatial softmax turns it into a distribution over the object's location, its mean
+(the soft-argmax) is the location and its maximum logit the confidence.
 
 Coordinates: inside the network a location is ``z = (u, v) in [-1, 1]^2``, ``u`` horizontal,
 ``v`` vertical, pixel-centre aligned: cell ``j`` of ``w`` columns has ``u = (2 j + 1) / w - 1``.
@@ -38,7 +38,8 @@ def conv_bn(conv: nn.Conv2d, bn: nn.BatchNorm2d, x: torch.Tensor, fold: bool) ->
         return bn(conv(x))
     scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)  # (C,)
     weight = conv.weight * scale.view(-1, 1, 1, 1)
-    return F.conv2d(x, weight, bn.bias - bn.running_mean * scale, padding=conv.padding)
+    bias = bn.bias - bn.running_mean * scale
+    return F.conv2d(x, weight, bias, stride=conv.stride, padding=conv.padding)
 
 
 class ResidualBlock(nn.Module):
@@ -148,24 +149,43 @@ def mirror_mean_maps(
 
 
 class SpatialEncoder(nn.Module):
-    """Residual conv stack without striding or pooling, one output channel.
+    """Residual conv stack, one output channel, a logit map of the input's size.
 
     Args:
         depth: Number of residual blocks (paper: 8).
         channels: Channels of every block (paper: 32).
         extent: Give it an `ExtentHead` (``self.extent``) from the start, to train with it;
             a head fitted after training is attached to ``extent`` instead.
+        half_blocks: How many of the blocks (the last ones) run at half the input's size.
+            0: none, no striding or pooling (the paper's network). Else a 3x3 stride-2 conv
+            leads into them, and their features, upsampled (bilinear), are added to the
+            full-size features before them: less work per frame, for an input enlarged for
+            a thin object (`lfd_nemo.sizing`).
     """
 
-    def __init__(self, depth: int = 4, channels: int = 16, extent: bool = False) -> None:
+    def __init__(
+        self, depth: int = 4, channels: int = 16, extent: bool = False, half_blocks: int = 0
+    ) -> None:
         super().__init__()
+        if not 0 <= half_blocks <= depth:
+            raise ValueError(f"half_blocks must be from 0 to depth ({depth}), got {half_blocks}")
         keep_freed_memory()  # its activations outgrow malloc's mmap threshold (lfd_nemo.malloc)
         self.depth = depth
         self.channels = channels
+        self.half_blocks = half_blocks
         self.stem = nn.Sequential(
             nn.Conv2d(3, channels, 3, padding=1, bias=False),
             nn.BatchNorm2d(channels),
             nn.ReLU(inplace=True),
+        )
+        self.down = (
+            nn.Sequential(
+                nn.Conv2d(channels, channels, 3, stride=2, padding=1, bias=False),
+                nn.BatchNorm2d(channels),
+                nn.ReLU(inplace=True),
+            )
+            if half_blocks
+            else None
         )
         self.blocks = nn.Sequential(*[ResidualBlock(channels) for _ in range(depth)])
         self.head = nn.Conv2d(channels, 1, 1)
@@ -194,9 +214,17 @@ class SpatialEncoder(nn.Module):
         x = (images.float() - self.mean) / self.std  # (B, 3, H, W)
         conv, bn, _ = self.stem
         x = F.relu(conv_bn(conv, bn, x, fold), inplace=True)
-        for block in self.blocks:
+        full = self.depth - self.half_blocks
+        for block in self.blocks[:full]:
             x = block(x, fold)
-        return x  # (B, C, H, W)
+        if self.down is None:
+            return x  # (B, C, H, W)
+        conv, bn, _ = self.down
+        y = F.relu(conv_bn(conv, bn, x, fold), inplace=True)  # (B, C, ceil(H/2), ceil(W/2))
+        for block in self.blocks[full:]:
+            y = block(y, fold)
+        y = F.interpolate(y, size=x.shape[-2:], mode="bilinear", align_corners=False)
+        return F.relu(y.add_(x), inplace=True)  # (B, C, H, W)
 
 
 def spatial_softmax(logits: torch.Tensor) -> torch.Tensor:

@@ -16,10 +16,14 @@ and a thinner object than ``min_object_width`` cells gets a larger input, at mos
   configured one times the scale, the width follows the video's aspect ratio as before (or
   the configured width times the scale).
 
+An input enlarged twice runs the network's last blocks at half its size (`half_blocks_of`):
+at the configured size, after a full-size stem and first block, which see the object's fine
+detail; that costs about a third of the plain network's work at twice the size.
+
 In the bundled worlds only the cable is thinner: 2.0 cells, so it trains at twice the size
-(120x160, where it is 4 cells wide). The marker is 4.0 and keeps the configured size, every
-other object is 5.7 or more, the real clip's person 13-17. docs/method.md "Choosing the
-input size" has the measurements.
+(120x160, where it is 4 cells wide), three of its four blocks at 60x80. The marker is 4.0
+and keeps the configured size, every other object is 5.7 or more, the real clip's person
+13-17. docs/method.md "Choosing the input size" has the measurements.
 """
 
 from __future__ import annotations
@@ -36,7 +40,8 @@ from lfd_nemo.train_config import MAX_SIZE, TrainConfig
 
 logger = logging.getLogger(__name__)
 
-MAX_UPSCALE = 2.0  # largest input scale for a thin object (4x the network's work per frame)
+MAX_UPSCALE = 2.0  # largest input scale for a thin object (4x the plain network's work)
+HALVED_FROM = 2.0  # an input enlarged this much runs its last blocks at half size
 
 
 def object_width(targets: np.ndarray) -> float | None:
@@ -65,13 +70,25 @@ def input_scale(width: float | None, min_width: float) -> float:
     return min(MAX_UPSCALE, min_width / width)  # a mask's width is at least 2
 
 
+def half_blocks_of(cfg: TrainConfig, scale: float) -> int:
+    """How many of the network's last residual blocks run at half the input size
+    (`lfd_nemo.model.SpatialEncoder`): ``cfg.half_blocks`` where set, else all but the first
+    for an input enlarged `HALVED_FROM` times or more (they then run at no less than the
+    configured size), and none otherwise."""
+    if cfg.half_blocks is not None:
+        return cfg.half_blocks
+    return cfg.depth - 1 if scale >= HALVED_FROM else 0
+
+
 def scaled_config(cfg: TrainConfig, scale: float) -> TrainConfig:
-    """`cfg` with its input height (and width, where set) times `scale`, at most `MAX_SIZE`."""
+    """The config that trains what the sizing picks at `scale` (1: `cfg` itself): its input
+    height (and width, where set) times `scale`, at most `MAX_SIZE`, and `half_blocks_of`."""
     if scale == 1.0:
         return cfg
     height = min(MAX_SIZE, round(cfg.height * scale))
     width = None if cfg.width is None else min(MAX_SIZE, round(cfg.width * scale))
-    return dataclasses.replace(cfg, height=height, width=width)
+    half = half_blocks_of(cfg, scale)
+    return dataclasses.replace(cfg, height=height, width=width, half_blocks=half)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,13 +98,18 @@ class Sizing:
     size: tuple[int, int]  # (height, width) of the network input, px
     object_width: float | None  # the object's width at the configured size, cells
     scale: float  # size / the configured size (1: unchanged)
+    half_blocks: int  # residual blocks at half the input size (`half_blocks_of`)
     # the motion targets the width was measured on (configured size; None: not measured),
     # for training to reuse where the size is unchanged
     targets: np.ndarray | None = dataclasses.field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict[str, object]:
         width = None if self.object_width is None else round(self.object_width, 3)
-        return {"object_width": width, "scale": round(self.scale, 4)}
+        return {
+            "object_width": width,
+            "scale": round(self.scale, 4),
+            "half_blocks": self.half_blocks,
+        }
 
 
 def choose_input_size(
@@ -106,11 +128,12 @@ def choose_input_size(
 
     Returns:
         The `Sizing`: the configured size where the object is at least
-        ``cfg.min_object_width`` cells wide (or that is 0), else up to `MAX_UPSCALE` times it.
+        ``cfg.min_object_width`` cells wide (or that is 0), else up to `MAX_UPSCALE` times it,
+        and the blocks at half size (`half_blocks_of`).
     """
     base = cfg.input_size(original_size)
     if cfg.min_object_width <= 0:
-        return Sizing(base, None, 1.0)
+        return Sizing(base, None, 1.0, half_blocks_of(cfg, 1.0))
     targets = motion_targets(positive, negatives)
     width = object_width(targets)
     scale = input_scale(width, cfg.min_object_width)
@@ -127,4 +150,4 @@ def choose_input_size(
             size[1],
             size[0],
         )
-    return Sizing(size, width, scale, targets)
+    return Sizing(size, width, scale, half_blocks_of(cfg, scale), targets)

@@ -168,7 +168,10 @@ class _Run:
         torch.manual_seed(cfg.seed * 1000 + index)
         self.index = index
         self.model = SpatialEncoder(
-            cfg.depth, cfg.channels, extent=cfg.extent and cfg.w_extent > 0
+            cfg.depth,
+            cfg.channels,
+            extent=cfg.extent and cfg.w_extent > 0,
+            half_blocks=cfg.half_blocks or 0,
         ).to(memory_format=torch.channels_last)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         # Polyak/EMA weights: the raw weights wander from step to step (issue 2), their
@@ -419,12 +422,15 @@ def train_detector(
     # larger one the foreground is finer and a thin object's centre misses it more often
     checked = (pos.frames, [n.frames for n in negs])
     sizing = choose_input_size(*checked, cfg, original)
+    given_half_blocks = cfg.half_blocks  # the config's, recorded as given
+    cfg = dataclasses.replace(cfg, half_blocks=sizing.half_blocks)
     targets = sizing.targets  # the extent head's, where the size is unchanged
     if sizing.size != size:  # a thin object: decoded (a decoded Video resized) at the larger size
         size, targets = sizing.size, None
         pos = _load(positive, size, "positive video")
         negs = [_load(v, size, "negative video") for v in negatives]
     detector = _best_draw(pos, negs, size, original, cfg, on_step, t0, checked, targets)
+    detector.metadata["config"]["half_blocks"] = given_half_blocks  # the sizing's is in "sizing"
     detector.metadata["sizing"] = sizing.to_dict()
     return detector
 
@@ -698,7 +704,12 @@ def _finish_network(
         (None: no head), and whether Ctrl-C came (during the race or here: each stage it
         cuts short is skipped, the network kept).
     """
-    model = SpatialEncoder(cfg.depth, cfg.channels, extent=best.model.extent is not None)
+    model = SpatialEncoder(
+        cfg.depth,
+        cfg.channels,
+        extent=best.model.extent is not None,
+        half_blocks=cfg.half_blocks or 0,
+    )
     model.load_state_dict(best.best_state)
     distill_loss = None
     if cfg.distill_steps and not (interrupted or out_of_time):

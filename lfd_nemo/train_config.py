@@ -44,6 +44,9 @@ class TrainConfig:
     width: int | None = None  # network input width, px; None: from the video's aspect ratio
     depth: int = 4  # residual blocks (paper: 8)
     channels: int = 16  # channels per block (paper: 32)
+    # residual blocks (the last) run at half the input size; None: the sizing's choice, 3 of 4
+    # for an input it doubles, else 0 (lfd_nemo.sizing.half_blocks_of)
+    half_blocks: int | None = None
     batch_size: int = 10  # b: consecutive pairs, distant pairs and negatives per step
     d_min: int = 50  # shortest frame distance of a variation pair, frames
     d_max: int = 100  # longest frame distance of a variation pair, frames
@@ -171,6 +174,9 @@ class TrainConfig:
             raise bad("readout", f"use one of {', '.join(READOUTS)}")
         if not is_int(self.readout_radius) or self.readout_radius < 0:
             raise bad("readout_radius", "use an integer >= 0")
+        half = self.half_blocks
+        if half is not None and (not is_int(half) or not 0 <= half <= self.depth):
+            raise bad("half_blocks", f"use an integer from 0 to depth ({self.depth}), or null")
         if self.precision not in ("auto", "bf16", "fp32"):
             raise bad("precision", "use 'auto', 'bf16' or 'fp32'")
         if not is_int(self.seed) or self.seed < -LIMITS["seed"]:

@@ -128,6 +128,26 @@ def test_tta_survives_save_and_old_files_load_plain(detector, tmp_path):
     assert not Detector.load(tmp_path / "d.pt").tta
 
 
+def test_half_blocks_survive_save_and_old_files_load_without(tmp_path):
+    det = Detector(SpatialEncoder(2, 8, half_blocks=1), (24, 32), threshold=0.1, name="cable")
+    det.save(tmp_path / "d.pt")
+    loaded = Detector.load(tmp_path / "d.pt")
+    assert loaded.model.half_blocks == 1
+    frames = _frames()
+    np.testing.assert_array_equal(det.detect(frames).xy, loaded.detect(frames).xy)
+    plain = Detector(SpatialEncoder(2, 8), (24, 32), threshold=0.1)
+    plain.save(tmp_path / "p.pt")
+    meta_file = tmp_path / "p.json"
+    meta = json.loads(meta_file.read_text())
+    del meta["model"]["half_blocks"]  # as written before half_blocks existed
+    meta_file.write_text(json.dumps(meta))
+    assert Detector.load(tmp_path / "p.pt").model.half_blocks == 0
+    meta["model"]["half_blocks"] = 3  # more than its 2 blocks
+    meta_file.write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="'model.half_blocks'"):
+        Detector.load(tmp_path / "p.pt")
+
+
 def test_load_missing(tmp_path):
     with pytest.raises(InputError, match="not found"):
         Detector.load(tmp_path / "none.pt")

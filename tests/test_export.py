@@ -26,15 +26,19 @@ from lfd_nemo.onnx_backend import OnnxGraph
 pytest.importorskip("onnxruntime", reason="the 'onnx' extra (pip install 'lfd-nemo[onnx]')")
 
 SIZE = (48, 64)  # the detectors' input size (height, width)
-# (name, extent head, readout, tta): the default kind (extent, local readout) and the
-# paper's plain soft-argmax with test-time mirroring
-KINDS = [("boxed", True, "local", False), ("mirrored", False, "global", True)]
+# (name, extent head, readout, tta, half_blocks): the default kind (extent, local readout),
+# the paper's plain soft-argmax with test-time mirroring, and a block at half size
+KINDS = [
+    ("boxed", True, "local", False, 0),
+    ("mirrored", False, "global", True, 0),
+    ("halved", True, "local", False, 1),
+]
 
 
-def random_detector(extent: bool, readout: str, tta: bool, name: str) -> Detector:
+def random_detector(extent: bool, readout: str, tta: bool, name: str, half: int) -> Detector:
     """A depth-2 encoder with random weights and batch-norm statistics (seed 0)."""
     torch.manual_seed(0)
-    model = SpatialEncoder(depth=2, channels=8, extent=extent)
+    model = SpatialEncoder(depth=2, channels=8, extent=extent, half_blocks=half)
     with torch.no_grad():
         for m in model.modules():
             if isinstance(m, torch.nn.BatchNorm2d):
@@ -72,8 +76,8 @@ def exported(tmp_path_factory):
     """name -> (torch Detector, its graph exported with the CLI, as an OnnxGraph)."""
     out = {}
     root = tmp_path_factory.mktemp("onnx")
-    for name, extent, readout, tta in KINDS:
-        det = random_detector(extent, readout, tta, name)
+    for name, extent, readout, tta, half in KINDS:
+        det = random_detector(extent, readout, tta, name, half)
         det.save(root / f"{name}.pt")
         graph = root / f"{name}.onnx"
         assert main(["-q", "export", str(root / f"{name}.pt"), "-o", str(graph)]) == 0

@@ -74,6 +74,42 @@ def test_eval_trunk_folds_batch_norm_into_the_convolutions():
         assert not torch.equal(folded, _reference_features(m.train(), x))  # not train mode's
 
 
+def _random_batch_norms(m: SpatialEncoder) -> None:
+    """Batch norms with statistics and affine parameters not the identity's."""
+    with torch.no_grad():
+        for bn in [mod for mod in m.modules() if isinstance(mod, torch.nn.BatchNorm2d)]:
+            bn.running_mean.uniform_(-1, 1)
+            bn.running_var.uniform_(0.5, 2)
+            bn.weight.uniform_(0.5, 1.5)
+            bn.bias.uniform_(-0.5, 0.5)
+
+
+@pytest.mark.parametrize(("h", "w", "half"), [(12, 16, 3), (13, 17, 3), (12, 16, 2)])
+def test_half_blocks_run_at_half_size_and_the_map_at_full(h, w, half):
+    torch.manual_seed(0)
+    m = SpatialEncoder(3, 8, extent=True, half_blocks=half)
+    _random_batch_norms(m)
+    m.eval()
+    seen = []
+    for block in m.blocks:
+        block.register_forward_hook(lambda mod, args, out: seen.append(tuple(out.shape[-2:])))
+    x = torch.randint(0, 256, (3, 3, h, w), dtype=torch.uint8)
+    with torch.no_grad():
+        out, folded = m.features(x), m.features(x, fold=True)
+        # the full-size features plus the half-size blocks', upsampled: written out
+        full = m.blocks[: 3 - half](m.stem((x.float() - m.mean) / m.std))
+        y = m.blocks[3 - half :](m.down(full))
+        up = torch.nn.functional.interpolate(y, size=(h, w), mode="bilinear", align_corners=False)
+        reference = torch.relu(full + up)
+    half_size = ((h + 1) // 2, (w + 1) // 2)
+    assert seen[:3] == [(h, w)] * (3 - half) + [half_size] * half
+    assert out.shape == (3, 8, h, w) and m(x).shape == (3, h, w)
+    torch.testing.assert_close(out, reference)
+    torch.testing.assert_close(folded, out, atol=1e-4, rtol=1e-4)  # the stride-2 conv folds too
+    with pytest.raises(ValueError, match="half_blocks"):
+        SpatialEncoder(2, 8, half_blocks=3)
+
+
 def test_spatial_softmax_sums_to_one():
     p = spatial_softmax(torch.randn(4, 6, 9))
     torch.testing.assert_close(p.sum(dim=(1, 2)), torch.ones(4))

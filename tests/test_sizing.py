@@ -75,6 +75,19 @@ def test_scaled_config_scales_height_and_a_set_width_within_max_size():
     assert sizing.scaled_config(cfg, 1.0) is cfg
 
 
+def test_a_doubled_input_runs_all_blocks_but_the_first_at_half_size():
+    # so those blocks run at the configured size; an input enlarged less keeps every block
+    # at full size, and a config that sets half_blocks is obeyed
+    cfg = TrainConfig()
+    assert sizing.half_blocks_of(cfg, 1.0) == sizing.half_blocks_of(cfg, 1.9) == 0
+    assert sizing.half_blocks_of(cfg, sizing.MAX_UPSCALE) == cfg.depth - 1 == 3
+    assert sizing.half_blocks_of(TrainConfig(depth=2), 2.0) == 1
+    assert sizing.half_blocks_of(TrainConfig(half_blocks=0), 2.0) == 0
+    assert sizing.half_blocks_of(TrainConfig(half_blocks=2), 1.0) == 2
+    assert sizing.scaled_config(cfg, 2.0).half_blocks == 3
+    assert sizing.scaled_config(cfg, 1.5).half_blocks == 0
+
+
 def _moving(thickness: int, n: int = 40, h: int = 30, w: int = 40) -> tuple:
     """A dark bar ``thickness`` px thick and 12 long moving over a table, and the table."""
     rng = np.random.default_rng(0)
@@ -104,8 +117,9 @@ def test_min_object_width_must_be_a_number_at_least_zero():
 
 
 def test_a_thin_object_trains_as_if_the_larger_height_were_configured(tmp_path, monkeypatch):
-    """The sizing only picks the input size: training at it is the same as configuring it.
-    The motion check alone stays at the configured size, where its threshold was measured."""
+    """The sizing only picks the input size and, for a doubled one, the blocks at half size:
+    training at them is the same as configuring them. The motion check alone stays at the
+    configured size, where its threshold was measured."""
     pos, table = _moving(1, n=120, h=40, w=48)
     p = write_video(tmp_path / "pos.mp4", pos)
     n = write_video(tmp_path / "neg.mp4", table)
@@ -119,11 +133,12 @@ def test_a_thin_object_trains_as_if_the_larger_height_were_configured(tmp_path, 
     monkeypatch.setattr(tr, "motion_agreement", check)
     small = dict(steps=4, restarts=1, val_every=2, val_batches=1, redraws=0, d_min=5, d_max=10)
     auto = train_detector(p, [n], TrainConfig(height=40, precision="fp32", **small))
-    fixed = TrainConfig(height=80, min_object_width=0.0, precision="fp32", **small)
+    fixed = TrainConfig(height=80, min_object_width=0.0, half_blocks=3, precision="fp32", **small)
     manual = train_detector(p, [n], fixed)
     assert auto.input_size == manual.input_size == (80, 96)
     assert auto.metadata["sizing"]["scale"] == sizing.MAX_UPSCALE
-    assert manual.metadata["sizing"] == {"object_width": None, "scale": 1.0}
+    assert auto.metadata["sizing"]["half_blocks"] == auto.model.half_blocks == 3
+    assert manual.metadata["sizing"] == {"object_width": None, "scale": 1.0, "half_blocks": 3}
     a, b = auto.model.state_dict(), manual.model.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert auto.threshold == manual.threshold

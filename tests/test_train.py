@@ -62,6 +62,9 @@ def test_config_unknown_key_names_it():
         ("readout_radius", 10**21),
         ("height", 4096),
         ("channels", 10**6),
+        ("half_blocks", 5),
+        ("half_blocks", -1),
+        ("half_blocks", True),
     ],
 )
 def test_config_invalid_value_names_field(key, value):

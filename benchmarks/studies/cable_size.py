@@ -119,16 +119,20 @@ def _tabletop_videos(obj: str) -> tuple[Path, list[Path]]:
     return setting.training_videos(obj, list(load_ground_truth(setting.ground_truth).objects))
 
 
-def into_cache(seed: int, obj: str, height: int, save: Path, cache: Path) -> Path:
+def into_cache(
+    seed: int, obj: str, height: int, save: Path, cache: Path, half_blocks: int = 0
+) -> Path:
     """Put ``save/<obj>_seed<seed>.pt`` in `cache` under the key `train_cached` gives the
-    config it was trained with (``height``, ``min_object_width: 0``), so that
-    `benchmarks.studies.input_size` ``carry`` finds it. Returns the cached path."""
+    config it was trained with (``height``, ``min_object_width: 0``, ``half_blocks`` where
+    not 0), so that `benchmarks.studies.input_size` ``carry`` finds it. Returns the cached
+    path."""
     from benchmarks.accuracy import cache_key
     from lfd_nemo.detector import Detector
     from lfd_nemo.train_config import TrainConfig
 
     positive, negatives = _tabletop_videos(obj)
-    cfg = TrainConfig.from_dict({"height": height, "min_object_width": 0, "seed": seed})
+    fields = {"height": height, "min_object_width": 0, "seed": seed}
+    cfg = TrainConfig.from_dict({**fields, **({"half_blocks": half_blocks} if half_blocks else {})})
     fp = cache_key(positive, negatives, cfg.to_dict())
     det = Detector.load(save / f"{obj}_seed{seed}.pt")
     if det.metadata.get("config") != cfg.to_dict():
@@ -182,6 +186,12 @@ def main(argv: list[str] | None = None) -> None:
         default=120,
         help="the cable's input height, px (0: the default config, whose sizing gives 120)",
     )
+    parser.add_argument(
+        "--half-blocks",
+        type=int,
+        default=0,
+        help="residual blocks at half the input size (`TrainConfig.half_blocks`)",
+    )
     parser.add_argument("--save", type=Path, help="a folder for the detectors (cable_seed<N>.pt)")
     parser.add_argument(
         "--goals",
@@ -222,7 +232,11 @@ def main(argv: list[str] | None = None) -> None:
         return
     if args.into_cache is not None:
         for seed in args.seeds:
-            print(into_cache(seed, args.object, args.height, args.save, args.into_cache))
+            print(
+                into_cache(
+                    seed, args.object, args.height, args.save, args.into_cache, args.half_blocks
+                )
+            )
         return
     args.out.parent.mkdir(parents=True, exist_ok=True)
     if args.full is not None:
@@ -239,6 +253,8 @@ def main(argv: list[str] | None = None) -> None:
             append_record(args.out, {**record, "goals": goal_scores(det, args.object)})
         return
     config = {"height": args.height, "min_object_width": 0} if args.height else {}
+    if args.half_blocks:
+        config["half_blocks"] = args.half_blocks
     for seed in args.seeds:
         save = None if args.save is None else args.save / f"{args.object}_seed{seed}.pt"
         append_record(args.out, train_scored(TrainingData, seed, args.object, None, config, save))

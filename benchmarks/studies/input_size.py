@@ -90,7 +90,10 @@ class NotCarried(RuntimeError):
 
 
 def carry_from(
-    caches: Sequence[Path], train_missing: bool, before_min_widths: Sequence[float] = ()
+    caches: Sequence[Path],
+    train_missing: bool,
+    before_min_widths: Sequence[float] = (),
+    new_fields: dict[str, Any] | None = None,
 ) -> None:
     """Make `benchmarks.accuracy.train_cached` load an earlier detector trained as the new
     default would train it (module docstring), or train it (``train_missing``).
@@ -98,7 +101,10 @@ def carry_from(
     ``before_min_widths``: the ``min_object_width`` values the earlier detectors' configs may
     hold, tried in turn (none: they had no such field, the code before the sizing). Not
     checked here: the caller vouches that each leaves the earlier config's size unscaled
-    (then it trains the same network as the new default, tests/test_sizing.py)."""
+    (then it trains the same network as the new default, tests/test_sizing.py).
+    ``new_fields``: config fields the earlier code did not have, each with the value that
+    trains as it did (``half_blocks``: None for an unscaled input); a config holding that
+    value is also looked up without the field."""
     import lfd_nemo.train
     from benchmarks.accuracy import cache_key
     from lfd_nemo.detector import Detector
@@ -113,6 +119,10 @@ def carry_from(
         if not befores:
             before.pop("min_object_width")  # the field the earlier detectors' code did not have
             befores = [before]
+        for field, value in (new_fields or {}).items():
+            befores += [
+                {k: v for k, v in b.items() if k != field} for b in befores if b.get(field) == value
+            ]
         fps = [cache_key(positive, negatives, b) for b in befores]
         for fp, cache in itertools.product(fps, caches):
             path = cache / "detectors" / f"{fp}.pt"
@@ -146,6 +156,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="min_object_width values the earlier detectors' configs may hold, tried in turn "
         "(default: they had no such field)",
     )
+    carry.add_argument(
+        "--before-half-blocks",
+        action="store_true",
+        help="the earlier detectors' code had no 'half_blocks' (None trains as it did)",
+    )
     carry.add_argument("seeds_args", nargs=argparse.REMAINDER, help="-- then benchmarks.seeds'")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
@@ -156,7 +171,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     from benchmarks import seeds
 
-    carry_from(args.caches, args.train_missing, args.before_min_width)
+    new_fields = {"half_blocks": None} if args.before_half_blocks else {}
+    carry_from(args.caches, args.train_missing, args.before_min_width, new_fields)
     rest = [a for a in args.seeds_args if a != "--"]
     return seeds.main([*rest, "--workers", "0"])  # in this process, where the carry is set
 
