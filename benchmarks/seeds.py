@@ -36,7 +36,7 @@ default, each config in its own ``--records`` folder)::
 
     python -m benchmarks.seeds --seeds 0 1 2 3 4 --records out/seeds  # train and score
     python -m benchmarks.seeds --seeds 1 --settings real --records out/seeds  # a part of it
-    python -m benchmarks.seeds --records benchmarks/results/seeds-2026-12-23-cable \\
+    python -m benchmarks.seeds --records benchmarks/results/seeds-2026-12-24-half \\
         --docs docs/benchmarks.md  # only rewrite the section from committed records
 """
 
@@ -68,7 +68,7 @@ THREADS = 1  # torch threads per job
 WORKERS = 2  # jobs at a time, one process each
 #: Committed records that docs/benchmarks.md shows when a run has none of its own and no
 #: ``--seeds-from``; None: the section says how to make them. Set it with a run of record.
-OF_RECORD: Path | None = ROOT / "benchmarks" / "results" / "seeds-2026-12-23-cable"
+OF_RECORD: Path | None = ROOT / "benchmarks" / "results" / "seeds-2026-12-24-half"
 
 # ------------------------------------------------------------------------------ the jobs
 

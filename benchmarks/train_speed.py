@@ -33,10 +33,17 @@ from lfd_nemo.train import TrainConfig, halving_rungs, schedule_steps
 
 
 def _train_step_seconds(
-    depth: int, channels: int, size: tuple[int, int], precision: str, steps: int, b: int = 10
+    depth: int,
+    channels: int,
+    size: tuple[int, int],
+    precision: str,
+    steps: int,
+    b: int = 10,
+    half_blocks: int = 0,
 ) -> float:
     torch.manual_seed(0)
-    model = SpatialEncoder(depth, channels).to(memory_format=torch.channels_last).train()
+    model = SpatialEncoder(depth, channels, half_blocks=half_blocks)
+    model = model.to(memory_format=torch.channels_last).train()
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     frames = torch.randint(0, 256, (5 * b, *size, 3), dtype=torch.uint8)
 
@@ -63,10 +70,16 @@ def _train_step_seconds(
 
 @torch.inference_mode()
 def _inference_fps(
-    depth: int, channels: int, size: tuple[int, int], precision: str, frames: int
+    depth: int,
+    channels: int,
+    size: tuple[int, int],
+    precision: str,
+    frames: int,
+    half_blocks: int = 0,
 ) -> float:
     torch.manual_seed(0)
-    model = SpatialEncoder(depth, channels).to(memory_format=torch.channels_last).eval()
+    model = SpatialEncoder(depth, channels, half_blocks=half_blocks)
+    model = model.to(memory_format=torch.channels_last).eval()
     x = to_input(torch.randint(0, 256, (min(frames, 256), *size, 3), dtype=torch.uint8))
 
     def net() -> None:  # as detection runs it: batch norms folded (`model.mirror_mean_maps`)

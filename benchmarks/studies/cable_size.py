@@ -28,7 +28,8 @@ rerun's default is the study's size).
 
 One-off (not in ``run_all``), one thread per process (about 16 minutes per seed with two
 processes; ``--height 0`` trains the default config's cable instead, 120x160 since
-2026-12-23)::
+2026-12-23, with three blocks at half size since 2026-12-24; ``--half-blocks N`` trains
+the study's with N, `benchmarks.studies.half_blocks`)::
 
     python -m benchmarks.studies.cable_size --seeds 0 1 2 3 4 --height 120 --save DIR \\
         --out benchmarks/studies/cable_size/cable.jsonl
