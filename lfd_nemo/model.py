@@ -160,7 +160,9 @@ class SpatialEncoder(nn.Module):
             0: none, no striding or pooling (the paper's network). Else a 3x3 stride-2 conv
             leads into them, and their features, upsampled (bilinear), are added to the
             full-size features before them: less work per frame, for an input enlarged for
-            a thin object (`lfd_nemo.sizing`).
+            a thin object (`lfd_nemo.sizing`). The stride-2 grid is anchored at the top-left
+            cell, so such a network is not exactly mirror-equivariant (mirrored training
+            frames and tta's views see it shifted by a cell).
     """
 
     def __init__(

@@ -79,7 +79,7 @@ def load_trunk(cache: Path, pos, negs, cfg: TrainConfig, digest) -> Detector | N
             meta = json.loads(pt.with_suffix(".json").read_text())
             m = meta["model"]
             state = torch.load(pt, weights_only=True)
-            net = SpatialEncoder(m["depth"], m["channels"])
+            net = SpatialEncoder(m["depth"], m["channels"], half_blocks=m.get("half_blocks", 0))
             net.load_state_dict({k: v for k, v in state.items() if not k.startswith("extent.")})
             return Detector(net, tuple(m["input_size"]), meta["threshold"])
     return None

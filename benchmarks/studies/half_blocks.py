@@ -18,7 +18,8 @@ The study checks a draw's motion agreement at the 120 px it trains at; the defau
 it at the configured 60 px. Where the study's first draw failed at 120 px (seeds 1 and 3 of
 ``half3.jsonl``), the cable was trained again with the default config itself
 (``--height 0``, ``default.jsonl``; both kept their first draw at 60 px); the other seeds'
-first draws agree at 60 px too (``agreement.jsonl``), so they are the default's.
+first draws agree at 60 px too (``agreement.jsonl``), so they are the default's; its seed-3
+line checks the study's second draw, not the default's cable.
 
 Since 2026-12-23 the cable trains at 120x160 (`lfd_nemo.sizing`), four times the network's
 work per frame of the configured 60x80, and it takes 1.9 times as long as at 90x120 in a cold

@@ -41,6 +41,7 @@ a restart whose loss is not finite stops the study (none did).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -126,6 +127,7 @@ def restarts_of(obj: str, seed: int) -> list[dict]:
     negs = [train._load(v, size, "negative video") for v in negatives]
     checked = (pos.frames, [n.frames for n in negs])
     sizing = choose_input_size(*checked, cfg, original)
+    cfg = dataclasses.replace(cfg, half_blocks=sizing.half_blocks)  # since 2026-12-24
     targets = sizing.targets
     if sizing.size != size:
         size, targets = sizing.size, None
