@@ -43,7 +43,7 @@ GOAL_TOLERANCE_PX = 8.0
 # at 120x160 (2026-12-23, seed 0, a slower machine): test_cow_top 508 s in the suite, every
 # check passes on two threads; on one thread the cow's draw differs and its LeRobot labels
 # correlate 0.86 on demo_02. With three of the cable's blocks at half size (2026-12-24, seed 0,
-# two threads): the suite in 937 s, and all_top_left's cable misses demo_07 (its term does not
+# two threads): the suite in 872-937 s, and all_top_left's cable misses demo_07 (its term does not
 # rise) with this budget.
 BUDGET = {} if os.environ.get("LFD_NEMO_E2E_BUDGET") == "default" else {"restarts": 1}
 
