@@ -124,16 +124,21 @@ def into_cache(
     seed: int, obj: str, height: int, save: Path, cache: Path, half_blocks: int = 0
 ) -> Path:
     """Put ``save/<obj>_seed<seed>.pt`` in `cache` under the key `train_cached` gives the
-    config it was trained with (``height``, ``min_object_width: 0``, ``half_blocks`` where
-    not 0), so that `benchmarks.studies.input_size` ``carry`` finds it. Returns the cached
-    path."""
+    config it was trained with (``height`` with ``min_object_width: 0``, or the default
+    config where ``height`` is 0; ``half_blocks`` where not 0), so that
+    `benchmarks.studies.input_size` ``carry`` (or `train_cached` itself, for the default
+    config) finds it. Returns the cached path."""
     from benchmarks.accuracy import cache_key
     from lfd_nemo.detector import Detector
     from lfd_nemo.train_config import TrainConfig
 
     positive, negatives = _tabletop_videos(obj)
-    fields = {"height": height, "min_object_width": 0, "seed": seed}
-    cfg = TrainConfig.from_dict({**fields, **({"half_blocks": half_blocks} if half_blocks else {})})
+    fields: dict = {"seed": seed}
+    if height:
+        fields.update(height=height, min_object_width=0)
+    if half_blocks:
+        fields["half_blocks"] = half_blocks
+    cfg = TrainConfig.from_dict(fields)
     fp = cache_key(positive, negatives, cfg.to_dict())
     det = Detector.load(save / f"{obj}_seed{seed}.pt")
     if det.metadata.get("config") != cfg.to_dict():
@@ -211,8 +216,8 @@ def main(argv: list[str] | None = None) -> None:
         "--into-cache",
         type=Path,
         metavar="CACHE",
-        help="train nothing: put the detectors in --save (trained at --height) in CACHE, "
-        "keyed by their config, for `benchmarks.studies.input_size` carry",
+        help="train nothing: put the detectors in --save (trained at --height, 0: the default "
+        "config) in CACHE, keyed by their config, for `benchmarks.studies.input_size` carry",
     )
     parser.add_argument(
         "--agreement",
@@ -221,8 +226,6 @@ def main(argv: list[str] | None = None) -> None:
         "size, where the default's sizing makes it (`agreement_at_configured_size`)",
     )
     args = parser.parse_args(argv)
-    if args.into_cache is not None and not args.height:
-        parser.error("--into-cache keys the detectors by --height: give the one they trained at")
     reads_save = args.agreement or args.goals or (args.full or args.into_cache) is not None
     if reads_save and args.save is None:
         parser.error("--goals, --full, --into-cache and --agreement read the detectors in --save")

@@ -42,6 +42,17 @@ One-off (not in ``run_all``), one thread per process, two processes::
         --out benchmarks/studies/half_blocks/default.jsonl  # the default config itself
     python -m benchmarks.studies.cable_size --agreement --seeds 0 2 4 3 --save DIR \
         --out benchmarks/studies/half_blocks/agreement.jsonl
+
+The seed records (``benchmarks/results/seeds-2026-12-24-half``) put the default's cables in
+caches with nothing trained, then carry the seed's other detectors over::
+
+    python -m benchmarks.studies.cable_size --into-cache CACHE_HALF --height 120 \
+        --half-blocks 3 --seeds 0 2 4 --save DIR --out /dev/null
+    python -m benchmarks.studies.cable_size --into-cache NEW_CACHE --height 0 --seeds 1 3 \
+        --save DIR_DEFAULT --out /dev/null  # under the default's own key
+    python -m benchmarks.studies.input_size carry --from CACHE_HALF EARLIER_CACHES... \
+        --before-min-width 3 0 --before-half-blocks -- --seeds 0 1 2 3 4 \
+        --settings tabletop demos --records benchmarks/results/seeds-NEW --cache-dir NEW_CACHE
     python -m benchmarks.studies.half_blocks --summary
     python -m benchmarks.studies.half_blocks --speed  # the bare networks, one run (speed.log)
 """
