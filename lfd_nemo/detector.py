@@ -211,7 +211,7 @@ class Detector:
                 chunk = resize_frames(frames[i : i + self.batch_size], self.input_size)
                 x = to_input(np.ascontiguousarray(chunk))  # (B, 3, h, w)
                 lg, e = mirror_mean_maps(
-                    self.model, x, views, extent is not None, channels_last=True
+                    self.model, x, views, extent is not None, channels_last=True, fuse=True
                 )
                 logits.append(lg)
                 if e is not None:

@@ -28,6 +28,46 @@ from lfd_nemo.malloc import keep_freed_memory
 logger = logging.getLogger(__name__)
 
 
+def fused(x: torch.Tensor) -> bool:
+    """Whether an eval pass on `x` can run `conv_bn_relu`'s fused oneDNN kernels: a float32
+    channels_last CPU tensor outside autocast (bf16 keeps autocast's kernels) in a torch
+    whose oneDNN has them."""
+    return (
+        _POINTWISE is not None
+        and x.device.type == "cpu"
+        and x.dtype == torch.float32
+        and not torch.is_autocast_enabled("cpu")
+        and x.is_contiguous(memory_format=torch.channels_last)
+    )
+
+
+def _pointwise() -> object | None:
+    try:
+        return torch.ops.mkldnn._convolution_pointwise
+    except (AttributeError, RuntimeError):
+        return None
+
+
+_POINTWISE = _pointwise()  # oneDNN's convolution with a fused ReLU / residual sum and ReLU
+
+
+def conv_bn_relu(
+    conv: nn.Conv2d, bn: nn.BatchNorm2d, x: torch.Tensor, residual: torch.Tensor | None = None
+) -> torch.Tensor:
+    """``relu(bn(conv(x)) + residual)`` (``residual`` None: no sum) in eval mode, the batch
+    norm folded (`conv_bn`), in one oneDNN kernel: the ReLU and the sum are applied to the
+    convolution's output as it is written, not in passes of their own over the
+    activations. Only where `fused` says so; the same values as the separate ops (equal bit
+    for bit on the fp32 development machine, `tests/test_model.py`)."""
+    scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)  # (C,)
+    weight = (conv.weight * scale.view(-1, 1, 1, 1)).contiguous(memory_format=torch.channels_last)
+    bias = bn.bias - bn.running_mean * scale
+    geometry = (list(conv.padding), list(conv.stride), list(conv.dilation), conv.groups)
+    if residual is None:
+        return _POINTWISE(x, weight, bias, *geometry, "relu", [None], "")
+    return _POINTWISE.binary(x, residual, weight, bias, *geometry, "add", None, "relu", [None], "")
+
+
 def conv_bn(conv: nn.Conv2d, bn: nn.BatchNorm2d, x: torch.Tensor, fold: bool) -> torch.Tensor:
     """``bn(conv(x))``. With `fold`, in eval mode, one convolution with the batch norm folded
     into its weights and bias: the same affine map with one pass over the activations fewer.
@@ -42,6 +82,13 @@ def conv_bn(conv: nn.Conv2d, bn: nn.BatchNorm2d, x: torch.Tensor, fold: bool) ->
     return F.conv2d(x, weight, bias, stride=conv.stride, padding=conv.padding)
 
 
+def _conv_relu(layers: nn.Sequential, x: torch.Tensor, fold: bool, fuse: bool) -> torch.Tensor:
+    """A conv-BN-ReLU `nn.Sequential` (the stem, the stride-2 conv) on `x`: in place after
+    `conv_bn`, or in one kernel with `fuse` (`conv_bn_relu`)."""
+    conv, bn, _ = layers
+    return conv_bn_relu(conv, bn, x) if fuse else F.relu(conv_bn(conv, bn, x, fold), inplace=True)
+
+
 class ResidualBlock(nn.Module):
     """conv3x3-BN-ReLU-conv3x3-BN plus the identity, then ReLU (He et al.), stride 1."""
 
@@ -52,8 +99,13 @@ class ResidualBlock(nn.Module):
         self.conv2 = nn.Conv2d(channels, channels, 3, padding=1, bias=False)
         self.bn2 = nn.BatchNorm2d(channels)
 
-    def forward(self, x: torch.Tensor, fold: bool = False) -> torch.Tensor:
-        """``fold``: batch norms folded into the convolutions in eval mode (`conv_bn`)."""
+    def forward(self, x: torch.Tensor, fold: bool = False, fuse: bool = False) -> torch.Tensor:
+        """``fold``: batch norms folded into the convolutions in eval mode (`conv_bn`);
+        ``fuse`` too: each convolution with its ReLU (and the sum) in one kernel
+        (`conv_bn_relu`; the caller checks `fused`)."""
+        if fuse:
+            y = conv_bn_relu(self.conv1, self.bn1, x)
+            return conv_bn_relu(self.conv2, self.bn2, y, residual=x)
         # in place: the same values and gradients as relu(x + y) bit for bit, with two
         # full-size tensors fewer per block (neither batch norm's backward nor the sum's
         # needs the tensor that is overwritten)
@@ -94,8 +146,16 @@ class ExtentHead(nn.Module):
         # the object's typical (rows, cols) in the training video; 0: unknown
         self.register_buffer("box_cells", torch.zeros(2))
 
-    def forward(self, features: torch.Tensor) -> torch.Tensor:
-        """``(B, C, h, w)`` features -> ``(B, 7, h, w)`` float32 (see `OUTPUTS`)."""
+    def forward(self, features: torch.Tensor, fuse: bool = False) -> torch.Tensor:
+        """``(B, C, h, w)`` features -> ``(B, 7, h, w)`` float32 (see `OUTPUTS`); ``fuse``:
+        the hidden layer's ReLU in its convolution's kernel where `fused` allows."""
+        if fuse and not self.training and fused(features):
+            conv = self.hidden
+            weight = conv.weight.contiguous(memory_format=torch.channels_last)
+            hidden = _POINTWISE(
+                features, weight, conv.bias, [0, 0], [1, 1], [1, 1], 1, "relu", [None], ""
+            )
+            return self.out(hidden).float()
         return self.out(F.relu(self.hidden(features))).float()
 
     def cells(self, features: torch.Tensor) -> torch.Tensor:
@@ -126,25 +186,30 @@ def mirror_mean_maps(
     views: tuple[tuple[int, ...], ...],
     extent: bool,
     channels_last: bool = False,
+    fuse: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor | None]:
     """Location logits ``(N, h, w)`` and extent maps ``(N, 7, h, w)`` (None unless `extent`)
     of network inputs ``x`` ``(N, 3, h, w)``: the means over the mirror `views` (dims to
     flip; ``()`` the frame itself), each view's maps mirrored back (a mirror is its own
-    inverse), with the batch norms folded (`conv_bn`). `lfd_nemo.detector.Detector` and the
-    ONNX graph (`lfd_nemo.export`) share it."""
+    inverse), with the batch norms folded (`conv_bn`) and, with `fuse`, the convolutions
+    fused with their ReLUs where `fused` allows (`conv_bn_relu`).
+    `lfd_nemo.detector.Detector` (fusing) and the ONNX graph (`lfd_nemo.export`, not fusing:
+    the fused kernels are oneDNN's, not ONNX operators) share it."""
     lsum = esum = None
     for dims in views:
         view = x.flip(dims) if dims else x
         if dims and channels_last:
             view = view.contiguous(memory_format=torch.channels_last)
-        f = model.features(view, fold=True)  # (N, C, h, w)
+        f = model.features(view, fold=True, fuse=fuse)  # (N, C, h, w)
         lg = model.head(f)[:, 0].float()  # (N, h, w)
         lg = lg.flip([d - 1 for d in dims]) if dims else lg
         lsum = lg if lsum is None else lsum + lg
         if extent:
-            e = unmirror(model.extent(f), 3 in dims, 2 in dims)  # (N, 7, h, w)
+            e = unmirror(model.extent(f, fuse), 3 in dims, 2 in dims)  # (N, 7, h, w)
             esum = e if esum is None else esum + e
     k = len(views)
+    if k == 1:  # one view: its maps, without a pass over them that divides by 1
+        return lsum, esum
     return lsum / k, (None if esum is None else esum / k)
 
 
@@ -207,24 +272,27 @@ class SpatialEncoder(nn.Module):
         """
         return self.head(self.features(images))[:, 0].float()  # (B, H, W)
 
-    def features(self, images: torch.Tensor, fold: bool = False) -> torch.Tensor:
+    def features(
+        self, images: torch.Tensor, fold: bool = False, fuse: bool = False
+    ) -> torch.Tensor:
         """``(B, 3, H, W)`` uint8 RGB -> ``(B, C, H, W)`` features of the last block.
 
         ``fold``: in eval mode, with the batch norms folded into the convolutions (`conv_bn`:
-        faster, equal up to float rounding); what detection uses.
+        faster, equal up to float rounding); what detection uses. ``fuse`` too: where
+        `fused` allows, each convolution runs with its ReLU (and residual sum) in one kernel
+        (`conv_bn_relu`; detection on the CPU, not the ONNX graph).
         """
         x = (images.float() - self.mean) / self.std  # (B, 3, H, W)
-        conv, bn, _ = self.stem
-        x = F.relu(conv_bn(conv, bn, x, fold), inplace=True)
+        fuse = fuse and fold and not self.training and fused(x)
+        x = _conv_relu(self.stem, x, fold, fuse)
         full = self.depth - self.half_blocks
         for block in self.blocks[:full]:
-            x = block(x, fold)
+            x = block(x, fold, fuse)
         if self.down is None:
             return x  # (B, C, H, W)
-        conv, bn, _ = self.down
-        y = F.relu(conv_bn(conv, bn, x, fold), inplace=True)  # (B, C, ceil(H/2), ceil(W/2))
+        y = _conv_relu(self.down, x, fold, fuse)  # (B, C, ceil(H/2), ceil(W/2))
         for block in self.blocks[full:]:
-            y = block(y, fold)
+            y = block(y, fold, fuse)
         y = F.interpolate(y, size=x.shape[-2:], mode="bilinear", align_corners=False)
         return F.relu(y.add_(x), inplace=True)  # (B, C, H, W)
 

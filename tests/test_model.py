@@ -6,11 +6,13 @@ import numpy as np
 import pytest
 import torch
 
+from lfd_nemo import model as model_module
 from lfd_nemo.model import (
     SpatialEncoder,
     autocast,
     bf16_supported,
     local_soft_argmax,
+    mirror_mean_maps,
     pixels_to_z,
     soft_argmax,
     spatial_softmax,
@@ -108,6 +110,40 @@ def test_half_blocks_run_at_half_size_and_the_map_at_full(h, w, half):
     torch.testing.assert_close(folded, out, atol=1e-4, rtol=1e-4)  # the stride-2 conv folds too
     with pytest.raises(ValueError, match="half_blocks"):
         SpatialEncoder(2, 8, half_blocks=3)
+
+
+@pytest.mark.parametrize("half", [0, 2])
+def test_fused_eval_pass_equals_the_folded_one(half, monkeypatch):
+    # detection's convolutions run with their ReLUs (and residual sums) in oneDNN's kernels
+    torch.manual_seed(0)
+    m = SpatialEncoder(3, 8, extent=True, half_blocks=half)
+    _random_batch_norms(m)
+    m = m.eval().to(memory_format=torch.channels_last)
+    x = to_input(torch.randint(0, 256, (3, 13, 17, 3), dtype=torch.uint8))
+    views = ((), (3,))
+    assert model_module.fused(x.float())  # this torch has the kernels: the fused path runs
+    with torch.no_grad():
+        fused = mirror_mean_maps(m, x, views, True, channels_last=True, fuse=True)
+        monkeypatch.setattr(model_module, "_POINTWISE", None)  # a torch without them
+        plain = mirror_mean_maps(m, x, views, True, channels_last=True, fuse=True)
+        assert torch.equal(plain[0], mirror_mean_maps(m, x, views, True, channels_last=True)[0])
+    # bit for bit on the development machine; other CPUs may round the sum differently
+    for a, b in zip(fused, plain, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+
+
+def test_only_fp32_channels_last_cpu_eval_passes_fuse():
+    x = torch.zeros(2, 3, 4, 5)
+    assert not model_module.fused(x)  # not channels_last
+    x = x.contiguous(memory_format=torch.channels_last)
+    assert model_module.fused(x)
+    assert not model_module.fused(x.bfloat16())
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        assert not model_module.fused(x)  # bf16 keeps autocast's kernels
+    m = SpatialEncoder(1, 4).to(memory_format=torch.channels_last).train()
+    images = to_input(torch.randint(0, 256, (2, 6, 8, 3), dtype=torch.uint8))
+    # training mode: fuse is ignored, the batch norms use the batch's statistics
+    assert torch.equal(m.features(images, fold=True, fuse=True), m.features(images))
 
 
 def test_spatial_softmax_sums_to_one():
