@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import logging
 from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 import torch
@@ -41,9 +42,19 @@ def fused(x: torch.Tensor) -> bool:
     )
 
 
-def _pointwise() -> object | None:
+def _pointwise() -> Any:
+    """oneDNN's fused convolution op, or None where this torch lacks it or it fails on a
+    one-pixel probe (a CPU or build without it)."""
+    if not torch.backends.mkldnn.is_available():
+        return None
     try:
-        return torch.ops.mkldnn._convolution_pointwise
+        op = torch.ops.mkldnn._convolution_pointwise
+        x = torch.ones(1, 1, 1, 1).contiguous(memory_format=torch.channels_last)
+        w = torch.ones(1, 1, 1, 1).contiguous(memory_format=torch.channels_last)
+        one = [1, 1]
+        y = op.binary(x, x, w, torch.zeros(1), [0, 0], one, one, 1, "add", None, "relu", [None], "")
+        ok = float(op(x, w, torch.zeros(1), [0, 0], one, one, 1, "relu", [None], "")) == 1.0
+        return op if ok and float(y) == 2.0 else None
     except (AttributeError, RuntimeError):
         return None
 

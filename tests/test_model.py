@@ -121,6 +121,8 @@ def test_fused_eval_pass_equals_the_folded_one(half, monkeypatch):
     m = m.eval().to(memory_format=torch.channels_last)
     x = to_input(torch.randint(0, 256, (3, 13, 17, 3), dtype=torch.uint8))
     views = ((), (3,))
+    if not torch.backends.mkldnn.is_available():
+        pytest.skip("torch built without oneDNN")
     assert model_module.fused(x.float())  # this torch has the kernels: the fused path runs
     with torch.no_grad():
         fused = mirror_mean_maps(m, x, views, True, channels_last=True, fuse=True)
