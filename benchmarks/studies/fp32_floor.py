@@ -1,12 +1,12 @@
 """How far the fp32 machine is from issue 13's speed targets: the arithmetic of one detector.
 
 Issue 13 asks for <= 60 s per detector in a cold ``lfd-nemo extract tasks/cow_top.yaml``.
-The targets were met on a CPU with native bf16 (AMX); the development machine since
-2026-12-18 has none (AVX2, fp32). This study asks whether any faster code could reach them
-there without changing what is computed:
+The targets were set, and met, on a CPU with native bf16 (AMX); the development machine of
+the later sessions (an AMD EPYC, AVX2) has none and runs fp32. This study asks whether any
+faster code could reach them there without changing what is computed:
 
-1. **Peak**: the machine's fp32 rate on a large matrix product (``torch.mm``, 2048^3), the
-   best a CPU kernel reaches here.
+1. **Peak**: the machine's fp32 rate on a large matrix product (``torch.mm``, 2048^3),
+   about the best a CPU kernel reaches here.
 2. **Convolution**: one of the network's 16-channel 3x3 convolutions on a training
    minibatch's shape (50 frames at 60x80, channels_last), forward and forward+backward.
 3. **Detector**: every floating-point operation of training the default cow detector of
