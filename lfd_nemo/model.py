@@ -62,6 +62,12 @@ def _pointwise() -> Any:
 _POINTWISE = _pointwise()  # oneDNN's convolution with a fused ReLU / residual sum and ReLU
 
 
+def _folded(conv: nn.Conv2d, bn: nn.BatchNorm2d) -> tuple[torch.Tensor, torch.Tensor]:
+    """The weight and bias of ``conv`` with the eval-mode batch norm ``bn`` folded in."""
+    scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)  # (C,)
+    return conv.weight * scale.view(-1, 1, 1, 1), bn.bias - bn.running_mean * scale
+
+
 def conv_bn_relu(
     conv: nn.Conv2d, bn: nn.BatchNorm2d, x: torch.Tensor, residual: torch.Tensor | None = None
 ) -> torch.Tensor:
@@ -70,9 +76,8 @@ def conv_bn_relu(
     convolution's output as it is written, not in passes of their own over the
     activations. Only where `fused` says so; the same values as the separate ops (equal bit
     for bit on the fp32 development machine, `tests/test_model.py`)."""
-    scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)  # (C,)
-    weight = (conv.weight * scale.view(-1, 1, 1, 1)).contiguous(memory_format=torch.channels_last)
-    bias = bn.bias - bn.running_mean * scale
+    weight, bias = _folded(conv, bn)
+    weight = weight.contiguous(memory_format=torch.channels_last)
     geometry = (list(conv.padding), list(conv.stride), list(conv.dilation), conv.groups)
     if residual is None:
         return _POINTWISE(x, weight, bias, *geometry, "relu", [None], "")
@@ -87,9 +92,7 @@ def conv_bn(conv: nn.Conv2d, bn: nn.BatchNorm2d, x: torch.Tensor, fold: bool) ->
     because a near-tie their choices resolved otherwise would change the trained network."""
     if not fold or bn.training:
         return bn(conv(x))
-    scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)  # (C,)
-    weight = conv.weight * scale.view(-1, 1, 1, 1)
-    bias = bn.bias - bn.running_mean * scale
+    weight, bias = _folded(conv, bn)
     return F.conv2d(x, weight, bias, stride=conv.stride, padding=conv.padding)
 
 
