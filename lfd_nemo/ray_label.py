@@ -105,6 +105,7 @@ def label_on_ray(
         import ray.data
 
         ray.data.DataContext.get_current().enable_progress_bars = False  # ours is the driver's
+        _ray_data_console_as_ours()
         actors = options.actors or _pool_size(ray, options.cpus, len(episodes))
         logger.info("labelling %d episodes on Ray Data with %d actors", len(episodes), actors)
         data = ray.data.from_items(
@@ -131,6 +132,21 @@ def label_on_ray(
 def _pool_size(ray: Any, cpus: int, episodes: int) -> int:
     total = int(ray.cluster_resources().get("CPU", 1))
     return max(1, min(episodes, total // cpus))
+
+
+def _ray_data_console_as_ours() -> None:
+    """Ray Data's console lines follow lfd-nemo's rule (`cli._setup_logging`): its INFO
+    (execution plans, "execution finished") only with ``-v``, i.e. while the root logger is
+    at DEBUG; its warnings always, except the one our own ``enable_progress_bars = False``
+    causes. Its ``ray.data`` logger does not propagate to the root logger: it has its own
+    console handler, at INFO; its log files under the session directory keep everything."""
+    data = logging.getLogger("ray.data")
+    verbose = logging.getLogger().getEffectiveLevel() <= logging.DEBUG
+    for handler in data.handlers:
+        if isinstance(handler, logging.StreamHandler):  # the console; its files are not
+            handler.setLevel(logging.INFO if verbose else logging.WARNING)
+    if not verbose:  # "Progress bars disabled. To enable, set ...": we disabled them
+        logging.getLogger("ray.data._internal.progress").setLevel(logging.ERROR)
 
 
 def _finished_episodes(

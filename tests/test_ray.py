@@ -274,7 +274,7 @@ def test_cli_extract_two_tasks_on_ray(tmp_path, capsys, monkeypatch):
 # labels
 
 
-def test_labels_on_ray_data_equal_local_ones(dataset, spec, tmp_path, monkeypatch):  # noqa: F811
+def test_labels_on_ray_data_equal_local_ones(dataset, spec, tmp_path, monkeypatch, capfd):  # noqa: F811
     import lfd_nemo.ray_label
 
     pq = pytest.importorskip("pyarrow.parquet")
@@ -291,7 +291,12 @@ def test_labels_on_ray_data_equal_local_ones(dataset, spec, tmp_path, monkeypatc
     with one_thread():
         label_dataset(spec, dataset, CAMERA, local, batch=20)
     args = ["-q", "label", str(spec), str(dataset), "--camera", CAMERA, "-o", str(on_ray)]
+    capfd.readouterr()
     assert main([*args, "--batch", "20", "--ray", "--ray-actors", "2"]) == 0  # 2 actors
+    err = capfd.readouterr().err
+    # -q: Ray Data's INFO lines (execution plan, "execution finished") and the warning our
+    # own disabling of its progress bars causes stay in its log files
+    assert "streaming_executor" not in err and "Progress bars disabled" not in err, err
     assert sorted(on_ray_episodes) == [0, 1, 2]  # every episode came from the Ray Data actors
     assert not any(tmp_path.glob(".*.parts"))  # the parts were merged and removed
     ta, tb = pq.read_table(local), pq.read_table(on_ray)
