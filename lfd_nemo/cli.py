@@ -307,6 +307,11 @@ def _cmd_extract(args: argparse.Namespace) -> int:
             f"leave --out out (each task writes out/<name>/)"
         )
     tasks = [TaskConfig.load(t) for t in args.task]  # every input checked before training
+    if args.spawn:
+        from lfd_nemo.viz import no_display
+
+        if (why := no_display()) is not None:  # said before the training, and how after it
+            logger.warning("--spawn: %s: the recording will be written, not opened", why)
     bars = _object_bars(args.quiet)
     redirect = logging_redirect_tqdm() if not args.quiet else contextlib.nullcontext()
     try:

@@ -37,6 +37,7 @@ Entities (2-D locations in original-frame pixels; Rerun draws pixel ``(i, j)`` o
 from __future__ import annotations
 
 import logging
+import os
 import subprocess
 import sys
 import threading
@@ -606,7 +607,29 @@ def recorded_views(path: str | Path) -> list[dict[str, str]]:
     return views
 
 
-def open_viewer(path: str | Path) -> subprocess.Popen[Any]:
-    """Open the Rerun viewer on a recording (``--spawn``); the layout comes with the file."""
+def no_display() -> str | None:
+    """Why the native viewer cannot open a window here (None: it can): on Linux it needs
+    an X11 or Wayland display, and without one it exits with winit's error."""
+    if not sys.platform.startswith("linux"):
+        return None
+    if any(os.environ.get(k) for k in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET")):
+        return None
+    return "there is no display here (neither DISPLAY nor WAYLAND_DISPLAY is set)"
+
+
+def open_viewer(path: str | Path) -> subprocess.Popen[Any] | None:
+    """Open the Rerun viewer on a recording (``--spawn``); the layout comes with the file.
+    Without a display (`no_display`) it says how to open the file instead; None."""
+    why = no_display()
+    if why is not None:
+        logger.warning(
+            "--spawn: %s, so the viewer is not opened: open %s with 'rerun %s' on a machine "
+            "with a display, or in a browser with 'rerun --serve-web %s'",
+            why,
+            path,
+            path,
+            path,
+        )
+        return None
     logger.info("opening the Rerun viewer on %s", path)
     return subprocess.Popen([sys.executable, "-m", "rerun", str(path)])

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -192,6 +193,35 @@ def test_tta_from_the_task_file_reaches_the_detectors(tmp_path):
     assert sorted(result.cached) == ["blue", "red"]
     for name in ("red", "blue"):  # the copies in the output folder
         assert Detector.load(result.paths[f"detector:{name}"]).tta
+
+
+def test_spawn_opens_the_viewer_or_says_how_without_a_display(tmp_path, monkeypatch, caplog):
+    import lfd_nemo.viz
+
+    world = make_world(tmp_path / "w")
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    args = ["-q", "extract", str(world), "--out", str(out), "--cache-dir", str(cache)]
+    main(args)  # trains
+    set_thresholds(cache, -1e9)
+    opened: list[list[str]] = []
+    monkeypatch.setattr(lfd_nemo.viz.subprocess, "Popen", lambda cmd: opened.append(cmd))
+    for key in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(key, raising=False)
+    monkeypatch.setattr(lfd_nemo.viz.sys, "platform", "linux")
+    caplog.clear()
+    assert main([*args, "--spawn"]) == 0  # the outputs are written all the same
+    said = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    # once before the training, once with the way to open the file instead of winit's error
+    assert any("no display" in m and "written, not opened" in m for m in said), said
+    rrd = str(out / "recording.rrd")
+    assert any(f"rerun --serve-web {rrd}" in m for m in said), said
+    assert opened == [] and (out / "recording.rrd").is_file()
+
+    monkeypatch.setenv("DISPLAY", ":0")
+    caplog.clear()
+    assert main([*args, "--spawn"]) == 0
+    assert opened == [[sys.executable, "-m", "rerun", rrd]]
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
 
 
 def test_cli_extract_and_reward(tmp_path, capsys):
