@@ -169,18 +169,11 @@ def fit_extent_head(
         usable mask (a moving camera, an object never alone): the detector then reports the
         location map's point and no box.
     """
-    gen = torch.Generator().manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)  # one stream, drawn from in the order below
     bg = background(positive.numpy(), [n.numpy() for n in negatives])
-    idx = torch.from_numpy(evenly(len(positive), PEAK_FRAMES))
-    flips = torch.randint(4, (len(idx),), generator=gen)
-    frames = _mirror(positive[idx], flips)  # (K, h, w, 3)
-    fg = _mirror(torch.from_numpy(foreground(positive[idx].numpy(), bg)), flips).numpy()
-    logits, feats = _pass(model, frames, precision)
-    n, h, w = logits.shape
-    peaks = np.stack(np.divmod(logits.reshape(n, -1).argmax(dim=1).numpy(), w), axis=1)
-    masks, ok = object_masks(fg, peaks)
-    is_train = train[idx.numpy()]
-    usable = np.flatnonzero(ok & is_train)
+    seen = _masks_under_peaks(model, positive, bg, precision, gen)
+    is_train = train[seen.index]
+    usable = np.flatnonzero(seen.ok & is_train)
     if len(usable) < MIN_MASKS:
         logger.warning(
             "extent: only %d positive frames show the object whole and alone against the "
@@ -189,22 +182,81 @@ def fit_extent_head(
         )
         return None, None
     usable = usable[torch.randperm(len(usable), generator=gen)[:FIT_FRAMES].numpy()]
+    x, y = _fitting_cells(model, seen, usable, negatives, bg, precision, gen)
+    head, loss = _train_head(model.channels, x, y, seed, gen)
+    val_iou = _held_out_level(head, seen, np.flatnonzero(seen.ok & ~is_train))
+    boxes = np.array([mask_box(m) for m in seen.masks[seen.ok]], dtype=np.float64)  # cells
+    rows_cols = np.median(boxes[:, 2:] - boxes[:, :2] + 1, axis=0)
+    head.box_cells.copy_(torch.from_numpy(rows_cols))
+    fit = ExtentFit(
+        masks=float(seen.ok.mean()),
+        box_cells=(float(rows_cols[0]), float(rows_cols[1])),
+        val_iou=val_iou,
+        loss=loss,
+    )
+    return head, fit
+
+
+@dataclass(frozen=True)
+class _MaskedFrames:
+    """`PEAK_FRAMES` positive frames, mirrored at random, as the trained trunk sees them."""
+
+    index: np.ndarray  # (K,) their frame numbers in the positive video
+    fg: np.ndarray  # (K, h, w) bool: their foreground against the still background
+    feats: torch.Tensor  # (K, C, h, w): the trunk's features
+    peaks: np.ndarray  # (K, 2) row, col of the location map's peak
+    masks: np.ndarray  # (K, h, w) bool: the motion mask under the peak (`object_masks`)
+    ok: np.ndarray  # (K,) bool: the mask is usable (the object whole and alone)
+
+
+def _masks_under_peaks(
+    model: nn.Module, positive: torch.Tensor, bg: np.ndarray, precision: str, gen: torch.Generator
+) -> _MaskedFrames:
+    """Step 2's frames: the trained map's peak and the motion mask under it."""
+    idx = torch.from_numpy(evenly(len(positive), PEAK_FRAMES))
+    flips = torch.randint(4, (len(idx),), generator=gen)
+    frames = _mirror(positive[idx], flips)  # (K, h, w, 3)
+    fg = _mirror(torch.from_numpy(foreground(positive[idx].numpy(), bg)), flips).numpy()
+    logits, feats = _pass(model, frames, precision)
+    n, h, w = logits.shape
+    peaks = np.stack(np.divmod(logits.reshape(n, -1).argmax(dim=1).numpy(), w), axis=1)
+    masks, ok = object_masks(fg, peaks)
+    return _MaskedFrames(idx.numpy(), fg, feats, peaks, masks, ok)
+
+
+def _fitting_cells(
+    model: nn.Module,
+    seen: _MaskedFrames,
+    usable: np.ndarray,
+    negatives: list[torch.Tensor],
+    bg: np.ndarray,
+    precision: str,
+    gen: torch.Generator,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The head's training cells: `usable` positive frames' cells with their mask targets,
+    and as many random negative frames' cells, all background (`_sample_cells`)."""
     everything = torch.cat(negatives)
     neg = everything[torch.randint(len(everything), (len(usable),), generator=gen)]
     neg_flips = torch.randint(4, (len(neg),), generator=gen)
     _, neg_feats = _pass(model, _mirror(neg, neg_flips), precision)
     neg_fg = _mirror(torch.from_numpy(foreground(neg.numpy(), bg)), neg_flips)
-    x, y = _sample_cells(
-        feats[usable],
-        torch.from_numpy(masks[usable]),
-        torch.from_numpy(fg[usable]),
+    return _sample_cells(
+        seen.feats[usable],
+        torch.from_numpy(seen.masks[usable]),
+        torch.from_numpy(seen.fg[usable]),
         neg_feats,
         neg_fg,
         gen,
     )
+
+
+def _train_head(
+    channels: int, x: torch.Tensor, y: torch.Tensor, seed: int, gen: torch.Generator
+) -> tuple[ExtentHead, float]:
+    """`FIT_STEPS` Adam steps of a fresh head on the cells; the head (eval mode), last loss."""
     with torch.random.fork_rng():  # seeds the head, leaves the caller's generator alone
         torch.manual_seed(seed)
-        head = ExtentHead(model.channels)
+        head = ExtentHead(channels)
     opt = torch.optim.Adam(head.parameters(), lr=FIT_LR)
     loss = torch.zeros(())
     for _ in range(FIT_STEPS):
@@ -213,29 +265,25 @@ def fit_extent_head(
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-    head.eval()
-    held = np.flatnonzero(ok & ~is_train)
-    val_iou = None
-    if len(held):
-        with torch.no_grad():
-            prob = torch.sigmoid(head(feats[held].float())[:, 0]).numpy()
-        head.weak_level.fill_(choose_weak_level(prob, peaks[held], masks[held]))
-        parts = [
-            object_part(p, tuple(k), float(head.weak_level))
-            for p, k in zip(prob, peaks[held], strict=True)
-        ]
-        pred = np.stack([np.zeros(masks.shape[1:], bool) if q is None else q for q in parts])
-        val_iou = float(np.mean(_iou(pred, masks[held])))
-    boxes = np.array([mask_box(m) for m in masks[ok]], dtype=np.float64)  # (K, 4) cells
-    rows_cols = np.median(boxes[:, 2:] - boxes[:, :2] + 1, axis=0)
-    head.box_cells.copy_(torch.from_numpy(rows_cols))
-    fit = ExtentFit(
-        masks=float(ok.mean()),
-        box_cells=(float(rows_cols[0]), float(rows_cols[1])),
-        val_iou=val_iou,
-        loss=float(loss.detach()),
-    )
-    return head, fit
+    return head.eval(), float(loss.detach())
+
+
+def _held_out_level(head: ExtentHead, seen: _MaskedFrames, held: np.ndarray) -> float | None:
+    """Step 2's calibration: set the head's readout level (``weak_level``) to the one the
+    `held` frames prefer (`choose_weak_level`); their mean IoU with the motion mask at it
+    (None without held-out frames: the level stays as it is)."""
+    if not len(held):
+        return None
+    with torch.no_grad():
+        prob = torch.sigmoid(head(seen.feats[held].float())[:, 0]).numpy()
+    head.weak_level.fill_(choose_weak_level(prob, seen.peaks[held], seen.masks[held]))
+    parts = [
+        object_part(p, tuple(k), float(head.weak_level))
+        for p, k in zip(prob, seen.peaks[held], strict=True)
+    ]
+    shape = seen.masks.shape[1:]
+    pred = np.stack([np.zeros(shape, bool) if q is None else q for q in parts])
+    return float(np.mean(_iou(pred, seen.masks[held])))
 
 
 def _cell_targets(masks: torch.Tensor, cells: tuple[torch.Tensor, ...]) -> torch.Tensor:
