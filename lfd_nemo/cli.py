@@ -397,10 +397,11 @@ def _cmd_label(args: argparse.Namespace) -> int:
         inputs.append(rf.graph.path)
     if args.into_dataset is not None:  # first: check_output below creates -o's folder
         _check_into_dataset(args.into_dataset, args.episodes, ds.root, output)
+        # before labelling, not after: a read-only folder; creating nothing yet, so that a
+        # refused -o leaves no new folder of the copy's behind, nor this one -o's
+        check_folder(args.into_dataset.parent, what="--into-dataset folder", create=False)
     check_output(output, inputs=inputs, what="reward parquet")
     remove_stale_temps(output.parent)  # a killed run's half-written file
-    if args.into_dataset is not None:  # before labelling, not after: a read-only folder
-        check_folder(args.into_dataset.parent, what="--into-dataset folder")
     bar = tqdm(total=0, unit="frame", desc="label", disable=args.quiet, dynamic_ncols=True)
 
     def start(total: int) -> None:

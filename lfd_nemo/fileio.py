@@ -276,8 +276,12 @@ def check_output(
     return p
 
 
-def check_folder(folder: str | Path, what: str = "output folder") -> Path:
+def check_folder(folder: str | Path, what: str = "output folder", create: bool = True) -> Path:
     """Create `folder` if needed and prove that a file can be created in it.
+
+    ``create=False`` creates nothing: a folder that does not exist yet is proved creatable
+    by a file created (and removed) in its nearest existing ancestor, so a check that comes
+    before another one leaves no empty folder behind when the other one fails.
 
     Raises:
         InputError: `folder` exists and is not a folder.
@@ -288,9 +292,15 @@ def check_folder(folder: str | Path, what: str = "output folder") -> Path:
         raise InputError(
             f"cannot write into {what} '{f}': it exists and is not a folder; choose a folder path"
         )
+    probed = f
+    if not create:
+        probed = next((a for a in (f, *f.absolute().parents) if a.exists()), f)
     try:
-        f.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=f".probe.{os.getpid()}-", suffix=".tmp", dir=f)
+        if probed is f:
+            f.mkdir(parents=True, exist_ok=True)
+        elif not probed.is_dir():  # a file where a folder of the path would have to be
+            raise NotADirectoryError(errno.ENOTDIR, os.strerror(errno.ENOTDIR), str(probed))
+        fd, probe = tempfile.mkstemp(prefix=f".probe.{os.getpid()}-", suffix=".tmp", dir=probed)
         os.close(fd)
         os.unlink(probe)
     except OSError as err:

@@ -354,3 +354,16 @@ def test_two_extracts_on_one_cache_train_each_detector_once(base, tmp_path):
         trained += [n for n, st in status.items() if st == "trained"]
     assert sorted(trained) == ["blue", "red"], trained  # once each, by either run
     assert len(list((cache / "detectors").glob("*.pt"))) == 2
+
+
+def test_check_folder_without_create_proves_the_folder_creatable_and_makes_nothing(tmp_path):
+    from lfd_nemo.fileio import OutputError, check_folder
+
+    later = tmp_path / "a" / "b"
+    assert check_folder(later, create=False) == later
+    assert list(tmp_path.iterdir()) == []  # neither a/ nor a probe file left
+    (tmp_path / "f").write_text("")
+    with pytest.raises(OutputError, match="cannot write into output folder .*f/b"):
+        check_folder(tmp_path / "f" / "b", create=False)  # a file where a folder must go
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f"]
+    assert check_folder(later) == later and later.is_dir()  # create=True makes it

@@ -312,7 +312,7 @@ def test_a_full_disk_names_the_part_and_leaves_no_folder(dataset, spec, tmp_path
 
 
 def test_an_unwritable_copy_folder_is_refused_before_labelling(dataset, spec, tmp_path, capsys):
-    out = tmp_path / "r.parquet"
+    out = tmp_path / "new" / "r.parquet"  # in a folder that does not exist yet
     (tmp_path / "a_file").write_text("")
     copy = tmp_path / "a_file" / "labelled"  # its folder cannot be made: a file is in the way
     args = ["-q", "label", str(spec), str(dataset), "--camera", CAMERA, "-o", str(out)]
@@ -320,3 +320,4 @@ def test_an_unwritable_copy_folder_is_refused_before_labelling(dataset, spec, tm
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--into-dataset folder" in err[0], err
     assert not out.exists() and not parts_dir(out).exists()  # refused before any labelling
+    assert not out.parent.exists()  # nor was -o's folder made for nothing
