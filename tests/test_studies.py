@@ -266,3 +266,20 @@ def test_cable_clutter_pastes_only_small_parts_behind_the_frames_own_foreground(
         "test_absent_given_invisible": 0.0,
         "negatives_present": 0.5,
     }
+
+
+def test_train_phases_times_the_wrapped_phase_and_restores_it():
+    import numpy as np
+
+    from benchmarks.studies import train_phases as tp
+    from lfd_nemo import train as train_module
+    from lfd_nemo.video import Video
+
+    before = {phase: getattr(owner, name) for phase, (owner, name) in tp.PHASES.items()}
+    video = Video(np.zeros((2, 6, 8, 3), np.uint8), (8, 6), 10.0, None)
+    with tp.timed_phases() as seconds:
+        assert train_module._load(video, (6, 8), "positive video") is video  # wrapped, same
+        assert train_module._Run.step is not before["steps"]
+    assert set(seconds) == {"decode"} and seconds["decode"] > 0
+    after = {phase: getattr(owner, name) for phase, (owner, name) in tp.PHASES.items()}
+    assert after == before  # every function is the original again
