@@ -397,8 +397,8 @@ def _cmd_label(args: argparse.Namespace) -> int:
         inputs.append(rf.graph.path)
     if args.into_dataset is not None:  # first: check_output below creates -o's folder
         _check_into_dataset(args.into_dataset, args.episodes, ds.root, output)
-        # before labelling, not after: a read-only folder; creating nothing yet, so that a
-        # refused -o leaves no new folder of the copy's behind, nor this one -o's
+        # before labelling, not after: a read-only folder. It creates nothing, so that a
+        # refusal here or by check_output below leaves no folder behind
         check_folder(args.into_dataset.parent, what="--into-dataset folder", create=False)
     check_output(output, inputs=inputs, what="reward parquet")
     remove_stale_temps(output.parent)  # a killed run's half-written file

@@ -284,7 +284,8 @@ def check_folder(folder: str | Path, what: str = "output folder", create: bool =
     before another one leaves no empty folder behind when the other one fails.
 
     Raises:
-        InputError: `folder` exists and is not a folder.
+        InputError: `folder` exists and is not a folder (with ``create=False``: nor is its
+            nearest existing ancestor, or that is a link to nowhere).
         OutputError: It cannot be created or written (read-only, no permission, full).
     """
     f = Path(folder)
@@ -292,14 +293,18 @@ def check_folder(folder: str | Path, what: str = "output folder", create: bool =
         raise InputError(
             f"cannot write into {what} '{f}': it exists and is not a folder; choose a folder path"
         )
-    probed = f
-    if not create:
-        probed = next((a for a in (f, *f.absolute().parents) if a.exists()), f)
     try:
-        if probed is f:
+        if create or f.is_dir():
             f.mkdir(parents=True, exist_ok=True)
-        elif not probed.is_dir():  # a file where a folder of the path would have to be
-            raise NotADirectoryError(errno.ENOTDIR, os.strerror(errno.ENOTDIR), str(probed))
+            probed = f
+        else:  # the nearest ancestor there is (a link to nowhere counts: it is in the way)
+            where = f.absolute()
+            probed = next(a for a in (where, *where.parents) if os.path.lexists(a))
+            if not probed.is_dir():  # a file or a dangling link where a folder would go
+                kind = "not a folder" if probed.exists() else "a link to nowhere"
+                raise InputError(
+                    f"cannot write into {what} '{f}': '{probed}' is {kind}; choose a folder path"
+                )
         fd, probe = tempfile.mkstemp(prefix=f".probe.{os.getpid()}-", suffix=".tmp", dir=probed)
         os.close(fd)
         os.unlink(probe)

@@ -31,10 +31,13 @@ logger = logging.getLogger(__name__)
 
 def fused(x: torch.Tensor) -> bool:
     """Whether an eval pass on `x` can run `conv_bn_relu`'s fused oneDNN kernels: a float32
-    channels_last CPU tensor outside autocast (bf16 keeps autocast's kernels) in a torch
-    whose oneDNN has them."""
+    channels_last CPU tensor outside autocast (bf16 keeps autocast's kernels), without
+    gradients (the kernels have no backward), in a torch whose oneDNN has them and is on
+    (``torch.backends.mkldnn.enabled``)."""
     return (
         _POINTWISE is not None
+        and torch.backends.mkldnn.enabled
+        and not torch.is_grad_enabled()
         and x.device.type == "cpu"
         and x.dtype == torch.float32
         and not torch.is_autocast_enabled("cpu")
@@ -74,8 +77,10 @@ def conv_bn_relu(
     """``relu(bn(conv(x)) + residual)`` (``residual`` None: no sum) in eval mode, the batch
     norm folded (`conv_bn`), in one oneDNN kernel: the ReLU and the sum are applied to the
     convolution's output as it is written, not in passes of their own over the
-    activations. Only where `fused` says so; the same values as the separate ops (equal bit
-    for bit on the fp32 development machine, `tests/test_model.py`)."""
+    activations. Only where `fused` says so; the same values as the separate ops up to
+    float rounding (`tests/test_model.py`: within 1e-5; for the demo world's detectors on
+    the fp32 development machine bit for bit, at every batch size tried, 1 to 256; a small
+    test network's one-frame batch differs by ~3e-7 there, oneDNN choosing another kernel)."""
     weight, bias = _folded(conv, bn)
     weight = weight.contiguous(memory_format=torch.channels_last)
     geometry = (list(conv.padding), list(conv.stride), list(conv.dilation), conv.groups)

@@ -139,14 +139,17 @@ def _ray_data_console_as_ours() -> None:
     (execution plans, "execution finished") only with ``-v``, i.e. while the root logger is
     at DEBUG; its warnings always, except the one our own ``enable_progress_bars = False``
     causes. Its ``ray.data`` logger does not propagate to the root logger: it has its own
-    console handler, at INFO; its log files under the session directory keep everything."""
+    console handler, at INFO; its log files under the session directory keep the rest."""
     data = logging.getLogger("ray.data")
     verbose = logging.getLogger().getEffectiveLevel() <= logging.DEBUG
-    for handler in data.handlers:
-        if isinstance(handler, logging.StreamHandler):  # the console; its files are not
+    for handler in data.handlers:  # the console's: a stream, not a file
+        if isinstance(handler, logging.StreamHandler) and not isinstance(
+            handler, logging.FileHandler
+        ):
             handler.setLevel(logging.INFO if verbose else logging.WARNING)
-    if not verbose:  # "Progress bars disabled. To enable, set ...": we disabled them
-        logging.getLogger("ray.data._internal.progress").setLevel(logging.ERROR)
+    # "Progress bars disabled. To enable, set ...": we disabled them (from the files too)
+    progress = logging.getLogger("ray.data._internal.progress")
+    progress.setLevel(logging.NOTSET if verbose else logging.ERROR)
 
 
 def _finished_episodes(

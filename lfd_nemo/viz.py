@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import logging
 import os
+import shlex
 import subprocess
 import sys
 import threading
@@ -608,9 +609,10 @@ def recorded_views(path: str | Path) -> list[dict[str, str]]:
 
 
 def no_display() -> str | None:
-    """Why the native viewer cannot open a window here (None: it can): on Linux it needs
-    an X11 or Wayland display, and without one it exits with winit's error."""
-    if not sys.platform.startswith("linux"):
+    """Why the native viewer cannot open a window here (None: it can): outside macOS and
+    Windows it needs an X11 or Wayland display, and without one it exits with winit's
+    error."""
+    if sys.platform in ("darwin", "win32"):
         return None
     if any(os.environ.get(k) for k in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET")):
         return None
@@ -622,13 +624,14 @@ def open_viewer(path: str | Path) -> subprocess.Popen[Any] | None:
     Without a display (`no_display`) it says how to open the file instead; None."""
     why = no_display()
     if why is not None:
+        quoted = shlex.quote(str(path))
         logger.warning(
             "--spawn: %s, so the viewer is not opened: open %s with 'rerun %s' on a machine "
             "with a display, or in a browser with 'rerun --serve-web %s'",
             why,
             path,
-            path,
-            path,
+            quoted,
+            quoted,
         )
         return None
     logger.info("opening the Rerun viewer on %s", path)

@@ -357,13 +357,18 @@ def test_two_extracts_on_one_cache_train_each_detector_once(base, tmp_path):
 
 
 def test_check_folder_without_create_proves_the_folder_creatable_and_makes_nothing(tmp_path):
-    from lfd_nemo.fileio import OutputError, check_folder
+    from lfd_nemo.errors import InputError
+    from lfd_nemo.fileio import check_folder
 
     later = tmp_path / "a" / "b"
     assert check_folder(later, create=False) == later
     assert list(tmp_path.iterdir()) == []  # neither a/ nor a probe file left
     (tmp_path / "f").write_text("")
-    with pytest.raises(OutputError, match="cannot write into output folder .*f/b"):
+    with pytest.raises(InputError, match="folder .*f/b': '.*f' is not a folder"):
         check_folder(tmp_path / "f" / "b", create=False)  # a file where a folder must go
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["f"]
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
+    for folder in (tmp_path / "dangling", tmp_path / "dangling" / "b"):  # a link in the way
+        with pytest.raises(InputError, match="dangling' is a link to nowhere"):
+            check_folder(folder, create=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dangling", "f"]
     assert check_folder(later) == later and later.is_dir()  # create=True makes it

@@ -112,20 +112,40 @@ def test_half_blocks_run_at_half_size_and_the_map_at_full(h, w, half):
         SpatialEncoder(2, 8, half_blocks=3)
 
 
+class _CountedPointwise:
+    """`model._POINTWISE` with its calls counted (single convolutions, residual sums)."""
+
+    def __init__(self, op):
+        self.op, self.calls, self.sums = op, 0, 0
+
+    def __call__(self, *args):
+        self.calls += 1
+        return self.op(*args)
+
+    def binary(self, *args):
+        self.sums += 1
+        return self.op.binary(*args)
+
+
 @pytest.mark.parametrize("half", [0, 2])
-def test_fused_eval_pass_equals_the_folded_one(half, monkeypatch):
+@pytest.mark.parametrize("frames", [1, 3])
+def test_fused_eval_pass_equals_the_folded_one(half, frames, monkeypatch):
     # detection's convolutions run with their ReLUs (and residual sums) in oneDNN's kernels
     torch.manual_seed(0)
     m = SpatialEncoder(3, 8, extent=True, half_blocks=half)
     _random_batch_norms(m)
     m = m.eval().to(memory_format=torch.channels_last)
-    x = to_input(torch.randint(0, 256, (3, 13, 17, 3), dtype=torch.uint8))
+    x = to_input(torch.randint(0, 256, (frames, 13, 17, 3), dtype=torch.uint8))
     views = ((), (3,))
-    if not torch.backends.mkldnn.is_available():
-        pytest.skip("torch built without oneDNN")
-    assert model_module.fused(x.float())  # this torch has the kernels: the fused path runs
+    if model_module._POINTWISE is None:
+        pytest.skip("this torch's oneDNN has no fused convolution")
+    counted = _CountedPointwise(model_module._POINTWISE)
+    monkeypatch.setattr(model_module, "_POINTWISE", counted)
     with torch.no_grad():
         fused = mirror_mean_maps(m, x, views, True, channels_last=True, fuse=True)
+        # per view: the stem, each block's first conv, the stride-2 conv, the extent head's
+        # hidden layer; each block's second conv with its residual sum
+        assert counted.calls == 2 * (1 + 3 + (half > 0) + 1) and counted.sums == 2 * 3
         monkeypatch.setattr(model_module, "_POINTWISE", None)  # a torch without them
         plain = mirror_mean_maps(m, x, views, True, channels_last=True, fuse=True)
         assert torch.equal(plain[0], mirror_mean_maps(m, x, views, True, channels_last=True)[0])
@@ -134,14 +154,21 @@ def test_fused_eval_pass_equals_the_folded_one(half, monkeypatch):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
 
 
+@pytest.mark.filterwarnings("ignore:TF32 acceleration")  # torch.backends.mkldnn.flags
 def test_only_fp32_channels_last_cpu_eval_passes_fuse():
+    if model_module._POINTWISE is None:
+        pytest.skip("this torch's oneDNN has no fused convolution")
     x = torch.zeros(2, 3, 4, 5)
-    assert not model_module.fused(x)  # not channels_last
-    x = x.contiguous(memory_format=torch.channels_last)
-    assert model_module.fused(x)
-    assert not model_module.fused(x.bfloat16())
-    with torch.autocast("cpu", dtype=torch.bfloat16):
-        assert not model_module.fused(x)  # bf16 keeps autocast's kernels
+    with torch.no_grad():
+        assert not model_module.fused(x)  # not channels_last
+        x = x.contiguous(memory_format=torch.channels_last)
+        assert model_module.fused(x)
+        assert not model_module.fused(x.bfloat16())
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            assert not model_module.fused(x)  # bf16 keeps autocast's kernels
+        with torch.backends.mkldnn.flags(enabled=False):
+            assert not model_module.fused(x)  # oneDNN turned off by the user
+    assert not model_module.fused(x)  # with gradients: the kernels have no backward
     m = SpatialEncoder(1, 4).to(memory_format=torch.channels_last).train()
     images = to_input(torch.randint(0, 256, (2, 6, 8, 3), dtype=torch.uint8))
     # training mode: fuse is ignored, the batch norms use the batch's statistics

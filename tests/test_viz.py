@@ -348,3 +348,16 @@ def test_demo_names_are_unique_in_the_recording():
     videos = ["a/demo_01.mp4", "b/demo_01.mp4", "ds/episode_000000", "ds/episode_000000"]
     names = demo_names(videos)
     assert len(set(names)) == 4 and names[:2] == ["a_demo_01", "b_demo_01"]
+
+
+def test_no_display_needs_x11_or_wayland_outside_macos_and_windows(monkeypatch):
+    import lfd_nemo.viz as viz
+
+    for key in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(key, raising=False)
+    for platform, needs in (("linux", True), ("freebsd14", True), ("darwin", False)):
+        monkeypatch.setattr(viz.sys, "platform", platform)
+        assert (viz.no_display() is not None) == needs, platform
+    monkeypatch.setattr(viz.sys, "platform", "linux")
+    monkeypatch.setenv("WAYLAND_DISPLAY", "wayland-0")
+    assert viz.no_display() is None
