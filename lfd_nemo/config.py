@@ -219,7 +219,8 @@ class TaskConfig:
         missing = [k for k in _REQUIRED if k not in data or data[k] is None]
         if missing:
             raise InputError(f"{where}: missing required key '{missing[0]}'")
-        if "schema" in data and data["schema"] != SCHEMA_VERSION:
+        schema = data.get("schema", SCHEMA_VERSION)  # `true` is not 1 (design.md)
+        if isinstance(schema, bool) or schema != SCHEMA_VERSION:
             raise InputError(
                 f"{where}: 'schema' is {data['schema']!r} but this version reads schema "
                 f"{SCHEMA_VERSION}: set 'schema: 1' or remove the key"
@@ -383,6 +384,7 @@ def _lerobot_demos(key: str, value: dict, base: Path, where: str) -> LeRobotDemo
     raw = value["lerobot"]
     if not isinstance(raw, str) or not raw.strip():
         raise InputError(f"{where}: '{key}.lerobot' must be a dataset folder, got {_kind(raw)}")
+    _printable_path(raw, f"{key}.lerobot", where)
     root = Path(raw).expanduser()
     root = Path(os.path.abspath(root if root.is_absolute() else base / root))
     if not root.exists():
@@ -475,9 +477,24 @@ def _check_name(value: Any, key: str, where: str, *, is_key: bool = False) -> st
     return value
 
 
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
+
+
+def _printable_path(value: str, key: str, where: str) -> None:
+    """Refuse a path with a control character (a NUL, which no file name can hold, a line
+    break that would split the one-line error): almost surely a stray escape in the YAML."""
+    if _CONTROL.search(value):
+        raise InputError(
+            f"{where}: '{key}' {value!r} contains a control character "
+            f"({_CONTROL.search(value).group()!r}): remove it (in YAML, inside double quotes, "
+            f"a backslash starts an escape; use single quotes or '/')"
+        )
+
+
 def _one_path(value: Any, key: str, base: Path, where: str) -> Path:
     if not isinstance(value, str) or not value.strip():
         raise InputError(f"{where}: '{key}' must be a video path (a string), got {_kind(value)}")
+    _printable_path(value, key, where)
     p = Path(value).expanduser()
     p = Path(os.path.abspath(p if p.is_absolute() else base / p))  # normalises "../"
     refuse_special_input(p, f"{where}: '{key}' video", folder_ok=True)
@@ -520,6 +537,7 @@ def _path_list(
                 + (" (or a {lerobot: DIR, camera: KEY} mapping)" if mappings is not None else "")
                 + f", got {_kind(item)}"
             )
+        _printable_path(item, item_key, where)
         literal = Path(item).expanduser()
         literal = literal if literal.is_absolute() else base / literal
         if _GLOB_CHARS.search(item) and not literal.exists():  # an existing path is literal

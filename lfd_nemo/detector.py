@@ -368,6 +368,13 @@ class Detector:
             raise InputError(
                 f"'{path}' is not a readable lfd-nemo detector ({type(err).__name__}): retrain it"
             ) from None
+        bad = next(
+            (k for k, v in state.items() if v.is_floating_point() and not v.isfinite().all()), None
+        )
+        if bad is not None:  # NaN detections, an export that cannot write its graph
+            raise InputError(
+                f"detector '{path}' has weights that are not finite numbers ({bad}): retrain it"
+            )
         return cls(
             model,
             tuple(m["input_size"]),

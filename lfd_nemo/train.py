@@ -617,7 +617,7 @@ def _race_restarts(
 
     Raises:
         KeyboardInterrupt: Ctrl-C before any restart was validated.
-        FloatingPointError: Every restart diverged before it was validated.
+        InputError: Every restart diverged before it was validated (the config's fault).
     """
     runs = [_Run(i, cfg, precision) for i in range(cfg.restarts)]
     rungs = halving_rungs(cfg)
@@ -684,7 +684,11 @@ def _race_restarts(
             best.best_step,
         )
     if best.best_state is None:
-        raise FloatingPointError("training diverged in every restart; lower lr or w_presence")
+        raise InputError(
+            "training diverged in every restart (a loss term was not finite): lower the "
+            "detector config's 'lr' or the loss weights ('w_presence', 'w_slowness', "
+            "'w_variation', 'beta')"
+        )
     return _Race(runs, best, done, interrupted, out_of_time)
 
 

@@ -25,6 +25,12 @@ LIMITS = {
     "depth": MAX_DEPTH,
     "channels": MAX_CHANNELS,
     "batch_size": 1000,
+    "steps": 1_000_000,  # days of training: 0.4 s a step on 2 fp32 cores
+    "rung_steps": 1_000_000,
+    "distill_steps": 1_000_000,
+    "val_every": 1_000_000,
+    "d_min": 1_000_000,  # frames
+    "d_max": 1_000_000,
     "restarts": 1000,
     "clutter_max": 100,
     "hard_negatives": 100,

@@ -218,3 +218,15 @@ def test_exit_code_2_in_a_subprocess(tmp_path):
     )
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+
+
+def test_training_that_diverges_is_one_line_naming_the_config_to_lower(
+    synthetic_clip, tmp_path, capsys
+):
+    out = tmp_path / "d.pt"
+    args = ["-q", "train", "--positive", str(synthetic_clip.positive)]
+    args += ["--negative", str(synthetic_clip.negative_dir), "-o", str(out), *TINY]
+    assert main([*args, "--set", "lr=1e30"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "diverged in every restart" in err[0] and "'lr'" in err[0], err
+    assert not out.exists()

@@ -110,6 +110,10 @@ def test_single_string_demonstration(videos):
         ({"detector": [1]}, "'detector' must be a mapping"),
         ({"detector": {"stepz": 3}}, "section 'detector': unknown detector config key(s) 'stepz'"),
         ({"detector": {"steps": -3}}, "section 'detector': detector config 'steps' = -3"),
+        # accepted, and trained for ever (the other integers had upper bounds already)
+        ({"detector": {"steps": 10**23}}, "'steps' = 100000000000000000000000 is invalid: use at"),
+        ({"detector": {"d_max": 10**9}}, "'d_max' = 1000000000 is invalid: use at most 1000000"),
+        ({"schema": True}, "'schema' is True"),
         ({"schema": 2}, "'schema' is 2 but this version reads schema 1"),
     ],
 )

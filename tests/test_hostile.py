@@ -724,6 +724,18 @@ CASES = [
         2,
         ("task.yaml", "nested too deeply"),
     ),
+    Case(  # a traceback: "embedded null byte"
+        "path-with-nul",
+        _extract_task(task_yaml().replace("red: objects/red", 'red: "objects/red\\0"')),
+        2,
+        ("'objects.red'", "control character", "'\\x00'"),
+    ),
+    Case(  # the message was three lines
+        "path-with-newline",
+        _extract_task(task_yaml().replace("[objects/hand]", '["objects/\\nhand"]')),
+        2,
+        ("'negatives[0]'", "control character", "'\\n'"),
+    ),
     Case(
         "lr-nan",
         _extract_task(task_yaml(detector="{lr: .nan}")),
@@ -918,6 +930,7 @@ CORRUPTIONS = {
     "pt-zero-length": lambda pt: pt.write_bytes(b""),
     "pt-foreign-pickle": lambda pt: pt.write_bytes(pickle.dumps({"w": np.ones(2)})),
     "pt-truncated": lambda pt: pt.write_bytes(pt.read_bytes()[:100]),
+    "pt-not-finite": lambda pt: _not_finite(pt),  # NaN detections, then a failed export
     "json-no-input-size": lambda pt: _edit_json(pt, _set("model.input_size", KeyError)),
     "json-no-threshold": lambda pt: _edit_json(pt, _set("threshold", KeyError)),
     # own cases: metadata that is not JSON, of another entry, or missing altogether
@@ -942,6 +955,14 @@ def test_a_folder_in_place_of_a_cache_entry_is_said_before_training(base, tmp_pa
     assert len(err) == 1 and "detector cache entry" in err[0] and "a folder" in err[0], err
     assert not [r for r in caplog.records if "trained in" in r.getMessage()]  # nothing trained
     assert pt.is_dir() and not (tmp_path / "out" / "goal.json").exists()
+
+
+def _not_finite(pt: Path) -> None:
+    import torch
+
+    state = torch.load(pt, weights_only=True)
+    state["stem.0.weight"][0] = float("nan")
+    torch.save(state, pt)
 
 
 def _edit_json(pt: Path, mutate: Callable[[dict], None]) -> None:
