@@ -88,14 +88,14 @@ def connect(options: RayOptions) -> Iterator[Any]:
     started here (`LOCAL_SYSTEM_CONFIG`) is shut down on exit.
     """
     ray = import_ray()
-    started = False
+    started = own = False  # own: a fresh local instance, which no node will join
     if not ray.is_initialized():
         kwargs: dict[str, Any] = {"logging_level": logging.WARNING}
         if options.address is None and not os.environ.get("RAY_ADDRESS"):
             kwargs["include_dashboard"] = False  # a throw-away local instance
             kwargs["_system_config"] = LOCAL_SYSTEM_CONFIG
         try:
-            _init(ray, options.address, kwargs)
+            own = _init(ray, options.address, kwargs)
         except ConnectionError as err:
             raise InputError(
                 f"cannot connect to the Ray cluster at {options.address!r} ({err}): start it "
@@ -103,23 +103,49 @@ def connect(options: RayOptions) -> Iterator[Any]:
             ) from None
         started = True
     try:
+        _require_cpus(ray, options.cpus, fixed=own)
         yield ray
     finally:
         if started:
             ray.shutdown()
 
 
-def _init(ray: Any, address: str | None, kwargs: dict[str, Any]) -> None:
+def _require_cpus(ray: Any, cpus: int, fixed: bool) -> None:
+    """A job of `cpus` CPUs fits on some node, or Ray would wait for one for ever, silently.
+
+    On the local instance started here (`fixed`: no node will join) that is an `InputError`
+    naming the most there is; on a cluster a warning, since an autoscaler may add a node."""
+    nodes = [n for n in ray.nodes() if n.get("Alive")]
+    most = max((int(n.get("Resources", {}).get("CPU", 0)) for n in nodes), default=0)
+    if cpus <= most:
+        return
+    if fixed:
+        raise InputError(
+            f"--ray-cpus {cpus} is more than this machine's Ray instance has ({most} CPUs), "
+            f"so no job could start: use --ray-cpus {most} or fewer"
+        )
+    logger.warning(
+        "no node of the Ray cluster has %d CPUs (the most is %d): the jobs wait until one "
+        "joins; lower --ray-cpus if none will",
+        cpus,
+        most,
+    )
+
+
+def _init(ray: Any, address: str | None, kwargs: dict[str, Any]) -> bool:
     """`ray.init`; without an address it joins a cluster that `ray start` runs here, and
     refuses settings for it (a ValueError): that one is joined without `LOCAL_SYSTEM_CONFIG`
-    (any other ValueError is raised again by the second call)."""
+    (any other ValueError is raised again by the second call). True: it started a fresh
+    local instance (with `LOCAL_SYSTEM_CONFIG`)."""
     try:
         ray.init(address=address, **kwargs)
+        return "_system_config" in kwargs
     except ValueError:
         if "_system_config" not in kwargs:
             raise
         logger.info("joining the Ray cluster running on this machine as it is")
         ray.init(address=address, **{k: v for k, v in kwargs.items() if k != "_system_config"})
+        return False
 
 
 def set_threads(n: int) -> None:

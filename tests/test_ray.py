@@ -29,6 +29,7 @@ from lfd_nemo import ray_backend
 from lfd_nemo.cli import main
 from lfd_nemo.config import TaskConfig
 from lfd_nemo.detector import Detector
+from lfd_nemo.errors import InputError
 from lfd_nemo.label import label_dataset
 from lfd_nemo.pipeline import extract_tasks
 from lfd_nemo.ray_backend import LOCAL_SYSTEM_CONFIG, RayOptions, connect
@@ -73,6 +74,10 @@ def test_local_instance_runs_workers_at_the_drivers_niceness():
     # own instance is started by its fixture.
     code = (
         "import os; from lfd_nemo.ray_backend import RayOptions, connect\n"
+        "from lfd_nemo.errors import InputError\n"
+        "try:\n"  # and a job larger than the instance is refused, not waited for
+        "    with connect(RayOptions(cpus=os.cpu_count() + 1)): pass\n"
+        "except InputError as err: print('refused:', err)\n"
         "with connect(RayOptions()) as ray:\n"
         "    print(ray.get(ray.remote(lambda: os.nice(0)).remote()), os.nice(0))"
     )
@@ -82,6 +87,7 @@ def test_local_instance_runs_workers_at_the_drivers_niceness():
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300
     )
     assert out.returncode == 0, out.stderr
+    assert f"refused: --ray-cpus {os.cpu_count() + 1} is more" in out.stdout, out.stdout
     worker, driver = out.stdout.split()[-2:]
     assert worker == driver
 
@@ -104,12 +110,32 @@ def test_a_cluster_that_ray_start_runs_here_is_joined_as_it_is(monkeypatch):
         def shutdown(self) -> None:
             calls.append("shutdown")
 
+        def nodes(self) -> list[dict]:
+            return [{"Alive": True, "Resources": {"CPU": 4.0}}]
+
     monkeypatch.setattr(ray_backend, "import_ray", RayWithAClusterRunning)
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
     with connect(RayOptions()):
         pass
     assert calls[0]["_system_config"] == LOCAL_SYSTEM_CONFIG
     assert "_system_config" not in calls[1] and calls[2] == "shutdown"
+
+
+def test_more_cpus_per_job_than_any_node_has_is_said_not_waited_on(caplog):
+    # Ray waits for such a node for ever, printing nothing (extract and label hung)
+    class Nodes:
+        def nodes(self) -> list[dict]:
+            return [
+                {"Alive": True, "Resources": {"CPU": 2.0}},
+                {"Alive": False, "Resources": {"CPU": 8.0}},  # a dead node runs nothing
+            ]
+
+    ray_backend._require_cpus(Nodes(), 2, fixed=True)  # fits
+    with pytest.raises(InputError, match="--ray-cpus 3 is more .* has [(]2 CPUs[)].* 2 or fewer"):
+        ray_backend._require_cpus(Nodes(), 3, fixed=True)  # the local instance started here
+    caplog.clear()
+    ray_backend._require_cpus(Nodes(), 3, fixed=False)  # a cluster: a node may still join
+    assert any("no node of the Ray cluster has 3 CPUs" in r.getMessage() for r in caplog.records)
 
 
 @pytest.fixture(scope="module", autouse=True)
