@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 from collections import deque
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -155,6 +156,7 @@ class LeRobotDataset:
         """
         self.check_camera(camera)
         rows = self._v30_rows(camera) if self.version == "v3.0" else self._v21_rows(camera)
+        self._check_rows(rows)
         by_index = {ep.index: ep for ep in rows}
         if indices is None:
             chosen = [by_index[i] for i in sorted(by_index)]
@@ -174,6 +176,26 @@ class LeRobotDataset:
                     f"not found: is the dataset complete?"
                 )
         return chosen
+
+    def _check_rows(self, rows: list[Episode]) -> None:
+        """Raise `InputError` for episode metadata that would lose or invent frames: an
+        episode index below 0 or listed twice (one of the two would be dropped), a length
+        below 1 (nothing to decode), a time span that is not finite."""
+        seen: set[int] = set()
+        for ep in rows:
+            problem = None
+            if ep.index < 0 or ep.index in seen:
+                problem = "is listed twice" if ep.index in seen else "has a negative index"
+            elif ep.length < 1:
+                problem = f"has length {ep.length}"
+            elif not (math.isfinite(ep.from_timestamp) and math.isfinite(ep.to_timestamp)):
+                problem = "has a timestamp that is not a finite number"
+            if problem is not None:
+                raise InputError(
+                    f"LeRobot dataset '{self.root}': episode {ep.index} {problem} in its "
+                    f"episode metadata: fix or regenerate the dataset's meta/ folder"
+                )
+            seen.add(ep.index)
 
     def probe(
         self, camera: str, indices: Sequence[int] | None = None

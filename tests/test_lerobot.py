@@ -217,3 +217,28 @@ def test_without_pyav_the_error_says_what_to_install(datasets, tmp_path, monkeyp
     assert main(["-q", "extract", str(task), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "lfd-nemo[lerobot]" in err[0]
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        # label stopped with a numpy traceback (length 0) or "negative dimensions" (-3)
+        (lambda rows: rows[0].update(length=0), "episode 0 has length 0"),
+        (lambda rows: rows[1].update(length=-3), "episode 1 has length -3"),
+        # label wrote one of them and dropped the other's frames, exit 0
+        (lambda rows: rows[1].update(episode_index=0), "episode 0 is listed twice"),
+        (lambda rows: rows[2].update(episode_index=-1), "episode -1 has a negative index"),
+    ],
+)
+def test_episode_metadata_that_would_lose_frames_is_refused(datasets, tmp_path, edit, message):
+    import json
+    import shutil
+
+    root = shutil.copytree(datasets[("v2.1", "libsvtav1")], tmp_path / "ds")
+    meta = root / "meta" / "episodes.jsonl"
+    rows = [json.loads(line) for line in meta.read_text().splitlines()]
+    edit(rows)
+    meta.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    with pytest.raises(InputError, match=message) as err:
+        LeRobotDataset.open(root).episodes(CAMERA)
+    assert "\n" not in str(err.value) and "meta/ folder" in str(err.value)
