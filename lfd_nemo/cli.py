@@ -857,6 +857,23 @@ def _run(args: argparse.Namespace) -> int:
         where = f"'{err.filename}': " if err.filename else ""
         print(f"lfd-nemo: error: {where}{describe_os_error(err)}", file=sys.stderr)
         return 2
+    except (MemoryError, RuntimeError) as err:
+        if not _out_of_memory(err):
+            raise  # a bug: the traceback helps
+        kept = "; finished detectors are kept in the cache" if args.command == "extract" else ""
+        print(f"lfd-nemo: error: {_OUT_OF_MEMORY}{kept}", file=sys.stderr)
+        return 2
+
+
+_OUT_OF_MEMORY = (
+    "out of memory: free some (close other programs), or ask for less: a lower detector "
+    "'height' or 'batch_size' to train, a smaller --batch to label"
+)
+
+
+def _out_of_memory(err: BaseException) -> bool:
+    """Python's MemoryError, or torch's CPU allocator failing (a RuntimeError)."""
+    return isinstance(err, MemoryError) or "can't allocate memory" in str(err)
 
 
 # What Ctrl-C leaves behind, per command.

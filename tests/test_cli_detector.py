@@ -230,3 +230,30 @@ def test_training_that_diverges_is_one_line_naming_the_config_to_lower(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "diverged in every restart" in err[0] and "'lr'" in err[0], err
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "error",
+    [MemoryError(), RuntimeError("DefaultCPUAllocator: can't allocate memory: you tried to alloc")],
+)
+def test_out_of_memory_is_one_line_not_a_traceback(error, monkeypatch, capsys):
+    import lfd_nemo.cli as cli
+
+    def detect(args):
+        raise error
+
+    monkeypatch.setattr(cli, "_cmd_detect", detect)
+    assert main(["detect", "d.pt", "v.mp4"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("lfd-nemo: error: out of memory"), err
+
+
+def test_other_runtime_errors_keep_their_traceback(monkeypatch):
+    import lfd_nemo.cli as cli
+
+    def detect(args):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(cli, "_cmd_detect", detect)
+    with pytest.raises(RuntimeError, match="a bug"):
+        main(["detect", "d.pt", "v.mp4"])
