@@ -17,11 +17,14 @@ import os
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 from lfd_nemo import __version__
 from lfd_nemo.errors import InputError
 from lfd_nemo.fileio import ENVIRONMENT_ERRNOS, describe_os_error
+
+if TYPE_CHECKING:  # the pipeline (torch) is imported by the commands that need it
+    from lfd_nemo.pipeline import ExtractResult
 
 logger = logging.getLogger("lfd_nemo")
 T = TypeVar("T")
@@ -298,7 +301,7 @@ def _cmd_extract(args: argparse.Namespace) -> int:
     from tqdm.contrib.logging import logging_redirect_tqdm
 
     from lfd_nemo.config import TaskConfig
-    from lfd_nemo.pipeline import ExtractError, extract_tasks, summary_table
+    from lfd_nemo.pipeline import ExtractError, extract_tasks
 
     ray = _ray_options(args)
     if len(args.task) > 1 and args.out is not None:
@@ -326,12 +329,12 @@ def _cmd_extract(args: argparse.Namespace) -> int:
             )
     except ExtractError as err:
         for result in err.results:
-            print(summary_table(result.goal))
+            _print_summary(result)
         raise
     finally:
         bars.close()
     for result in results:
-        print(summary_table(result.goal))
+        _print_summary(result)
         logger.info(
             "wrote %s (detectors trained: %s; from the cache: %s) in %.1f s",
             result.out_dir,
@@ -344,6 +347,24 @@ def _cmd_extract(args: argparse.Namespace) -> int:
 
         open_viewer(results[-1].paths["recording"])
     return 0
+
+
+def _print_summary(result: ExtractResult) -> None:
+    """The summary table of a finished extract on stdout; a stdout that cannot take it (a
+    full disk, ``> /dev/full``) is one line naming stdout and where the table is kept."""
+    from lfd_nemo.fileio import OutputError
+    from lfd_nemo.pipeline import summary_table
+
+    try:
+        print(summary_table(result.goal), flush=True)
+    except BrokenPipeError:
+        raise
+    except OSError as err:
+        _silence_stdout()
+        raise OutputError(
+            f"cannot write the summary table to standard output: {describe_os_error(err)}; "
+            f"the outputs are written, the table is in {result.out_dir / 'summary.md'}"
+        ) from None
 
 
 def _cmd_reward(args: argparse.Namespace) -> int:

@@ -1150,6 +1150,27 @@ def test_stdout_to_dev_full_is_one_line(base):
     assert len(err.splitlines()) == 1 and "standard output" in err and "ENOSPC" in err
 
 
+def test_extract_to_dev_full_names_stdout_and_where_the_table_is(base, tmp_path):
+    if not Path("/dev/full").exists():
+        pytest.skip("no /dev/full")
+    cache = shutil.copytree(base.cache, tmp_path / "cache")  # nothing to train
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "lfd_nemo.cli", "-q", "extract", str(base.task)]
+    with open("/dev/full", "w") as full:
+        r = subprocess.run(
+            [*cmd, "--out", str(out), "--cache-dir", str(cache)],
+            stdout=full,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=120,
+            env={**os.environ, "OMP_NUM_THREADS": "1"},
+        )
+    assert r.returncode == 2, r.stderr
+    err = r.stderr.strip()  # it said "No space left on device (ENOSPC)", naming nothing
+    assert len(err.splitlines()) == 1 and "summary table to standard output" in err, err
+    assert "ENOSPC" in err and str(out / "summary.md") in err and (out / "summary.md").is_file()
+
+
 def test_pipes_and_devices_as_inputs_are_refused_not_waited_on(base, tmp_path):
     """A named pipe given as a video, a frame, a task, a detector or a spec: exit 2 naming
     it; opening one used to block until a writer came (`train` hung). /dev/zero as a video:
