@@ -365,3 +365,23 @@ def test_bin_objects_stay_inside_the_bin(rel: str) -> None:
     for name in gt["objects"]:
         for x, y in _xy(gt, name):
             assert cv2.pointPolygonTest(poly, (float(x), float(y)), False) >= 0, name
+
+
+def test_an_interrupted_render_keeps_the_previous_pair_and_no_temporary_file(tmp_path):
+    pytest.importorskip("mujoco")
+    from lfd_nemo.sim.dataset import render_video, select_jobs
+
+    job = select_jobs(["cow_top/demo_02"])[0]
+    mp4 = tmp_path / job.path
+    mp4.parent.mkdir(parents=True)
+    mp4.write_bytes(b"old video")
+    mp4.with_suffix(".json").write_text("old truth")
+
+    def stop(n: int) -> None:
+        if n == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        render_video(job, tmp_path, on_frame=stop)
+    assert sorted(p.name for p in mp4.parent.iterdir()) == ["demo_02.json", "demo_02.mp4"]
+    assert mp4.read_bytes() == b"old video" and mp4.with_suffix(".json").read_text() == "old truth"

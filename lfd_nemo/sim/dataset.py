@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from lfd_nemo.errors import InputError
-from lfd_nemo.fileio import write_text_atomic
+from lfd_nemo.fileio import StagedFiles
 from lfd_nemo.sim import scripts
 from lfd_nemo.sim.render import VISIBLE_FRACTION, SceneRenderer, project
 from lfd_nemo.sim.scene import BIN_OBJECTS, FPS, HEIGHT, TABLETOP_OBJECTS, WIDTH, SceneSpec
@@ -169,7 +168,8 @@ class _Mp4Writer:
             pix_fmt_out="yuv420p",
             quality=None,
             macro_block_size=16,
-            output_params=["-crf", str(CRF), "-preset", "slow", "-threads", "1"],
+            # the format by name: the file is a temporary one (fileio.StagedFiles), no .mp4
+            output_params=["-crf", str(CRF), "-preset", "slow", "-threads", "1", "-f", "mp4"],
             ffmpeg_log_level="error",
         )
         self._gen.send(None)
@@ -211,61 +211,65 @@ def render_video(
     box: list[list[list[int] | None]] = [[] for _ in objs]
     held: list[list[bool]] = [[] for _ in objs]
     hand_xy: list[list[float]] = []
-    writer = None if ground_truth_only else _Mp4Writer(mp4.with_name(f".{mp4.stem}.tmp.mp4"))
-    renderer = SceneRenderer(world)
-    n = 0
-    try:
-        for target in job.script(world, rng):
-            world.step_frame(target)
+    # the video and its ground truth land together (renamed at the end of the block), or
+    # neither: an interrupted render leaves the previous pair and no temporary file
+    with StagedFiles(f"demo video '{job.path}'") as stage:
+        writer = None if ground_truth_only else _Mp4Writer(stage.path(mp4))
+        renderer = SceneRenderer(world)
+        n = 0
+        try:
+            for target in job.script(world, rng):
+                world.step_frame(target)
+                if writer is not None:
+                    writer.write(renderer.rgb())
+                t = renderer.truth()
+                for k, name in enumerate(objs):
+                    xy[k].append([round(float(v), 3) for v in t.xy[k]])
+                    vis[k].append(bool(t.visible[k]))
+                    frac[k].append(round(float(t.visible_fraction[k]), 4))
+                    box[k].append(t.box[k])
+                    held[k].append(world.held == name)
+                hand_xy.append(
+                    [round(float(v), 3) for v in project(world, world.hand_pos[None])[0]]
+                )
+                n += 1
+                if on_frame is not None:
+                    on_frame(n)
+        finally:
+            renderer.close()
             if writer is not None:
-                writer.write(renderer.rgb())
-            t = renderer.truth()
-            for k, name in enumerate(objs):
-                xy[k].append([round(float(v), 3) for v in t.xy[k]])
-                vis[k].append(bool(t.visible[k]))
-                frac[k].append(round(float(t.visible_fraction[k]), 4))
-                box[k].append(t.box[k])
-                held[k].append(world.held == name)
-            hand_xy.append([round(float(v), 3) for v in project(world, world.hand_pos[None])[0]])
-            n += 1
-            if on_frame is not None:
-                on_frame(n)
-    finally:
-        renderer.close()
-        if writer is not None:
-            writer.close()
-    if writer is not None:
-        os.replace(mp4.with_name(f".{mp4.stem}.tmp.mp4"), mp4)
-    gt = {
-        "schema": GT_SCHEMA,
-        "video": mp4.name,
-        "fps": FPS,
-        "frame_size": {"width": WIDTH, "height": HEIGHT},
-        "num_frames": n,
-        "seed": seed,
-        "scene": job.scene.kind,
-        "visible_rule": f"visible_fraction >= {VISIBLE_FRACTION}, >= 6 px, centre in frame",
-        "camera": {
-            "pos": [round(float(v), 6) for v in world.camera_pos],
-            "lookat": [round(float(v), 6) for v in world.camera_lookat],
-            "fovy_deg": float(world.model.cam_fovy[world.camera_id]),
-        },
-        "objects": {
-            name: {
-                "xy": xy[k],
-                "visible": vis[k],
-                "visible_fraction": frac[k],
-                "box": box[k],
-                "held": held[k],
-            }
-            for k, name in enumerate(objs)
-        },
-        "hand": {"xy": hand_xy},
-    }
-    if job.relation is not None:
-        gt["relation"] = _relation(job, world, xy, objs)
-    json_path = mp4.with_suffix(".json")
-    write_text_atomic(json_path, json.dumps(gt, separators=(",", ":")) + "\n")
+                writer.close()
+        gt = {
+            "schema": GT_SCHEMA,
+            "video": mp4.name,
+            "fps": FPS,
+            "frame_size": {"width": WIDTH, "height": HEIGHT},
+            "num_frames": n,
+            "seed": seed,
+            "scene": job.scene.kind,
+            "visible_rule": f"visible_fraction >= {VISIBLE_FRACTION}, >= 6 px, centre in frame",
+            "camera": {
+                "pos": [round(float(v), 6) for v in world.camera_pos],
+                "lookat": [round(float(v), 6) for v in world.camera_lookat],
+                "fovy_deg": float(world.model.cam_fovy[world.camera_id]),
+            },
+            "objects": {
+                name: {
+                    "xy": xy[k],
+                    "visible": vis[k],
+                    "visible_fraction": frac[k],
+                    "box": box[k],
+                    "held": held[k],
+                }
+                for k, name in enumerate(objs)
+            },
+            "hand": {"xy": hand_xy},
+        }
+        if job.relation is not None:
+            gt["relation"] = _relation(job, world, xy, objs)
+        json_path = mp4.with_suffix(".json")
+        text = json.dumps(gt, separators=(",", ":")) + "\n"
+        stage.path(json_path).write_text(text, encoding="utf-8")
     logger.debug("rendered %s: %d frames, seed %d", job.path, n, seed)
     return json_path
 
