@@ -261,7 +261,8 @@ def read_extent_at(
     if n == 0:
         return np.zeros((0, 2)), np.zeros((0, 4)), np.zeros(0, dtype=bool)
     out = np.asarray(out, dtype=np.float32)
-    prob = 1 / (1 + np.exp(-out[:, 0]))  # (N, h, w)
+    with np.errstate(over="ignore"):  # exp(-logit) of a very negative logit is inf: prob 0
+        prob = 1 / (1 + np.exp(-out[:, 0]))  # (N, h, w)
     rows, cols = np.mgrid[0:h, 0:w] + 0.5  # cell centres, in cell units from the top-left edge
     scale = np.array([w, h, w, h], dtype=np.float64)
     centre = np.empty((n, 2))

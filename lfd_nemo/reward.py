@@ -89,7 +89,8 @@ def mahalanobis(xy: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray
     """
     d = np.asarray(xy, dtype=np.float64).reshape(-1, 2) - np.asarray(mean, dtype=np.float64)
     sol = np.linalg.solve(np.asarray(cov, dtype=np.float64), d.T).T  # (N, 2)
-    return np.sqrt(np.maximum((d * sol).sum(axis=1), 0.0))
+    with np.errstate(over="ignore"):  # a distance too large for a float is inf: reward 0
+        return np.sqrt(np.maximum((d * sol).sum(axis=1), 0.0))
 
 
 def term_value(distance: np.ndarray, present: np.ndarray) -> np.ndarray:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from test_motion import _scene
 
@@ -333,3 +334,10 @@ def test_validation_loss_sees_a_restart_whose_mask_is_wrong(synthetic_clip):
     with torch.no_grad():  # the same network, its mask on everything
         bad.average.extent.out.bias[0] = 10.0
     assert bad.validate(val) > good.validate(val) + 1.0
+
+
+@pytest.mark.filterwarnings("error")  # numpy's overflow warning was a raw line on stderr
+def test_a_map_of_very_negative_logits_reads_out_without_a_warning():
+    out = np.full((1, 7, 5, 6), -1e4, dtype=np.float32)  # exp(1e4) overflows float32
+    _, _, found = xr.read_extent_at(np.array([0]), out)
+    assert not found[0]

@@ -512,3 +512,11 @@ def test_relative_term_validation(ref, message):
     d["terms"][0]["relative_to"] = ref
     with pytest.raises(InputError, match=message):
         RewardSpec.from_dict(d)
+
+
+@pytest.mark.filterwarnings("error")  # numpy's overflow warning was a raw line on stderr
+def test_a_distance_too_large_for_a_float_is_inf_and_rewards_nothing():
+    from lfd_nemo.reward import mahalanobis, term_value
+
+    d = mahalanobis(np.zeros((1, 2)), np.array([1e308, 1e308]), np.eye(2))
+    assert np.isinf(d[0]) and term_value(d, np.array([True]))[0] == 0.0
