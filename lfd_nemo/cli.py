@@ -141,8 +141,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from tqdm.contrib.logging import logging_redirect_tqdm
 
     from lfd_nemo.fileio import remove_stale_temps
+    from lfd_nemo.spec import NAME_PATTERN
     from lfd_nemo.train import train_detector
 
+    if args.name is not None and not NAME_PATTERN.fullmatch(args.name):  # before training
+        raise InputError(
+            f"--name {args.name!r} is not a valid object name: use lowercase letters, digits, "
+            f"'_' and '-'"
+        )
     config = _train_config(args)
     _detector_output(args.output, [args.positive, *args.negative])
     remove_stale_temps(args.output.parent)
@@ -486,6 +492,17 @@ def _path(text: str) -> Path:
     return Path(text)
 
 
+def _file_path(text: str) -> Path:
+    """A file or folder output that cannot be standard output: ``-`` is a usage error (it
+    made a file or folder named '-')."""
+    if text == "-":
+        raise argparse.ArgumentTypeError(
+            "'-' (standard output) is not possible: this writes files; give a path "
+            "(./- for a file named '-')"
+        )
+    return _path(text)
+
+
 def _csv_path(text: str) -> Path | None:
     """A CSV output argument: ``-`` is standard output, as without ``-o``."""
     return None if text == "-" else _path(text)
@@ -633,7 +650,7 @@ def build_parser() -> argparse.ArgumentParser:
         "-o",
         "--output",
         required=True,
-        type=_path,
+        type=_file_path,
         metavar="DET.pt",
         help="where to write the detector (DET.pt + DET.json)",
     )
@@ -687,7 +704,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="one or more tasks; tasks over the same objects train each detector once",
     )
     p.add_argument(
-        "--out", type=_path, metavar="DIR", help="output folder (default out/<name>/; one task)"
+        "--out",
+        type=_file_path,
+        metavar="DIR",
+        help="output folder (default out/<name>/; one task)",
     )
     p.add_argument(
         "--cache-dir",
@@ -743,7 +763,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "-o",
         "--output",
-        type=_path,
+        type=_file_path,
         metavar="FILE.parquet",
         help="sidecar parquet (index, episode_index, frame_index, reward, success, term_<object>); "
         "default DATASET/lfd_nemo_rewards.parquet",
@@ -782,7 +802,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = command("export", help="a detector or a reward's detectors as an ONNX graph (onnxruntime)")
     p.add_argument("source", type=_path, metavar="DET.pt|reward.json")
-    p.add_argument("-o", "--output", required=True, type=_path, metavar="OUT.onnx")
+    p.add_argument("-o", "--output", required=True, type=_file_path, metavar="OUT.onnx")
     p.set_defaults(func=_cmd_export)
 
     p = command("render-demos", help="re-render the bundled demo videos (MuJoCo)")

@@ -56,6 +56,13 @@ class LearnedReward(gym.Wrapper):
         terminate_on_success: bool = False,
     ) -> None:
         super().__init__(env)
+        if not callable(getattr(reward_fn, "evaluate", None)):  # e.g. the spec's path
+            raise InputError(
+                f"reward_fn must be a RewardFunction, got {type(reward_fn).__name__}: load it "
+                f"with RewardFunction.from_spec('out/<task>/reward.json')"
+            )
+        if isinstance(scale, bool) or not isinstance(scale, int | float) or not np.isfinite(scale):
+            raise InputError(f"scale must be a finite number, got {scale!r}")
         if mode not in MODES:
             raise InputError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
         if frame_source not in FRAME_SOURCES:

@@ -41,6 +41,32 @@ def test_an_empty_path_is_a_usage_error(capsys):
         assert "an empty path" in capsys.readouterr().err
 
 
+def test_dash_is_no_path_where_a_file_or_folder_is_written(capsys):
+    """``-`` is standard output for detect and reward; elsewhere it made a file (label's
+    parquet) or a folder (extract's --out) named '-'."""
+    train = ["train", "--positive", "p.mp4", "--negative", "n.mp4"]
+    for args in (
+        [*train, "-o", "-"],
+        ["label", "reward.json", "data", "--camera", "c", "-o", "-"],
+        ["export", "d.pt", "-o", "-"],
+        ["extract", "task.yaml", "--out", "-"],
+    ):
+        try:
+            main(["-q", *args])
+        except SystemExit as exc:
+            assert exc.code == 2
+        else:
+            raise AssertionError(f"{args} was accepted")
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "'-' (standard output) is not possible" in err[0], err
+
+
+def test_a_detector_name_is_checked_before_training(capsys):
+    args = ["train", "--positive", "p.mp4", "--negative", "n.mp4", "-o", "d.pt"]
+    assert main(["-q", *args, "--name", "Big Cow"]) == 2  # before the missing videos
+    assert "--name 'Big Cow' is not a valid object name" in capsys.readouterr().err
+
+
 def test_quiet_and_verbose_after_the_command_too():
     from lfd_nemo.cli import build_parser
 

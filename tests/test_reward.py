@@ -309,6 +309,11 @@ def test_wrapper_add_mode_and_bad_setup(reward_dir):
         LearnedReward(SquareEnv(render_mode=None), rf, frame_source="render")
     with pytest.raises(InputError, match="mode must be one of"):
         LearnedReward(SquareEnv(), rf, mode="multiply")
+    for scale in ("x", float("nan"), True):  # NaN rewards; a bare ValueError
+        with pytest.raises(InputError, match="scale must be a finite number"):
+            LearnedReward(SquareEnv(), rf, scale=scale)
+    with pytest.raises(InputError, match="must be a RewardFunction, got PosixPath"):
+        LearnedReward(SquareEnv(), reward_dir / "reward.json")  # it failed at reset()
 
 
 # ------------------------------------------------------------------ the ONNX backend
