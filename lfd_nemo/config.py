@@ -248,6 +248,7 @@ class TaskConfig:
             data["demonstrations"], "demonstrations", base, where, required=True, mappings=datasets
         )
         lerobot = [_lerobot_demos(k, v, base, where) for k, v in datasets]
+        _check_datasets_once(lerobot, where)
 
         relevance = data.get("relevance_px", 10.0)
         if isinstance(relevance, bool) or not isinstance(relevance, (int, float)):
@@ -416,6 +417,21 @@ def _lerobot_demos(key: str, value: dict, base: Path, where: str) -> LeRobotDemo
             raise InputError(f"{where}: '{key}.episodes' lists an episode twice: keep one")
         episodes = [int(e) for e in episodes]
     return LeRobotDemos(dataset=root, camera=camera, episodes=episodes, key=key)
+
+
+def _check_datasets_once(datasets: list[LeRobotDemos], where: str) -> None:
+    """A LeRobot dataset's camera is listed once: twice, its episodes would count twice in
+    the goal's mean and spread (video paths listed twice are kept once, `_path_list`)."""
+    first: dict[tuple[str, str], str] = {}
+    for d in datasets:
+        at = (os.path.realpath(d.dataset), d.camera)
+        if at in first:
+            raise InputError(
+                f"{where}: '{d.key}' lists the LeRobot dataset '{d.dataset}' (camera "
+                f"'{d.camera}') that '{first[at]}' lists already: list it once, with the "
+                f"episodes to use in 'episodes'"
+            )
+        first[at] = d.key
 
 
 def _check_distinct(objects: dict[str, Path], negatives: list[Path], where: str) -> None:

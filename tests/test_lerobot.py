@@ -242,3 +242,11 @@ def test_episode_metadata_that_would_lose_frames_is_refused(datasets, tmp_path, 
     with pytest.raises(InputError, match=message) as err:
         LeRobotDataset.open(root).episodes(CAMERA)
     assert "\n" not in str(err.value) and "meta/ folder" in str(err.value)
+
+
+def test_a_dataset_listed_twice_is_refused(datasets, tmp_path):
+    # its episodes counted twice in the goal's mean and spread
+    entry = {"lerobot": str(datasets[("v2.1", "libx264")]), "camera": CAMERA}
+    with pytest.raises(InputError, match="'demonstrations.1.' lists the LeRobot dataset") as err:
+        TaskConfig.load(_task(tmp_path, [entry, {**entry, "episodes": [1]}]))
+    assert "'demonstrations[0]' lists already" in str(err.value)
