@@ -885,9 +885,10 @@ def _run(args: argparse.Namespace) -> int:
         print(f"lfd-nemo: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(
-            f"lfd-nemo: interrupted; {_INTERRUPTED.get(args.command, 'stopped')}", file=sys.stderr
-        )
+        left = _INTERRUPTED.get(args.command, "stopped")
+        if args.command in ("detect", "reward") and getattr(args, "output", "") is None:
+            left = "the rows so far went to standard output"  # no -o: there is no file
+        print(f"lfd-nemo: interrupted; {left}", file=sys.stderr)
         return 130
     except BrokenPipeError:  # stdout closed early, e.g. `lfd-nemo detect ... | head`
         _silence_stdout()

@@ -257,3 +257,16 @@ def test_other_runtime_errors_keep_their_traceback(monkeypatch):
     monkeypatch.setattr(cli, "_cmd_detect", detect)
     with pytest.raises(RuntimeError, match="a bug"):
         main(["detect", "d.pt", "v.mp4"])
+
+
+def test_ctrl_c_says_what_was_written_to_a_file_or_to_stdout(monkeypatch, capsys):
+    import lfd_nemo.cli as cli
+
+    def detect(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_cmd_detect", detect)
+    assert main(["detect", "d.pt", "v.mp4", "-o", "d.csv"]) == 130
+    assert "interrupted; no output was written" in capsys.readouterr().err
+    assert main(["detect", "d.pt", "v.mp4"]) == 130  # rows went out as they came
+    assert "interrupted; the rows so far went to standard output" in capsys.readouterr().err
