@@ -32,13 +32,20 @@ def test_an_empty_path_is_a_usage_error(capsys):
         ["train", "--positive", "", "--negative", "n.mp4", "-o", "d.pt"],
         ["extract", "task.yaml", "--out", ""],
     ):
-        try:
-            main(["-q", *args])
-        except SystemExit as exc:
-            assert exc.code == 2
-        else:
-            raise AssertionError(f"{args} was accepted")
-        assert "an empty path" in capsys.readouterr().err
+        assert "an empty path" in _usage_error(args, capsys)
+
+
+def _usage_error(args: list[str], capsys) -> str:
+    """The one line of stderr of `args`, a usage error (argparse: exit 2)."""
+    try:
+        main(["-q", *args])
+    except SystemExit as exc:
+        assert exc.code == 2
+    else:
+        raise AssertionError(f"{args} was accepted")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    return err[0]
 
 
 def test_dash_is_no_path_where_a_file_or_folder_is_written(capsys):
@@ -51,14 +58,7 @@ def test_dash_is_no_path_where_a_file_or_folder_is_written(capsys):
         ["export", "d.pt", "-o", "-"],
         ["extract", "task.yaml", "--out", "-"],
     ):
-        try:
-            main(["-q", *args])
-        except SystemExit as exc:
-            assert exc.code == 2
-        else:
-            raise AssertionError(f"{args} was accepted")
-        err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and "'-' (standard output) is not possible" in err[0], err
+        assert "'-' (standard output) is not possible" in _usage_error(args, capsys)
 
 
 def test_a_detector_name_is_checked_before_training(capsys):

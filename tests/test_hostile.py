@@ -1132,39 +1132,35 @@ def test_extract_waits_for_the_run_that_holds_an_entry(base, tmp_path, caplog):
     assert sorted(result["r"].cached) == ["blue", "red"] and result["r"].trained == []
 
 
-def test_stdout_to_dev_full_is_one_line(base):
-    """`lfd-nemo detect ... > /dev/full`: exit 2 and one line, not a traceback at exit."""
+def _to_dev_full(args: list[str]) -> subprocess.CompletedProcess:
+    """``lfd-nemo ARGS > /dev/full`` in a child interpreter (skipped without /dev/full)."""
     if not Path("/dev/full").exists():
         pytest.skip("no /dev/full")
     with open("/dev/full", "w") as full:
-        r = subprocess.run(
-            [sys.executable, "-m", "lfd_nemo.cli", "detect", str(base.red), str(base.video)],
+        return subprocess.run(
+            [sys.executable, "-m", "lfd_nemo.cli", *args],
             stdout=full,
             stderr=subprocess.PIPE,
             text=True,
             timeout=120,
             env={**os.environ, "OMP_NUM_THREADS": "1"},
         )
+
+
+def test_stdout_to_dev_full_is_one_line(base):
+    """`lfd-nemo detect ... > /dev/full`: exit 2 and one line, not a traceback at exit."""
+    r = _to_dev_full(["detect", str(base.red), str(base.video)])
     assert r.returncode == 2, r.stderr
     err = r.stderr.strip()
     assert len(err.splitlines()) == 1 and "standard output" in err and "ENOSPC" in err
 
 
 def test_extract_to_dev_full_names_stdout_and_where_the_table_is(base, tmp_path):
-    if not Path("/dev/full").exists():
-        pytest.skip("no /dev/full")
     cache = shutil.copytree(base.cache, tmp_path / "cache")  # nothing to train
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "lfd_nemo.cli", "-q", "extract", str(base.task)]
-    with open("/dev/full", "w") as full:
-        r = subprocess.run(
-            [*cmd, "--out", str(out), "--cache-dir", str(cache)],
-            stdout=full,
-            stderr=subprocess.PIPE,
-            text=True,
-            timeout=120,
-            env={**os.environ, "OMP_NUM_THREADS": "1"},
-        )
+    r = _to_dev_full(
+        ["-q", "extract", str(base.task), "--out", str(out), "--cache-dir", str(cache)]
+    )
     assert r.returncode == 2, r.stderr
     err = r.stderr.strip()  # it said "No space left on device (ENOSPC)", naming nothing
     assert len(err.splitlines()) == 1 and "summary table to standard output" in err, err

@@ -39,6 +39,7 @@ import torch
 
 from benchmarks.accuracy import demo_settings
 from benchmarks.studies.fp32_floor import NAMES, cpu_name
+from benchmarks.studies.restart_choice import append_record
 from lfd_nemo import train as train_module
 from lfd_nemo.model import resolve_precision
 from lfd_nemo.train_config import TrainConfig
@@ -126,11 +127,11 @@ def main() -> None:
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
             **measure(args.object, overrides),
         }
-        print(json.dumps(record), flush=True)
         if args.out:
             args.out.parent.mkdir(parents=True, exist_ok=True)
-            with args.out.open("a") as f:
-                f.write(json.dumps(record) + "\n")
+            append_record(args.out, record)  # and prints it
+        else:
+            print(json.dumps(record), flush=True)
 
 
 if __name__ == "__main__":
