@@ -396,7 +396,8 @@ def train_detector(
 
     Raises:
         InputError: Missing or undecodable videos, a positive video shorter than
-            ``d_max + 1`` frames, or a negative identical to the positive.
+            ``d_max + 1`` frames, a negative identical to the positive, or a config whose
+            training diverged in every restart.
         KeyboardInterrupt: Interrupted before any model was validated (otherwise the best
             model so far is returned).
     """
