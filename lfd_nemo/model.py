@@ -78,9 +78,10 @@ def conv_bn_relu(
     norm folded (`conv_bn`), in one oneDNN kernel: the ReLU and the sum are applied to the
     convolution's output as it is written, not in passes of their own over the
     activations. Only where `fused` says so; the same values as the separate ops up to
-    float rounding (`tests/test_model.py`: within 1e-5; for the demo world's detectors on
-    the fp32 development machine bit for bit, at every batch size tried, 1 to 256; a small
-    test network's one-frame batch differs by ~3e-7 there, oneDNN choosing another kernel)."""
+    float rounding (`tests/test_model.py`: within 1e-5). On the fp32 development machine
+    the demo world's detectors detect bit for bit as before (`benchmarks/studies/
+    fused_kernels.py`; the cow also at batches of 1, 2, 3, 255 and 256), while a small test
+    network's one-frame batch differs by ~3e-7 there (oneDNN choosing another kernel)."""
     weight, bias = _folded(conv, bn)
     weight = weight.contiguous(memory_format=torch.channels_last)
     geometry = (list(conv.padding), list(conv.stride), list(conv.dilation), conv.groups)

@@ -25,7 +25,6 @@ half size) and cow (from the seed records' cache, `benchmarks.seeds`), at 2 thre
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 from pathlib import Path
@@ -34,6 +33,7 @@ import numpy as np
 import torch
 
 from benchmarks.detect_speed import ROOT, VIDEO
+from benchmarks.studies.restart_choice import emit_record
 from lfd_nemo import model
 from lfd_nemo.detector import Detector
 from lfd_nemo.video import read_video
@@ -125,11 +125,7 @@ def main() -> None:
             record["training_videos_bit_identical"] = training_videos_equal(det)
         else:
             record.update(compare(det, frames, args.rounds))
-        print(json.dumps(record), flush=True)
-        if args.out:
-            args.out.parent.mkdir(parents=True, exist_ok=True)
-            with args.out.open("a") as f:
-                f.write(json.dumps(record) + "\n")
+        emit_record(record, args.out)
 
 
 if __name__ == "__main__":

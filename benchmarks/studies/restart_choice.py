@@ -184,6 +184,16 @@ def restarts_of(obj: str, seed: int) -> list[dict]:
     return records
 
 
+def emit_record(record: dict, out: Path | None) -> None:
+    """Append `record` to `out` (its folder made if missing) and print it; print only
+    without `out`."""
+    if out is None:
+        print(json.dumps(record), flush=True)
+        return
+    out.parent.mkdir(parents=True, exist_ok=True)
+    append_record(out, record)
+
+
 def append_record(out: Path, record: dict) -> None:
     """Append `record` to the JSON-lines file `out` and print it without its per-demo ends."""
     with out.open("a") as f:

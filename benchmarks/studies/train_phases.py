@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import functools
-import json
 import time
 from collections import defaultdict
 from collections.abc import Iterator
@@ -39,7 +38,7 @@ import torch
 
 from benchmarks.accuracy import demo_settings
 from benchmarks.studies.fp32_floor import NAMES, cpu_name
-from benchmarks.studies.restart_choice import append_record
+from benchmarks.studies.restart_choice import emit_record
 from lfd_nemo import train as train_module
 from lfd_nemo.model import resolve_precision
 from lfd_nemo.train_config import TrainConfig
@@ -127,11 +126,7 @@ def main() -> None:
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
             **measure(args.object, overrides),
         }
-        if args.out:
-            args.out.parent.mkdir(parents=True, exist_ok=True)
-            append_record(args.out, record)  # and prints it
-        else:
-            print(json.dumps(record), flush=True)
+        emit_record(record, args.out)
 
 
 if __name__ == "__main__":
