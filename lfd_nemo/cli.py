@@ -17,7 +17,7 @@ import os
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from lfd_nemo import __version__
 from lfd_nemo.errors import InputError
@@ -136,6 +136,16 @@ def _detector_output(path: Path, inputs: list[Path]) -> None:
     check_output(path.with_suffix(".json"), inputs=inputs, what="detector metadata")
 
 
+def _record_inputs(detector: Any, positive: Path, negatives: list[Path], config: Any) -> None:
+    """The provenance `extract` writes into its detectors: the fingerprint (the key under
+    which `extract` would cache this detector) and the videos."""
+    from lfd_nemo.pipeline import fingerprint, record_inputs
+    from lfd_nemo.video import file_digest
+
+    fp = fingerprint(file_digest(positive), [file_digest(n) for n in negatives], config.to_dict())
+    record_inputs(detector, positive, negatives, fp)
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from tqdm import tqdm
     from tqdm.contrib.logging import logging_redirect_tqdm
@@ -183,6 +193,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         raise KeyboardInterrupt  # main() says that nothing was written
     if args.name:
         detector.name = args.name
+    _record_inputs(detector, args.positive, args.negative, config)
     detector.save(args.output)
     if interrupted:
         print(
@@ -551,8 +562,7 @@ def _episode_list(text: str) -> list[int]:
 def _cmd_export(args: argparse.Namespace) -> int:
     from lfd_nemo.export import export
 
-    logger.info("exporting %s to ONNX (takes a few seconds per detector)", args.source)
-    done = export(args.source, args.output)
+    done = export(args.source, args.output)  # says "exporting" once its inputs are checked
     logger.info("wrote %s graph of %s to %s", done.kind, ", ".join(done.objects), done.path)
     return 0
 
@@ -679,7 +689,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--set",
         action="append",
         metavar="KEY=VALUE",
-        help="any other training config key, e.g. --set w_presence=5 (repeatable)",
+        help="any other key of the training config, e.g. --set w_presence=5 (repeatable); "
+        "the keys and their defaults: lfd_nemo/train_config.py, or any wrong key's error",
     )
     p.set_defaults(func=_cmd_train)
 

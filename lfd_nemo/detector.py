@@ -2,7 +2,8 @@
 
 On disk a detector is two files: ``DET.pt``, the network's ``state_dict`` (loaded with
 ``weights_only=True``), and ``DET.json``, its metadata (network shape, input size, readout,
-presence threshold, training config, losses, seconds, library version, fingerprint).
+presence threshold, training config, losses, seconds, library version, fingerprint, and the
+sha256 of the ``.pt`` it belongs with, which `Detector.load` checks).
 
 Centre and box (``extent``, the default since issue 13): a detector trained with an extent
 head (`lfd_nemo.extent`) reports the centre of the object's mask around the location map's
@@ -19,9 +20,11 @@ threshold is calibrated with the readout the detector uses, so it belongs to tha
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import logging
+import re
 import warnings
 from pathlib import Path
 from typing import Any
@@ -140,6 +143,10 @@ def validate_metadata(meta: Any, path: str | Path) -> None:
     name = meta.get("name")
     if name is not None and not isinstance(name, str):
         raise bad("name", "a string or null", name)
+    digest = meta.get("weights_sha256")
+    hex64 = isinstance(digest, str) and re.fullmatch("[0-9a-f]{64}", digest)
+    if digest is not None and not hex64:
+        raise bad("weights_sha256", "the sha256 of the .pt file (64 hex digits) or absent", digest)
 
 
 class Detector:
@@ -317,14 +324,17 @@ class Detector:
         if metadata_path(path) == path:  # DET.json: the metadata would overwrite the weights
             raise InputError(f"detector path '{path}' must not end in .json: use e.g. DET.pt")
         state = {k: v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
-        meta = json.dumps(self._full_metadata(), indent=1, allow_nan=False).encode()
+        buffer = io.BytesIO()  # serialised here: torch's own file writer hides ENOSPC
+        torch.save(state, buffer)
+        weights = buffer.getvalue()
+        # the metadata names its weights, so that `load` refuses a .pt of another run beside it
+        full = {**self._full_metadata(), "weights_sha256": hashlib.sha256(weights).hexdigest()}
+        meta = json.dumps(full, indent=1, allow_nan=False).encode()
         # Both files or neither: a Ctrl-C between two separate writes would pair new weights
         # with old metadata.
-        weights = io.BytesIO()  # serialised here: torch's own file writer hides ENOSPC
-        torch.save(state, weights)
         try:
             with StagedFiles("detector") as stage:
-                stage.path(path).write_bytes(weights.getvalue())
+                stage.path(path).write_bytes(weights)
                 stage.path(metadata_path(path)).write_bytes(meta)
         except OSError as err:
             raise output_error(path, err, "detector") from None
@@ -353,10 +363,11 @@ class Detector:
             ) from None
         validate_metadata(meta, meta_file)
         m = meta["model"]
+        weights = path.read_bytes()
         try:
             with warnings.catch_warnings():  # a foreign pickle warns before it fails
                 warnings.simplefilter("ignore")
-                state = torch.load(path, map_location="cpu", weights_only=True)
+                state = torch.load(io.BytesIO(weights), map_location="cpu", weights_only=True)
             model = SpatialEncoder(
                 depth=int(m["depth"]),
                 channels=int(m["channels"]),
@@ -368,6 +379,13 @@ class Detector:
             raise InputError(
                 f"'{path}' is not a readable lfd-nemo detector ({type(err).__name__}): retrain it"
             ) from None
+        digest = meta.get("weights_sha256")  # files from before 2026-12-24 have none
+        if digest is not None and hashlib.sha256(weights).hexdigest() != digest:
+            raise InputError(  # a whole detector, but another one
+                f"detector '{path}' is not the one '{meta_file}' was written with (the two "
+                f"files come from different runs): copy a detector's .pt and .json together, "
+                f"or retrain it"
+            )
         bad = next(
             (k for k, v in state.items() if v.is_floating_point() and not v.isfinite().all()), None
         )

@@ -204,12 +204,18 @@ def export(source: str | Path, output: str | Path) -> Exported:
     )
 
 
+def _say_exporting(source: Path, detectors: int) -> None:
+    """The progress line, once the inputs and the output are known to be good."""
+    logger.info("exporting %s to ONNX (%d detector(s), a few seconds each)", source, detectors)
+
+
 def export_detector(path: str | Path, output: str | Path) -> Exported:
     """Write ``output``: the graph of the detector ``path`` (inputs ``frames``)."""
     path, output = Path(path), Path(output)
     require_exporter()
     det = Detector.load(path)
     check_output(output, inputs=[path, metadata_path(path)], what="ONNX graph")
+    _say_exporting(path, 1)
     name = det.name or path.stem
     meta = {"kind": "detector", "detectors": {name: detector_entry(det, path, "frames", "")}}
     graph = DetectorGraph(det)
@@ -230,6 +236,7 @@ def export_reward(spec_path: str | Path, output: str | Path) -> Exported:
     paths = {k: spec_path.parent / rel for k, rel in rf.spec.detectors.items()}
     inputs = [spec_path, *paths.values(), *(metadata_path(p) for p in paths.values())]
     check_output(output, inputs=inputs, what="ONNX graph")
+    _say_exporting(spec_path, len(rf.detectors))
     graph = RewardGraph(rf.detectors)
     entries = {
         k: detector_entry(det, paths[k], input_name(det.input_size), f"{k}/")

@@ -298,6 +298,12 @@ def never_detected(goal: ObjectGoal) -> bool:
     return goal.start is None and goal.goal is None
 
 
+def motion_unknown(goal: ObjectGoal) -> bool:
+    """True when no demonstration has the object at both ends (`never_detected` included):
+    whether the demonstrations moved it cannot be told."""
+    return goal.motion_px is None
+
+
 @dataclass(frozen=True)
 class DemoEnds:
     """The frames searched at both ends of one demonstration.

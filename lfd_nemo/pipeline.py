@@ -47,7 +47,7 @@ from lfd_nemo.fileio import (
     remove_stale_temps,
     write_text_atomic,
 )
-from lfd_nemo.goals import DemoEnds, goal_spec, never_detected
+from lfd_nemo.goals import DemoEnds, goal_spec, motion_unknown, never_detected
 from lfd_nemo.reward import build_reward_spec
 from lfd_nemo.spec import FrameSize, GoalSpec, RewardSpec
 
@@ -107,9 +107,17 @@ class ExtractResult:
         """Objects found at no end of any demonstration."""
         return [n for n, o in self.goal.objects.items() if never_detected(o)]
 
+    @property
+    def motion_unknown(self) -> list[str]:
+        """Objects found at some end, but at both ends of no demonstration."""
+        return [
+            n for n, o in self.goal.objects.items() if motion_unknown(o) and not never_detected(o)
+        ]
+
 
 class ExtractError(InputError):
-    """The outputs were written, but some object was never detected in the demonstrations.
+    """The outputs were written, but some object was never detected in the demonstrations, or
+    at both ends of none (its motion, and so whether it is relevant, unknown).
 
     ``result`` is the task's result; ``results`` every task's of an `extract_tasks` run.
     """
@@ -227,10 +235,21 @@ def _plan(task: TaskConfig, cache: Path, retrain: bool) -> list[_Planned]:
             plan.detector = load_cached(plan.cached_pt, fp)
         if plan.detector is None and plan.error is None:
             plan.error = _untrainable(positive, negatives, digest, cfg.d_max + 1)
-        if plan.error is not None:  # said now, once; the others still train (`_train_all`)
-            logger.error("the detector of '%s' cannot be trained: %s", name, plan.error)
         plans.append(plan)
     return plans
+
+
+def _say_untrainable(plans: list[_Planned]) -> None:
+    """Log each detector that cannot be trained, before the others train (`_train_all`), so
+    that a long run says it at once; with nothing else to train, the run's error that
+    follows at once says it (one line, not the same reason twice)."""
+    if not any(p.detector is None and p.error is None for p in plans):
+        return
+    said = set()
+    for p in plans:
+        if p.error is not None and p.fingerprint not in said:  # tasks share detectors
+            said.add(p.fingerprint)
+            logger.error("the detector of '%s' cannot be trained: %s", p.name, p.error)
 
 
 def _untrainable(
@@ -359,13 +378,17 @@ def _train_one(plan: _Planned, cfg: Any, progress: ExtractProgress, train: Any) 
 def cache_detector(det: Any, plan: _Planned) -> Any:
     """Name a freshly trained detector after its plan, record its inputs, save it in the cache."""
     det.name = plan.name
-    det.metadata.update(
-        fingerprint=plan.fingerprint,
-        positive=str(plan.positive),
-        negatives=[str(n) for n in plan.negatives],
-    )
+    record_inputs(det, plan.positive, plan.negatives, plan.fingerprint)
     det.save(plan.cached_pt)
     return det
+
+
+def record_inputs(det: Any, positive: Path, negatives: Sequence[Path], fp: str) -> None:
+    """Write into a detector's metadata what it was trained from: its fingerprint (the cache
+    key, `fingerprint`) and its videos' paths."""
+    det.metadata.update(
+        fingerprint=fp, positive=str(positive), negatives=[str(n) for n in negatives]
+    )
 
 
 def _read_demos_before_training(
@@ -503,8 +526,9 @@ def extract(
     Raises:
         InputError: A detector could not be trained (the others are kept in the cache), or
             a demonstration cannot be read (said before any training).
-        ExtractError: An object was never detected in the demonstrations; the outputs were
-            written (with ``null`` locations) and are in ``err.result``.
+        ExtractError: An object was never detected in the demonstrations, or at both ends of
+            none (motion unknown); the outputs were written (with ``null`` locations or
+            motion) and are in ``err.result``.
     """
     return extract_tasks([task], [out_dir], cache_dir, retrain, progress, recording, ray)[0]
 
@@ -538,8 +562,8 @@ def extract_tasks(
             (before any training); or as `extract`: a failed detector stops
             the run at its task (earlier tasks' outputs are written, later ones' are not;
             every finished detector is kept in the cache).
-        ExtractError: Some task's object was never detected: the first such task's error,
-            raised after every task's outputs were written.
+        ExtractError: Some task's object was never detected, or its motion is unknown: the
+            first such task's error, raised after every task's outputs were written.
     """
     start = time.perf_counter()
     if ray is not None:
@@ -553,6 +577,7 @@ def extract_tasks(
     _distinct_outputs(tasks, [o for o, _ in outs])
     remove_stale_temps(cache / "detectors")
     plans = [_plan(t, cache, retrain) for t in tasks]
+    _say_untrainable([p for ps in plans for p in ps])
     if any(p.detector is None for ps in plans for p in ps):
         check_folder(cache / "detectors", what="detector cache folder")
     for plan in (p for ps in plans for p in ps if p.detector is None):
@@ -693,15 +718,30 @@ def _goal_and_outputs(
         seconds=time.perf_counter() - t0,
     )
     logger.info("extract %s: done in %.1f s -> %s", task.name, result.seconds, out)
-    missing = result.never_detected
-    if missing:
-        raise ExtractError(
-            f"object(s) {', '.join(repr(m) for m in missing)} never detected in the "
-            f"demonstrations (see {paths['summary']}): check that each positive video shows "
-            f"the object moving and that it is in the demos, then run with --retrain",
-            result,
-        )
+    if result.never_detected or result.motion_unknown:
+        raise ExtractError(_unlearned(result, paths["summary"]), result)
     return result
+
+
+def _unlearned(result: ExtractResult, summary: Path) -> str:
+    """The one line that says which objects the demonstrations do not show, and the fix."""
+
+    def names(objects: list[str]) -> str:
+        return ", ".join(repr(m) for m in objects)
+
+    what = []
+    if result.never_detected:
+        what.append(f"object(s) {names(result.never_detected)} never detected in the demos")
+    if result.motion_unknown:
+        what.append(
+            f"object(s) {names(result.motion_unknown)} detected at both ends of no demo "
+            f"(motion unknown)"
+        )
+    return (
+        f"{'; '.join(what)} (see {summary}): check that each object's own video shows it moving, "
+        f"and that every demonstration's first and last frames show every object, the hand "
+        f"away (tasks/README.md, step 3); a changed video retrains its detector by itself"
+    )
 
 
 __all__ = [

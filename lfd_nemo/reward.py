@@ -42,6 +42,10 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
+# Relative difference of width / height from the demonstrations' frames above which images
+# are taken for another camera's (a warning): rounding a resize changes it by well under 1 %.
+ASPECT_TOLERANCE = 0.02
+
 REWARD_SIGMA = 3.0  # the reward's Gaussian is that of the 3-sigma goal ellipse
 MIN_STD_FRACTION = 0.02  # default floor on goal std: this fraction of the frame diagonal
 MIN_STD_PX = 2.0  # ... but at least this many pixels
@@ -128,7 +132,8 @@ def build_reward_spec(
                 relative_to=o.relative_to,
             )
         )
-    if not terms:
+    # an object whose motion is unknown is `extract`'s error (ExtractError), not this warning
+    if not terms and all(o.motion_px is not None for o in goal.objects.values()):
         logger.warning("task %s has no relevant object: its reward is 0 everywhere", goal.task)
     needed = list(dict.fromkeys([t.object for t in terms] + reference_objects(terms)))
     return RewardSpec(
@@ -180,7 +185,9 @@ class RewardFunction:
     ``rf(image) -> float``, ``rf.terms(image)``, ``rf.success(image)`` for one
     ``(H, W, 3) uint8`` RGB image; ``rf.rewards``, ``rf.terms_batch``, ``rf.success_batch``
     and ``rf.evaluate`` for ``(N, H, W, 3)``. Images of another size than the spec's
-    ``frame_size`` are fine: locations are mapped to the demo frame's pixels.
+    ``frame_size`` are fine: locations are mapped to the demo frame's pixels. Images of
+    another aspect ratio are most likely another camera's, where the goal is somewhere else:
+    they are scored too, with one warning per such size.
 
     Two backends give the same values: ``"torch"`` (the `Detector` objects) and ``"onnx"``
     (one exported graph run by onnxruntime, `lfd_nemo.onnx_backend`; see `from_spec`).
@@ -209,6 +216,7 @@ class RewardFunction:
         self._covs = {t.object: np.array(t.cov, dtype=np.float64) for t in spec.terms}
         self._weights = {t.object: float(t.weight) for t in spec.terms}
         self._refs = {t.object: t.relative_to for t in spec.terms}
+        self._sizes_seen: set[tuple[int, int]] = set()  # (w, h) of images evaluated so far
 
     @classmethod
     def from_spec(
@@ -320,6 +328,7 @@ class RewardFunction:
         h, w = imgs.shape[1:3]
         if h == 0 or w == 0:
             raise InputError(f"reward needs images of at least 1x1 pixels, got shape {imgs.shape}")
+        self._check_aspect(w, h)
         n = len(imgs)
         if not self.objects or n == 0:
             empty = {k: np.zeros(n) for k in self.objects}
@@ -342,6 +351,25 @@ class RewardFunction:
             xy[name] = np.stack([(p[:, 0] + 0.5) * sx - 0.5, (p[:, 1] + 0.5) * sy - 0.5], axis=1)
             present[name] = np.concatenate([d.present for d in parts]).astype(bool)
         return self.from_locations(xy, present)
+
+    def _check_aspect(self, w: int, h: int) -> None:
+        """Warn, once per image size, where `w` x `h` has another aspect ratio than the
+        demonstrations' frames (`ASPECT_TOLERANCE`)."""
+        if (w, h) in self._sizes_seen:
+            return
+        self._sizes_seen.add((w, h))
+        fw, fh = self.spec.frame_size.width, self.spec.frame_size.height
+        if abs((w / h) / (fw / fh) - 1.0) > ASPECT_TOLERANCE:
+            logger.warning(
+                "reward of task %s: %dx%d images, but its demonstrations are %dx%d (another "
+                "aspect ratio: another camera, or a crop?): the goal is in the demonstrations' "
+                "camera frame, so score images of that camera",
+                self.spec.task,
+                w,
+                h,
+                fw,
+                fh,
+            )
 
     def _detect(self, imgs: np.ndarray) -> dict[str, list[Detections]]:
         """Object -> its detections of `imgs`, `BATCH` frames at a time, on this backend."""

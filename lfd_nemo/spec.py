@@ -766,6 +766,13 @@ def _read_fingerprints(d: Mapping[str, Any], r: _Reader) -> dict[str, str]:
 
 def _read(path: str | Path, what: str) -> str:
     p = Path(path)
+    other = {".pt": "a detector's weights", ".onnx": "an exported ONNX graph"}
+    if p.suffix.lower() in other:  # a mix-up of arguments, not a broken spec to regenerate
+        file = "reward.json" if what == "reward spec" else "goal.json"
+        raise InputError(
+            f"'{p}' is {other[p.suffix.lower()]}, not a {what}: give the {file} that "
+            f"'lfd-nemo extract' wrote (out/<task>/{file})"
+        )
     refuse_special_input(p, what)
     if not p.is_file():
         raise InputError(f"{what} '{p}' not found: run 'lfd-nemo extract TASK.yaml' first")

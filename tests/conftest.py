@@ -72,6 +72,12 @@ def make_synthetic_frames(
     return pos, neg, np.stack([cx, cy], axis=1)
 
 
+def unlearned(err: str) -> bool:
+    """Whether `err` is extract's error for objects the demonstrations do not show (never
+    detected, or at both ends of no demo), which tiny test detectors may give."""
+    return "never detected" in err or "motion unknown" in err
+
+
 def write_video(path: Path, frames: np.ndarray, fps: float = 15.0) -> Path:
     """Write ``(N, H, W, 3) uint8`` RGB frames as an mp4 (OpenCV's mp4v)."""
     h, w = frames.shape[1:3]

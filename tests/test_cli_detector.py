@@ -51,13 +51,20 @@ def trained(synthetic_clip, tmp_path_factory):
     return out
 
 
-def test_train_writes_detector(trained):
+def test_train_writes_detector(trained, synthetic_clip):
     import json
+
+    from lfd_nemo.pipeline import fingerprint
+    from lfd_nemo.video import file_digest
 
     assert trained.is_file()
     meta = json.loads(trained.with_suffix(".json").read_text())
     assert meta["name"] == "square" and meta["config"]["steps"] == 4
     assert meta["config"]["depth"] == 1 and len(meta["losses"]["total"]) == 4
+    # what it was trained from, as extract records it: the videos and the cache key
+    pos, neg = synthetic_clip.positive, synthetic_clip.negative_dir
+    assert meta["positive"] == str(pos) and meta["negatives"] == [str(neg)]
+    assert meta["fingerprint"] == fingerprint(file_digest(pos), [file_digest(neg)], meta["config"])
 
 
 def test_detect_csv(trained, synthetic_clip, tmp_path):

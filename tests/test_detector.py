@@ -148,6 +148,34 @@ def test_half_blocks_survive_save_and_old_files_load_without(tmp_path):
         Detector.load(tmp_path / "p.pt")
 
 
+def test_a_pt_of_another_run_is_refused_and_old_files_load(detector, tmp_path):
+    """The metadata names its weights (sha256): a .pt copied in from another detector, or
+    left by a run killed between the two renames, is refused, not read with the other's
+    threshold and readout (a reward changed silently that way)."""
+    detector.save(tmp_path / "a.pt")
+    torch.manual_seed(1)
+    other = Detector(SpatialEncoder(2, 8), (24, 32), threshold=0.1, name="cow")
+    other.save(tmp_path / "b.pt")
+    (tmp_path / "a.pt").write_bytes((tmp_path / "b.pt").read_bytes())
+    with pytest.raises(InputError, match="'.*a.json' was written with .*different runs"):
+        Detector.load(tmp_path / "a.pt")
+    meta_file = tmp_path / "a.json"
+    meta = json.loads(meta_file.read_text())
+    meta["weights_sha256"] = "not a digest"
+    meta_file.write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="'weights_sha256'"):
+        Detector.load(tmp_path / "a.pt")
+    del meta["weights_sha256"]  # as written before 2026-12-24: nothing to check
+    meta_file.write_text(json.dumps(meta))
+    assert Detector.load(tmp_path / "a.pt").name == "cube"
+    # a loaded detector saved with new weights names the new weights, not its old digest
+    loaded = Detector.load(tmp_path / "b.pt")
+    with torch.no_grad():
+        loaded.model.head.bias += 1.0
+    loaded.save(tmp_path / "c.pt")
+    assert Detector.load(tmp_path / "c.pt").threshold == other.threshold
+
+
 def test_load_missing(tmp_path):
     with pytest.raises(InputError, match="not found"):
         Detector.load(tmp_path / "none.pt")

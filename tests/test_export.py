@@ -161,6 +161,10 @@ def test_export_says_two_lines_not_the_exporters_log(exported, tmp_path):
     lines = run.stderr.strip().splitlines()
     assert run.returncode == 0 and len(lines) == 2, lines
     assert lines[0].startswith("exporting") and lines[1].startswith("wrote"), lines
+    cmd[-1] = str(tmp_path / "d2.pt")  # refused: then no "exporting" line before the error
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    lines = run.stderr.strip().splitlines()
+    assert run.returncode == 2 and len(lines) == 1 and "must end in .onnx" in lines[0], lines
 
 
 def test_export_refuses_other_files_and_its_input(exported, tmp_path, capsys):

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import unlearned
 from test_hostile import (
     TINY,
     TRAIN_FLAGS,
@@ -190,7 +191,7 @@ def test_extract_interrupted_and_killed(base, world, tmp_path):
         rc, err = run.finish()
         assert rc in (0, 2, 130, -signal.SIGKILL), err
         if rc == 2:
-            assert "never detected" in err, err
+            assert unlearned(err), err
         state = folder_state(out, previous)
         assert state == "previous" or state == "new" or (state == "flagged" and rc < 0)
         states.append(state)
@@ -200,7 +201,7 @@ def test_extract_interrupted_and_killed(base, world, tmp_path):
     # A clean run: the new result, and no temporary file of the killed runs is left.
     run = Run(["-q", *extract_args(short, out, cache)])
     rc, err = run.finish()
-    assert rc == 0 or (rc == 2 and "never detected" in err), err
+    assert rc == 0 or (rc == 2 and unlearned(err)), err
     assert folder_state(out, {}) == "new", states
     assert not temp_files(out, cache)
 
@@ -347,7 +348,7 @@ def test_two_extracts_on_one_cache_train_each_detector_once(base, tmp_path):
     trained: list[str] = []
     for run in runs:
         rc, err = run.finish()
-        assert rc == 0 or (rc == 2 and "never detected" in err), err
+        assert rc == 0 or (rc == 2 and unlearned(err)), err
         # Each object's progress bar ends with "trained (s)" or "cached (s)".
         status = dict(re.findall(r"\] (red|blue): [^\r\n]*?(trained|cached) \(", err))
         assert set(status) == {"red", "blue"}, err

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import write_frame_folder, write_video
+from conftest import unlearned, write_frame_folder, write_video
 from test_pipeline import TINY as PIPELINE_TINY
 from test_pipeline import make_world, set_thresholds
 
@@ -863,6 +863,12 @@ CASES = [
         ("reward.json", "not UTF-8"),
     ),
     Case("spec-binary", _reward_file(bytes(range(256)) * 4), 2, ("reward.json", "not UTF-8")),
+    Case(
+        "spec-is-a-detector",
+        lambda ctx: ["-q", "reward", str(ctx.detector()), str(ctx.base.demo)],
+        2,
+        ("red.pt' is a detector's weights, not a reward spec", "give the reward.json"),
+    ),
     Case("spec-duplicate-term", _reward_with(_duplicate_term), 2, ("terms[1] repeats", "'red'")),
     Case("spec-duplicate-key", reward_duplicate_json_key, 2, ("'min_std_px' appears twice",)),
     Case(
@@ -931,6 +937,7 @@ CORRUPTIONS = {
     "pt-foreign-pickle": lambda pt: pt.write_bytes(pickle.dumps({"w": np.ones(2)})),
     "pt-truncated": lambda pt: pt.write_bytes(pt.read_bytes()[:100]),
     "pt-not-finite": lambda pt: _not_finite(pt),  # NaN detections, then a failed export
+    "pt-of-another-detector": lambda pt: pt.write_bytes(_other_pt(pt).read_bytes()),
     "json-no-input-size": lambda pt: _edit_json(pt, _set("model.input_size", KeyError)),
     "json-no-threshold": lambda pt: _edit_json(pt, _set("threshold", KeyError)),
     # own cases: metadata that is not JSON, of another entry, or missing altogether
@@ -958,11 +965,18 @@ def test_a_folder_in_place_of_a_cache_entry_is_said_before_training(base, tmp_pa
 
 
 def _not_finite(pt: Path) -> None:
+    """NaN weights under metadata that names them (as `Detector.save` would write them)."""
     import torch
 
     state = torch.load(pt, weights_only=True)
     state["stem.0.weight"][0] = float("nan")
     torch.save(state, pt)
+    _edit_json(pt, _set("weights_sha256", hashlib.sha256(pt.read_bytes()).hexdigest()))
+
+
+def _other_pt(pt: Path) -> Path:
+    """Another detector's weights file in the same cache."""
+    return next(p for p in pt.parent.glob("*.pt") if p != pt)
 
 
 def _edit_json(pt: Path, mutate: Callable[[dict], None]) -> None:
@@ -984,7 +998,7 @@ def test_corrupt_cache_entry_is_retrained(corruption, base, tmp_path, capsys, ca
     err = capsys.readouterr().err
     assert "Traceback" not in err
     # The retrained detector has a calibrated threshold: it may see nothing in 4 steps.
-    assert rc == 0 or (rc == 2 and "never detected" in err), err
+    assert rc == 0 or (rc == 2 and unlearned(err)), err
     warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
     said = [w for w in warnings if f"{fp}.pt" in w and "training it again" in w]
     assert len(said) == 1, warnings  # once (it was said twice: planned, then under the lock)

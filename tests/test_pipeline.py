@@ -256,6 +256,43 @@ def test_cli_extract_and_reward(tmp_path, capsys):
     assert "never detected" in (out / "summary.md").read_text()
 
 
+def test_objects_found_at_one_end_only_are_an_error_after_the_outputs(
+    tmp_path, capsys, monkeypatch
+):
+    """Every demo ends with its objects unseen (as if the hand still covered them): no motion
+    is known, so nothing was learned: exit 2 with one line naming them and the fix, not
+    exit 0 with a warning that the reward is 0; the outputs are written."""
+    import lfd_nemo.goals as goals
+
+    world = make_world(tmp_path / "w")
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    args = ["-q", "extract", str(world), "--out", str(out), "--cache-dir", str(cache)]
+    main(args)  # trains
+    set_thresholds(cache, -1e9)  # present wherever they are looked for ...
+    locate_end = goals.locate_end
+
+    def unseen_at_the_end(detect, frames, indices, end, at_end=None):
+        if end == "first":
+            return locate_end(detect, frames, indices, end, at_end)
+
+        def absent(f):  # ... but at the last end
+            d = detect(f)
+            return type(d)(xy=d.xy, confidence=d.confidence, present=0 * d.present, box=d.box)
+
+        return locate_end(absent, frames, indices, end)
+
+    monkeypatch.setattr(goals, "locate_end", unseen_at_the_end)
+    capsys.readouterr()
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err  # no "reward is 0 everywhere" warning before it
+    assert "'red', 'blue'" in err and "motion unknown" in err and "tasks/README.md" in err, err
+    assert "--retrain" not in err  # retraining on the same videos gives the same detector
+    goal = GoalSpec.load(out / "goal.json")
+    assert goal.objects["red"].motion_px is None and goal.objects["red"].start is not None
+    assert goal.relevant_objects == []
+
+
 def test_one_failed_object_keeps_the_others(tmp_path, caplog):
     caplog.set_level(logging.INFO)
     task = TaskConfig.load(make_world(tmp_path / "w", short_blue=True))
@@ -275,6 +312,18 @@ def test_one_failed_object_keeps_the_others(tmp_path, caplog):
     assert ("done", "blue", "failed") in rec.events and ("done", "red", "trained") in rec.events
     assert len(list((cache / "detectors").glob("*.pt"))) == 1  # red is kept
     assert not (tmp_path / "out" / "goal.json").exists()
+
+
+def test_nothing_to_train_but_a_failed_object_is_one_line(tmp_path, capsys):
+    """With no other detector to train, the planning's reason is said once, by the error."""
+    world = make_world(tmp_path / "w", short_blue=True)
+    task = json.loads(world.read_text())
+    task["objects"] = {"blue": task["objects"]["blue"]}
+    world.write_text(json.dumps(task))
+    args = ["-q", "extract", str(world), "--out", str(tmp_path / "out")]
+    assert main([*args, "--cache-dir", str(tmp_path / "cache")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "1 of 1 detectors failed" in err and "frames" in err
 
 
 def _cut_off_demo(world: Path) -> Path:
