@@ -462,7 +462,7 @@ def _cmd_label(args: argparse.Namespace) -> int:
         )
     finally:
         bar.close()
-    kept = f" ({result.resumed} kept from an interrupted run)" if result.resumed else ""
+    kept = f" ({result.resumed} already labelled by an earlier run)" if result.resumed else ""
     logger.info(
         "wrote the reward of %d frames, %d episodes%s to %s",
         result.frames,

@@ -313,11 +313,15 @@ def _frame_time(frame: Any, stream: Any) -> float:
 
 
 def _decode_from(
-    video: Path, start_s: float, end_s: float, what: str
+    video: Path, start_s: float, end_s: float, fps: float, what: str
 ) -> Iterator[tuple[float, np.ndarray]]:
     """``(time s, (H, W, 3) uint8 RGB)`` of every frame with ``start_s <= time < end_s``.
 
     Seeks to the keyframe before `start_s` and decodes forward (PyAV cannot seek exactly).
+    Frames must follow each other ``1 / fps`` apart (within a quarter frame): a video of
+    another rate than ``meta/info.json``'s ``fps`` (or with frames missing) is an
+    `InputError`, since frame ``i`` is found at ``from_timestamp + i / fps`` and every
+    episode would be read shifted.
     """
     av = _import_av()
     try:
@@ -334,12 +338,20 @@ def _decode_from(
                 container.seek(
                     int(start_s / stream.time_base), stream=stream, backward=True, any_frame=False
                 )
+            previous = None
             for frame in container.decode(stream):
                 t = _frame_time(frame, stream)
                 if t < start_s:
                     continue
                 if t >= end_s:
                     return
+                if previous is not None and abs(t - previous - 1 / fps) > 0.25 / fps:
+                    raise InputError(
+                        f"{what}: frames of '{video}' follow each other {t - previous:.4f} s "
+                        f"apart at {previous:.3f} s, but {INFO_PATH} says {fps:g} frames/s "
+                        f"({1 / fps:.4f} s): the dataset's video and metadata disagree"
+                    )
+                previous = t
                 yield t, frame.to_ndarray(format="rgb24")
         except av.error.FFmpegError as err:
             raise InputError(
@@ -371,7 +383,7 @@ def iter_episode(
     start, end = _window(ep, fps)
     buf: list[np.ndarray] = []
     n = 0
-    for _, f in _decode_from(ep.video, start, end, what):
+    for _, f in _decode_from(ep.video, start, end, fps, what):
         buf.append(f)
         n += 1
         if len(buf) == chunk or n == ep.length:
@@ -422,7 +434,7 @@ def read_episode_ends(
     window = max(1, min(int(window), ep.length))
     start, end = _window(ep, fps)
     first: list[np.ndarray] = []
-    for _, f in _decode_from(ep.video, start, end, what):
+    for _, f in _decode_from(ep.video, start, end, fps, what):
         first.append(f)
         if len(first) == window:
             break
@@ -431,7 +443,7 @@ def read_episode_ends(
     tail_start = ep.from_timestamp + (ep.length - window - 0.5) / fps
     tail: deque[np.ndarray] = deque(maxlen=window)
     count = 0
-    for _, f in _decode_from(ep.video, tail_start, end, what):
+    for _, f in _decode_from(ep.video, tail_start, end, fps, what):
         tail.append(f)
         count += 1
     if count < window:
@@ -448,7 +460,7 @@ def first_frame(ep: Episode, fps: float, what: str = "LeRobot episode") -> np.nd
         InputError: The stream cannot be decoded or has no frame there.
     """
     start, end = _window(ep, fps)
-    for _, f in _decode_from(ep.video, start, end, what):
+    for _, f in _decode_from(ep.video, start, end, fps, what):
         return f
     raise _short(ep, 0, what)
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -55,7 +56,8 @@ class OnnxGraph:
 
     Args:
         path: The ``.onnx`` file.
-        threads: onnxruntime's intra-op threads; None: its default (every core).
+        threads: onnxruntime's intra-op threads; None: ``$OMP_NUM_THREADS`` where it is a
+            positive integer (as torch reads it), else onnxruntime's default (every core).
 
     Attributes:
         kind: ``"detector"`` or ``"reward"``.
@@ -77,6 +79,7 @@ class OnnxGraph:
             )
         options = ort.SessionOptions()
         options.log_severity_level = 3  # errors only: the CLI's output stays one line
+        threads = threads if threads is not None else _omp_threads()
         if threads is not None:
             options.intra_op_num_threads = int(threads)
             options.inter_op_num_threads = 1
@@ -209,6 +212,12 @@ def _parse_metadata(raw: str | None, path: Path) -> dict[str, Any]:
     return meta
 
 
+def _omp_threads() -> int | None:
+    """``$OMP_NUM_THREADS`` as a positive integer, else None."""
+    value = os.environ.get("OMP_NUM_THREADS", "").strip()
+    return int(value) if value.isdigit() and int(value) > 0 else None
+
+
 def weights_digest(path: str | Path) -> str:
     """sha256 (hex) of a detector's ``.pt`` file: which weights a graph was exported from."""
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
@@ -226,7 +235,8 @@ def load_reward_graph(
         spec_path: The reward spec's file (``reward.json``).
         spec: The loaded spec.
         graph: The graph; default `spec_path` with ``.onnx``.
-        threads: onnxruntime's intra-op threads (None: its default).
+        threads: onnxruntime's intra-op threads (None: ``$OMP_NUM_THREADS``, else its
+            default).
 
     Raises:
         InputError: The graph is missing, lacks a term's detector, or was exported from other

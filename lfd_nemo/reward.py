@@ -388,10 +388,15 @@ class RewardFunction:
     def _one(self, image: np.ndarray, batched: str) -> RewardResult:
         """`evaluate` of exactly one ``(H, W, 3)`` image; a batch is an error, not frame 0."""
         img = np.asarray(image)
-        if img.ndim != 3:
+        if img.ndim == 4:
             raise InputError(
                 f"this takes one (H, W, 3) RGB image, got shape {img.shape}: for a batch "
                 f"(N, H, W, 3) use rf.{batched}(frames) or rf.evaluate(frames)"
+            )
+        if img.ndim != 3 or img.shape[-1] != 3:
+            raise InputError(
+                f"this takes one (H, W, 3) RGB image, got shape {img.shape}: convert it to RGB "
+                f"(a grey image: cv2.cvtColor(image, cv2.COLOR_GRAY2RGB); RGBA: image[..., :3])"
             )
         return self.evaluate(img)
 

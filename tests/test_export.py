@@ -140,6 +140,27 @@ def test_graph_metadata_says_what_it_holds(exported):
     assert isinstance(shape[1], str) and isinstance(shape[2], str) and shape[3] == 3
 
 
+def test_onnxruntime_threads_follow_omp_num_threads(exported, monkeypatch):
+    """As torch's do: a robot that pins OMP_NUM_THREADS=1 beside its other work gets one
+    thread, not every core."""
+    import onnxruntime as ort
+
+    seen = []
+    session = ort.InferenceSession
+
+    def spy(path, options, **kw):
+        seen.append(options.intra_op_num_threads)
+        return session(path, options, **kw)
+
+    monkeypatch.setattr(ort, "InferenceSession", spy)
+    graph = exported["boxed"][1].path
+    for value in ("1", "3", "", "all", "0"):
+        monkeypatch.setenv("OMP_NUM_THREADS", value)
+        OnnxGraph(graph)
+    OnnxGraph(graph, threads=2)  # an explicit number wins
+    assert seen == [1, 3, 0, 0, 0, 2]  # 0: onnxruntime's own default (every core)
+
+
 def test_empty_batch(exported):
     _, graph = exported["boxed"]
     got = graph.detect(np.zeros((0, 30, 40, 3), np.uint8))["boxed"]
@@ -178,6 +199,8 @@ def test_export_refuses_other_files_and_its_input(exported, tmp_path, capsys):
         err = capsys.readouterr().err
         assert "must end in .onnx" in err and err.count("\n") == 1, err
         assert not (tmp_path / "e.pt").exists()
+    assert main(["export", str(tmp_path / "d.pt"), "-o", str(tmp_path / "d.onnx.tmp")]) == 2
+    assert f"e.g. -o {tmp_path / 'd.onnx'}\n" in capsys.readouterr().err  # not d.onnx.onnx
     assert main(["export", str(tmp_path / "d.pt"), "-o", "."]) == 2  # was a ValueError traceback
     assert "'.' exists and is a folder" in capsys.readouterr().err
     os.link(tmp_path / "d.pt", tmp_path / "alias.onnx")

@@ -138,7 +138,7 @@ def test_ctrl_c_then_rerun_from_the_command_line(dataset, spec, tmp_path, caplog
     assert 1 <= len(done) < 3 and not out.exists()
     with caplog.at_level("INFO", logger="lfd_nemo"):
         assert main(args) == 0
-    assert f"({len(done)} kept from an interrupted run)" in caplog.text
+    assert f"({len(done)} already labelled by an earlier run)" in caplog.text
     assert pq.read_table(out).num_rows == sum(
         e.length for e in LeRobotDataset.open(dataset).episodes(CAMERA)
     )

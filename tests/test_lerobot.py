@@ -244,6 +244,27 @@ def test_episode_metadata_that_would_lose_frames_is_refused(datasets, tmp_path, 
     assert "\n" not in str(err.value) and "meta/ folder" in str(err.value)
 
 
+@pytest.mark.parametrize("layout", [LAYOUTS[0], LAYOUTS[2]], ids=lambda v: "-".join(v))
+@pytest.mark.parametrize("factor", [0.5, 2.0])
+def test_video_of_another_rate_than_the_metadata_is_refused(datasets, tmp_path, layout, factor):
+    """Frame i is read at from_timestamp + i / fps: with info.json's fps half the video's,
+    every episode after the first began with the previous one's last frame, exit 0."""
+    import json
+    import shutil
+
+    root = shutil.copytree(datasets[layout], tmp_path / "ds")
+    info_path = root / "meta" / "info.json"
+    info = json.loads(info_path.read_text())
+    info["fps"] = info["fps"] * factor
+    info_path.write_text(json.dumps(info))
+    ds = LeRobotDataset.open(root)
+    ep = ds.episodes(CAMERA)[1]
+    for read in (lambda: list(iter_episode(ep, ds.fps)), lambda: read_episode_ends(ep, ds.fps, 5)):
+        with pytest.raises(InputError, match="frames/s .* video and metadata disagree") as err:
+            read()
+        assert "\n" not in str(err.value) and "meta/info.json says" in str(err.value)
+
+
 def test_a_dataset_listed_twice_is_refused(datasets, tmp_path):
     # its episodes counted twice in the goal's mean and spread
     entry = {"lerobot": str(datasets[("v2.1", "libx264")]), "camera": CAMERA}

@@ -507,6 +507,22 @@ def test_images_of_another_aspect_ratio_are_scored_with_one_warning(caplog):
     assert len(said) == 1 and "768x432 images" in said[0] and "320x240" in said[0], said
 
 
+def test_one_image_of_another_shape_says_how_to_make_it_rgb():
+    rf = RewardFunction(
+        _relational_reward().spec, {"cow": _FixedDetector((1, 2)), "cube": _FixedDetector((3, 4))}
+    )
+    with pytest.raises(InputError, match=r"for a batch .* use rf.rewards\(frames\)"):
+        rf(np.zeros((2, 240, 320, 3), np.uint8))
+    for shape, hint in [
+        ((240, 320), "COLOR_GRAY2RGB"),
+        ((240, 320, 1), "COLOR_GRAY2RGB"),
+        ((240, 320, 4), r"RGBA: image\[..., :3\]"),
+    ]:
+        with pytest.raises(InputError, match=hint) as err:
+            rf.success(np.zeros(shape, np.uint8))
+        assert f"got shape {shape}:" in str(err.value) and "batch" not in str(err.value)
+
+
 def test_relative_reward_detects_the_reference_in_the_same_image():
     spec = _relational_reward().spec
     mean = np.array(spec.terms[0].mean)
