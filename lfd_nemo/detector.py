@@ -84,6 +84,12 @@ def _refuse_other_kind(path: Path) -> None:
         )
 
 
+def _unreadable(path: Path, err: Exception) -> InputError:
+    return InputError(
+        f"'{path}' is not a readable lfd-nemo detector ({type(err).__name__}): retrain it"
+    )
+
+
 def validate_metadata(meta: Any, path: str | Path) -> None:
     """Check a detector's metadata (``DET.json``) before anything is built from it.
 
@@ -368,6 +374,18 @@ class Detector:
             with warnings.catch_warnings():  # a foreign pickle warns before it fails
                 warnings.simplefilter("ignore")
                 state = torch.load(io.BytesIO(weights), map_location="cpu", weights_only=True)
+        except Exception as err:  # random bytes, empty, a foreign pickle, ...
+            raise _unreadable(path, err) from None
+        # a readable .pt, but is it this metadata's? (before its shapes: another detector's
+        # network may have other ones; files from before 2026-12-24 name no digest)
+        digest = meta.get("weights_sha256")
+        if digest is not None and hashlib.sha256(weights).hexdigest() != digest:
+            raise InputError(
+                f"detector '{path}' is not the one '{meta_file}' was written with (the two "
+                f"files come from different runs): copy a detector's .pt and .json together, "
+                f"or retrain it"
+            )
+        try:
             model = SpatialEncoder(
                 depth=int(m["depth"]),
                 channels=int(m["channels"]),
@@ -375,17 +393,8 @@ class Detector:
                 half_blocks=int(m.get("half_blocks", 0)),  # files before 2026-12-24: none
             )
             model.load_state_dict(state)
-        except Exception as err:  # random bytes, empty, a foreign pickle, other shapes, ...
-            raise InputError(
-                f"'{path}' is not a readable lfd-nemo detector ({type(err).__name__}): retrain it"
-            ) from None
-        digest = meta.get("weights_sha256")  # files from before 2026-12-24 have none
-        if digest is not None and hashlib.sha256(weights).hexdigest() != digest:
-            raise InputError(  # a whole detector, but another one
-                f"detector '{path}' is not the one '{meta_file}' was written with (the two "
-                f"files come from different runs): copy a detector's .pt and .json together, "
-                f"or retrain it"
-            )
+        except Exception as err:  # other shapes, a state_dict of something else, ...
+            raise _unreadable(path, err) from None
         bad = next(
             (k for k, v in state.items() if v.is_floating_point() and not v.isfinite().all()), None
         )

@@ -318,10 +318,10 @@ def _decode_from(
     """``(time s, (H, W, 3) uint8 RGB)`` of every frame with ``start_s <= time < end_s``.
 
     Seeks to the keyframe before `start_s` and decodes forward (PyAV cannot seek exactly).
-    Frames must follow each other ``1 / fps`` apart (within a quarter frame): a video of
-    another rate than ``meta/info.json``'s ``fps`` (or with frames missing) is an
-    `InputError`, since frame ``i`` is found at ``from_timestamp + i / fps`` and every
-    episode would be read shifted.
+    Frame ``k`` must be ``k / fps`` after the first (`_check_rate`): a video of another rate
+    than ``meta/info.json``'s ``fps`` (or with frames missing) is an `InputError`, since
+    frame ``i`` is found at ``from_timestamp + i / fps`` and every episode would be read
+    shifted.
     """
     av = _import_av()
     try:
@@ -338,20 +338,16 @@ def _decode_from(
                 container.seek(
                     int(start_s / stream.time_base), stream=stream, backward=True, any_frame=False
                 )
-            previous = None
+            first, k = None, 0  # the first frame's time; frames yielded so far
             for frame in container.decode(stream):
                 t = _frame_time(frame, stream)
                 if t < start_s:
                     continue
                 if t >= end_s:
                     return
-                if previous is not None and abs(t - previous - 1 / fps) > 0.25 / fps:
-                    raise InputError(
-                        f"{what}: frames of '{video}' follow each other {t - previous:.4f} s "
-                        f"apart at {previous:.3f} s, but {INFO_PATH} says {fps:g} frames/s "
-                        f"({1 / fps:.4f} s): the dataset's video and metadata disagree"
-                    )
-                previous = t
+                first = t if first is None else first
+                _check_rate(t, first, k, fps, video, what)
+                k += 1
                 yield t, frame.to_ndarray(format="rgb24")
         except av.error.FFmpegError as err:
             raise InputError(
@@ -360,6 +356,19 @@ def _decode_from(
             ) from None
     finally:
         container.close()
+
+
+def _check_rate(t: float, first: float, k: int, fps: float, video: Path, what: str) -> None:
+    """Raise `InputError` unless frame `k` after the one at `first` s is at ``first + k /
+    fps`` (within a quarter frame: timestamps' rounding does not add up, a wrong rate does,
+    25 against 30 frames/s after two frames)."""
+    expected = first + k / fps
+    if abs(t - expected) > 0.25 / fps:
+        raise InputError(
+            f"{what}: the frames of '{video}' are not {1 / fps:.4f} s apart as {INFO_PATH}'s "
+            f"fps {fps:g} says (frame {k} after the one at {first:.3f} s is at {t:.3f} s, not "
+            f"{expected:.3f} s): the dataset's video and metadata disagree"
+        )
 
 
 def _window(ep: Episode, fps: float) -> tuple[float, float]:

@@ -213,9 +213,10 @@ def _parse_metadata(raw: str | None, path: Path) -> dict[str, Any]:
 
 
 def _omp_threads() -> int | None:
-    """``$OMP_NUM_THREADS`` as a positive integer, else None."""
-    value = os.environ.get("OMP_NUM_THREADS", "").strip()
-    return int(value) if value.isdigit() and int(value) > 0 else None
+    """``$OMP_NUM_THREADS`` as a positive integer (of a list such as ``4,2``, OpenMP's
+    nesting levels, the first), else None."""
+    value = os.environ.get("OMP_NUM_THREADS", "").split(",")[0].strip()
+    return int(value) if value.isascii() and value.isdecimal() and int(value) > 0 else None
 
 
 def weights_digest(path: str | Path) -> str:

@@ -109,7 +109,8 @@ class ExtractResult:
 
     @property
     def motion_unknown(self) -> list[str]:
-        """Objects found at some end, but at both ends of no demonstration."""
+        """Objects found at some end, but at both ends of no demonstration (outliers of
+        the goal left out): their motion, so their relevance, is unknown."""
         return [
             n for n, o in self.goal.objects.items() if motion_unknown(o) and not never_detected(o)
         ]
@@ -183,7 +184,8 @@ def load_cached(pt: Path, fp: str, warn: bool = True) -> Any:
 
     Anything that is not a whole, valid detector of fingerprint `fp` counts as missing: a
     ``.pt`` of random bytes or zero length, a foreign pickle, a ``.json`` without
-    ``input_size`` or ``threshold``, a pair written by two different runs. Each is logged as
+    ``input_size`` or ``threshold``, a pair written by two different runs, the best-so-far
+    model of an interrupted training. Each is logged as
     a warning (unless not `warn`: a second look at an entry already warned about), and the
     retrained detector replaces it.
     """
@@ -196,6 +198,12 @@ def load_cached(pt: Path, fp: str, warn: bool = True) -> Any:
     except InputError as err:
         if warn:
             logger.warning("cached detector %s is unreadable (%s): training it again", pt, err)
+        return None
+    if det.metadata.get("interrupted") and det.metadata.get("fingerprint") == fp:
+        # `train --keep-interrupted` records the fingerprint too: its best-so-far model is
+        # not the finished detector the cache promises
+        if warn:
+            logger.warning("cached detector %s was interrupted in training: training it again", pt)
         return None
     if det.metadata.get("fingerprint") != fp:
         if not warn:
@@ -239,14 +247,20 @@ def _plan(task: TaskConfig, cache: Path, retrain: bool) -> list[_Planned]:
     return plans
 
 
-def _say_untrainable(plans: list[_Planned]) -> None:
-    """Log each detector that cannot be trained, before the others train (`_train_all`), so
-    that a long run says it at once; with nothing else to train, the run's error that
-    follows at once says it (one line, not the same reason twice)."""
-    if not any(p.detector is None and p.error is None for p in plans):
+def _say_untrainable(plans: list[list[_Planned]], ray: bool) -> None:
+    """Log, before anything trains, why each detector that cannot be trained cannot, so
+    that a long run says it at once. The run stops with the first task that has one
+    (`_train_all`, after training that task's other detectors), in an error that names its
+    reasons: if nothing trains before that error (here, or on Ray for every task), that
+    task's reasons are left to it (one line, not the same reason twice)."""
+    failing = [k for k, ps in enumerate(plans) if any(p.error is not None for p in ps)]
+    if not failing:
         return
-    said = set()
-    for p in plans:
+    first = failing[0]
+    before = plans if ray else plans[: first + 1]
+    trains = any(p.detector is None and p.error is None for ps in before for p in ps)
+    said = set() if trains else {p.fingerprint for p in plans[first]}
+    for p in (p for ps in plans for p in ps):
         if p.error is not None and p.fingerprint not in said:  # tasks share detectors
             said.add(p.fingerprint)
             logger.error("the detector of '%s' cannot be trained: %s", p.name, p.error)
@@ -300,7 +314,7 @@ def _train_all(
     for i, plan in enumerate(plans):
         name, t0 = plan.name, time.perf_counter()
         try:
-            if plan.error is not None:  # logged when it was found (planning, a Ray job)
+            if plan.error is not None:  # said at planning (`_say_untrainable`) or by its Ray job
                 failures.append(f"{name}: {plan.error}")
                 progress.object_done(name, "failed", time.perf_counter() - t0)
                 continue
@@ -577,7 +591,7 @@ def extract_tasks(
     _distinct_outputs(tasks, [o for o, _ in outs])
     remove_stale_temps(cache / "detectors")
     plans = [_plan(t, cache, retrain) for t in tasks]
-    _say_untrainable([p for ps in plans for p in ps])
+    _say_untrainable(plans, ray is not None)
     if any(p.detector is None for ps in plans for p in ps):
         check_folder(cache / "detectors", what="detector cache folder")
     for plan in (p for ps in plans for p in ps if p.detector is None):
@@ -734,8 +748,8 @@ def _unlearned(result: ExtractResult, summary: Path) -> str:
         what.append(f"object(s) {names(result.never_detected)} never detected in the demos")
     if result.motion_unknown:
         what.append(
-            f"object(s) {names(result.motion_unknown)} detected at both ends of no demo "
-            f"(motion unknown)"
+            f"object(s) {names(result.motion_unknown)} at both ends of no demo (outliers "
+            f"aside): motion unknown"
         )
     return (
         f"{'; '.join(what)} (see {summary}): check that each object's own video shows it moving, "

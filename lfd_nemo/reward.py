@@ -187,7 +187,7 @@ class RewardFunction:
     and ``rf.evaluate`` for ``(N, H, W, 3)``. Images of another size than the spec's
     ``frame_size`` are fine: locations are mapped to the demo frame's pixels. Images of
     another aspect ratio are most likely another camera's, where the goal is somewhere else:
-    they are scored too, with one warning per such size.
+    they are scored too, with one warning (the first such image's size).
 
     Two backends give the same values: ``"torch"`` (the `Detector` objects) and ``"onnx"``
     (one exported graph run by onnxruntime, `lfd_nemo.onnx_backend`; see `from_spec`).
@@ -216,7 +216,7 @@ class RewardFunction:
         self._covs = {t.object: np.array(t.cov, dtype=np.float64) for t in spec.terms}
         self._weights = {t.object: float(t.weight) for t in spec.terms}
         self._refs = {t.object: t.relative_to for t in spec.terms}
-        self._sizes_seen: set[tuple[int, int]] = set()  # (w, h) of images evaluated so far
+        self._aspect_said = False  # `_check_aspect` warns once
 
     @classmethod
     def from_spec(
@@ -236,7 +236,8 @@ class RewardFunction:
                 (``pip install 'lfd-nemo[onnx]'``); both give the same rewards.
             graph: The onnx backend's graph; default the spec's name with ``.onnx``
                 (``reward.json`` -> ``reward.onnx``).
-            threads: The onnx backend's onnxruntime threads (None: its default).
+            threads: The onnx backend's onnxruntime threads (None: ``$OMP_NUM_THREADS``
+                where set, else onnxruntime's default).
 
         Raises:
             InputError: Missing or invalid spec, missing detector file or graph, a graph
@@ -353,13 +354,13 @@ class RewardFunction:
         return self.from_locations(xy, present)
 
     def _check_aspect(self, w: int, h: int) -> None:
-        """Warn, once per image size, where `w` x `h` has another aspect ratio than the
-        demonstrations' frames (`ASPECT_TOLERANCE`)."""
-        if (w, h) in self._sizes_seen:
+        """Warn, once per reward function (a robot's loop, random crops), where `w` x `h`
+        has another aspect ratio than the demonstrations' frames (`ASPECT_TOLERANCE`)."""
+        if self._aspect_said:
             return
-        self._sizes_seen.add((w, h))
         fw, fh = self.spec.frame_size.width, self.spec.frame_size.height
         if abs((w / h) / (fw / fh) - 1.0) > ASPECT_TOLERANCE:
+            self._aspect_said = True
             logger.warning(
                 "reward of task %s: %dx%d images, but its demonstrations are %dx%d (another "
                 "aspect ratio: another camera, or a crop?): the goal is in the demonstrations' "
@@ -392,6 +393,11 @@ class RewardFunction:
             raise InputError(
                 f"this takes one (H, W, 3) RGB image, got shape {img.shape}: for a batch "
                 f"(N, H, W, 3) use rf.{batched}(frames) or rf.evaluate(frames)"
+            )
+        if img.ndim == 3 and img.shape[0] == 3 and img.shape[-1] != 3:
+            raise InputError(
+                f"this takes one (H, W, 3) RGB image, got shape {img.shape}: channels first? "
+                f"use image.transpose(1, 2, 0)"
             )
         if img.ndim != 3 or img.shape[-1] != 3:
             raise InputError(

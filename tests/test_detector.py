@@ -156,9 +156,12 @@ def test_a_pt_of_another_run_is_refused_and_old_files_load(detector, tmp_path):
     torch.manual_seed(1)
     other = Detector(SpatialEncoder(2, 8), (24, 32), threshold=0.1, name="cow")
     other.save(tmp_path / "b.pt")
+    Detector(SpatialEncoder(3, 8), (24, 32), threshold=0.1).save(tmp_path / "deeper.pt")
+    for copied in ("b.pt", "deeper.pt"):  # of the same shape, and of another network's
+        (tmp_path / "a.pt").write_bytes((tmp_path / copied).read_bytes())
+        with pytest.raises(InputError, match="'.*a.json' was written with .*different runs"):
+            Detector.load(tmp_path / "a.pt")
     (tmp_path / "a.pt").write_bytes((tmp_path / "b.pt").read_bytes())
-    with pytest.raises(InputError, match="'.*a.json' was written with .*different runs"):
-        Detector.load(tmp_path / "a.pt")
     meta_file = tmp_path / "a.json"
     meta = json.loads(meta_file.read_text())
     meta["weights_sha256"] = "not a digest"

@@ -154,11 +154,11 @@ def test_onnxruntime_threads_follow_omp_num_threads(exported, monkeypatch):
 
     monkeypatch.setattr(ort, "InferenceSession", spy)
     graph = exported["boxed"][1].path
-    for value in ("1", "3", "", "all", "0"):
+    for value in ("1", "3", "4,2", "", "all", "0", "\u00b2"):  # "²" is a digit to isdigit
         monkeypatch.setenv("OMP_NUM_THREADS", value)
         OnnxGraph(graph)
     OnnxGraph(graph, threads=2)  # an explicit number wins
-    assert seen == [1, 3, 0, 0, 0, 2]  # 0: onnxruntime's own default (every core)
+    assert seen == [1, 3, 4, 0, 0, 0, 0, 2]  # 0: onnxruntime's own default (every core)
 
 
 def test_empty_batch(exported):

@@ -944,6 +944,8 @@ CORRUPTIONS = {
     "json-garbage": lambda pt: pt.with_suffix(".json").write_bytes(b"\xff\xfe{"),
     "json-nested-deep": lambda pt: pt.with_suffix(".json").write_bytes(b"[" * 10**5 + b"]" * 10**5),
     "json-other-fingerprint": lambda pt: _edit_json(pt, _set("fingerprint", "f" * 64)),
+    # `train --keep-interrupted` writes the fingerprint too: a best-so-far model, not finished
+    "json-interrupted": lambda pt: _edit_json(pt, _set("interrupted", True)),
     "json-missing": lambda pt: pt.with_suffix(".json").unlink(),
 }
 

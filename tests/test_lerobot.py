@@ -245,7 +245,7 @@ def test_episode_metadata_that_would_lose_frames_is_refused(datasets, tmp_path, 
 
 
 @pytest.mark.parametrize("layout", [LAYOUTS[0], LAYOUTS[2]], ids=lambda v: "-".join(v))
-@pytest.mark.parametrize("factor", [0.5, 2.0])
+@pytest.mark.parametrize("factor", [0.5, 0.9, 1.2, 2.0])  # 0.9, 1.2: a drift over the frames
 def test_video_of_another_rate_than_the_metadata_is_refused(datasets, tmp_path, layout, factor):
     """Frame i is read at from_timestamp + i / fps: with info.json's fps half the video's,
     every episode after the first began with the previous one's last frame, exit 0."""
@@ -260,9 +260,9 @@ def test_video_of_another_rate_than_the_metadata_is_refused(datasets, tmp_path, 
     ds = LeRobotDataset.open(root)
     ep = ds.episodes(CAMERA)[1]
     for read in (lambda: list(iter_episode(ep, ds.fps)), lambda: read_episode_ends(ep, ds.fps, 5)):
-        with pytest.raises(InputError, match="frames/s .* video and metadata disagree") as err:
+        with pytest.raises(InputError, match="s apart as meta/info.json's fps .* disagree") as err:
             read()
-        assert "\n" not in str(err.value) and "meta/info.json says" in str(err.value)
+        assert "\n" not in str(err.value)
 
 
 def test_a_dataset_listed_twice_is_refused(datasets, tmp_path):

@@ -314,16 +314,31 @@ def test_one_failed_object_keeps_the_others(tmp_path, caplog):
     assert not (tmp_path / "out" / "goal.json").exists()
 
 
-def test_nothing_to_train_but_a_failed_object_is_one_line(tmp_path, capsys):
-    """With no other detector to train, the planning's reason is said once, by the error."""
-    world = make_world(tmp_path / "w", short_blue=True)
+def _blue_only(root: Path, name: str, frames: int) -> Path:
+    """`make_world`'s task with its blue object alone, blue's video `frames` long."""
+    world = make_world(root, short_blue=True)  # 4 frames
+    for extra in sorted((root / "objects" / "blue").iterdir())[frames:]:
+        extra.unlink()
     task = json.loads(world.read_text())
-    task["objects"] = {"blue": task["objects"]["blue"]}
+    task.update(name=name, objects={"blue": task["objects"]["blue"]})
     world.write_text(json.dumps(task))
-    args = ["-q", "extract", str(world), "--out", str(tmp_path / "out")]
-    assert main([*args, "--cache-dir", str(tmp_path / "cache")]) == 2
+    return world
+
+
+def test_nothing_to_train_but_a_failed_object_is_one_line(tmp_path, capsys, caplog):
+    """With no other detector to train, the planning's reason is said once, by the error;
+    a later task's reason, which that error does not name, is said before it."""
+    one = _blue_only(tmp_path / "a", "a", 4)
+    args = ["-q", "extract", "--cache-dir", str(tmp_path / "cache")]
+    assert main([*args, str(one), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "1 of 1 detectors failed" in err and "frames" in err
+    assert len(err.splitlines()) == 1 and "1 of 1 detectors failed" in err and "4 frames" in err
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
+    assert main([*args, str(one), str(_blue_only(tmp_path / "b", "b", 3))]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "a/objects/blue' has 4 frames" in err, err
+    said = [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING]
+    assert len(said) == 1 and "has 3 frames" in said[0], said  # b's, which no error names
 
 
 def _cut_off_demo(world: Path) -> Path:

@@ -494,15 +494,15 @@ class _FixedDetector:
 
 
 def test_images_of_another_aspect_ratio_are_scored_with_one_warning(caplog):
-    """4:3 demonstrations; a 16:9 image is another camera (or a crop): said once per size."""
+    """4:3 demonstrations; a 16:9 image is another camera (or a crop): said once."""
     spec = _relational_reward().spec  # 320x240
     rf = RewardFunction(spec, {"cow": _FixedDetector((1.0, 2.0)), "cube": _FixedDetector((3, 4))})
     with caplog.at_level("WARNING", logger="lfd_nemo.reward"):
         rf.rewards(np.zeros((2, 480, 640, 3), np.uint8))  # the same camera, larger: silent
         rf.rewards(np.zeros((1, 239, 321, 3), np.uint8))  # a rounded resize: silent
         assert not caplog.records
-        for _ in range(3):
-            assert rf.rewards(np.zeros((1, 432, 768, 3), np.uint8)).shape == (1,)
+        for shape in [(1, 432, 768, 3)] * 3 + [(1, 100, 300, 3)]:
+            assert rf.rewards(np.zeros(shape, np.uint8)).shape == (1,)
     said = [r.getMessage() for r in caplog.records]
     assert len(said) == 1 and "768x432 images" in said[0] and "320x240" in said[0], said
 
@@ -517,6 +517,7 @@ def test_one_image_of_another_shape_says_how_to_make_it_rgb():
         ((240, 320), "COLOR_GRAY2RGB"),
         ((240, 320, 1), "COLOR_GRAY2RGB"),
         ((240, 320, 4), r"RGBA: image\[..., :3\]"),
+        ((3, 240, 320), r"channels first\? use image.transpose\(1, 2, 0\)"),
     ]:
         with pytest.raises(InputError, match=hint) as err:
             rf.success(np.zeros(shape, np.uint8))
