@@ -24,7 +24,7 @@ import yaml
 
 from benchmarks import lerobot_fixtures as lf
 from lfd_nemo.config import TaskConfig
-from lfd_nemo.pipeline import extract
+from lfd_nemo.pipeline import ExtractError, extract
 
 ROOT = Path(__file__).resolve().parents[1]
 CAMERA = "observation.images.top"
@@ -79,7 +79,11 @@ def main() -> None:
     runs = {}
     for name, t in (("mp4", task), ("lerobot", lr_task)):
         t0 = time.perf_counter()
-        res = extract(t, work / f"out_{name}", cache_dir=args.cache_dir, recording=False)
+        try:
+            res = extract(t, work / f"out_{name}", cache_dir=args.cache_dir, recording=False)
+        except ExtractError as err:  # written; an object unseen somewhere is compared as it is
+            print(f"note: {name}: {err}")
+            res = err.result
         runs[name] = res.goal
         print(
             f"extract on {name}: {time.perf_counter() - t0:.1f} s, trained {res.trained or 'none'}"

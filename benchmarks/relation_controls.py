@@ -45,9 +45,14 @@ SEED = 0
 
 def _extract(task: str, out: Path, cache: Path) -> Path:
     from lfd_nemo.config import TaskConfig
-    from lfd_nemo.pipeline import extract
+    from lfd_nemo.pipeline import ExtractError, extract
 
-    result = extract(TaskConfig.load(Path("tasks") / f"{task}.yaml"), out / task, cache_dir=cache)
+    config = TaskConfig.load(Path("tasks") / f"{task}.yaml")
+    try:
+        result = extract(config, out / task, cache_dir=cache)
+    except ExtractError as err:  # written; an object unseen somewhere is read as it is
+        print(f"note: {task}: {err}")
+        result = err.result
     if result.trained:
         print(f"note: {task} trained {', '.join(result.trained)} (not in the cache)")
     return Path(result.paths["goal"])
