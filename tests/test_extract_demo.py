@@ -7,7 +7,7 @@ task.
 
 The detectors train without restarts (`BUDGET`): one run of the default's 120 steps each,
 instead of three restarts and 280 steps; everything else is the default config, the cable's
-larger input included (120x160). Trained cold, the default budget takes 12-20 minutes on a
+larger input included (120x160). Trained cold, the default budget takes about 12 minutes on a
 2-core machine without bf16 (737 s on 2026-12-24), more than the rest of the suite; how
 good it is, over seeds, is measured by `benchmarks.seeds` (docs/benchmarks.md).
 ``LFD_NEMO_E2E_BUDGET=default`` runs this module on the default budget.
