@@ -308,11 +308,13 @@ def test_learns_synthetic_square(synthetic_clip):
     """Issue 2 'Done when': error < 3 % of the diagonal, `present` separates the clips."""
     from conftest import make_synthetic_frames
 
-    # One run of the default's 120 steps, no restarts (the default: 3 restarts, 280 steps in
-    # all; 96 s against 40 s here). Measured 2026-12-18, seeds 0-4, fp32: error 0.41-0.47 px,
-    # present 100 % / 0 % of the negatives, box centre 0.8-1.0 px off, IoU 0.63-0.68; seeds
-    # 3 and 4 passed through a redraw (their first draws agreed with motion on 6 % and 2 %).
-    cfg = TrainConfig(height=48, restarts=1)
+    # One run of 60 steps, no restarts (the default: 3 restarts, 280 steps in all). Measured
+    # 2026-12-24, seeds 0-4, fp32, 2 threads: error 0.44-0.57 px, present 100 % / 0 % of the
+    # negatives, every box holding the square, 14-16 px wide, its centre 0.7-1.0 px off, IoU
+    # 0.63-0.72, in 20-24 s (seeds 3 and 4: 36-38 s through a redraw, their first draws
+    # agreeing with motion on 0 % and 2 %). The default's 120 steps (2026-12-18): error
+    # 0.41-0.47 px, IoU 0.63-0.68, 42-44 s in the suite.
+    cfg = TrainConfig(height=48, steps=60, restarts=1)
     det = train_detector(synthetic_clip.positive, [synthetic_clip.negative_dir], cfg)
     # held-out clip: new background noise and trajectory phase (other seed)
     pos, neg, xy = make_synthetic_frames(seed=1)
