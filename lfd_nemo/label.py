@@ -271,9 +271,9 @@ def next_columns(labels: Any) -> dict[str, np.ndarray]:
     """``index`` -> next.* values from a sidecar table (sorted by ``index``).
 
     Returns:
-        ``{"index": (N,) int64, "next.reward": (N,) float32, "next.success": (N,) bool,
-        "next.done": (N,) bool}``: per frame t the reward and success of frame t+1 of its
-        episode; an episode's last frame keeps its own and is done.
+        ``{"index": (N,) int64, "episode_index": (N,) int64, "next.reward": (N,) float32,
+        "next.success": (N,) bool, "next.done": (N,) bool}``: per frame t the reward and
+        success of frame t+1 of its episode; an episode's last frame keeps its own and is done.
     """
     idx = np.asarray(labels.column("index"), dtype=np.int64)
     ep = np.asarray(labels.column("episode_index"), dtype=np.int64)
@@ -286,6 +286,7 @@ def next_columns(labels: Any) -> dict[str, np.ndarray]:
     nxt = np.minimum(nxt, len(idx) - 1)
     return {
         "index": idx,
+        "episode_index": ep,
         "next.reward": reward[nxt].astype(np.float32),
         "next.success": success[nxt],
         "next.done": last,
@@ -296,9 +297,10 @@ def write_labelled_copy(dataset: str | Path, sidecar: str | Path, out: str | Pat
     """Copy a LeRobot dataset to `out` with ``next.reward``/``next.success``/``next.done``.
 
     Every frame parquet under ``data/`` gets the three columns (looked up by ``index``),
-    ``meta/info.json`` declares them as features and ``meta/stats.json`` (when present) gets
-    their statistics. Videos and the other metadata are copied unchanged. The copy is built
-    in a temporary folder next to `out` and renamed into place, so `out` is whole or absent.
+    ``meta/info.json`` declares them as features; ``meta/stats.json`` and v2.1's per-episode
+    ``meta/episodes_stats.jsonl`` (each when present) get their statistics. Videos and the
+    other metadata are copied unchanged. The copy is built in a temporary folder next to
+    `out` and renamed into place, so `out` is whole or absent.
 
     Raises:
         InputError: `out` exists, or the sidecar does not cover every frame of the dataset.
@@ -362,16 +364,36 @@ def _update_meta(root: Path, cols: dict[str, np.ndarray]) -> None:
     stats_path = root / "meta" / "stats.json"
     if stats_path.is_file():
         stats = json.loads(stats_path.read_text(encoding="utf-8"))
-        for name in NEXT_FEATURES:
-            v = cols[name].astype(np.float64)
-            stats[name] = {
-                "min": [float(v.min())],
-                "max": [float(v.max())],
-                "mean": [float(v.mean())],
-                "std": [float(v.std())],
-                "count": [int(v.size)],
-            }
+        stats.update({name: _feature_stats(cols[name]) for name in NEXT_FEATURES})
         write_text_atomic(stats_path, json.dumps(stats, indent=4))
+    # v2.1: LeRobot's loader aggregates its statistics from the per-episode ones
+    episodes_path = root / "meta" / "episodes_stats.jsonl"
+    if episodes_path.is_file():
+        rows = []
+        for line in episodes_path.read_text(encoding="utf-8").splitlines():
+            if not line.strip():
+                continue
+            row = json.loads(line)
+            mine = cols["episode_index"] == int(row["episode_index"])
+            row.setdefault("stats", {}).update(
+                {name: _feature_stats(cols[name][mine]) for name in NEXT_FEATURES}
+            )
+            rows.append(json.dumps(row))
+        write_text_atomic(episodes_path, "".join(r + "\n" for r in rows))
+
+
+def _feature_stats(values: np.ndarray) -> dict[str, list[float] | list[int]]:
+    """LeRobot's statistics of a scalar feature: min, max, mean, std and count, as lists."""
+    v = values.astype(np.float64)
+    if not v.size:  # an episode the sidecar does not cover cannot be in a copy (checked)
+        return {"min": [0.0], "max": [0.0], "mean": [0.0], "std": [0.0], "count": [0]}
+    return {
+        "min": [float(v.min())],
+        "max": [float(v.max())],
+        "mean": [float(v.mean())],
+        "std": [float(v.std())],
+        "count": [int(v.size)],
+    }
 
 
 __all__ = ["LabelResult", "label_dataset", "next_columns", "write_labelled_copy"]

@@ -187,6 +187,35 @@ def test_copy_has_next_reward_success_done(dataset, spec, tmp_path):
         write_labelled_copy(dataset, side, out)
 
 
+def test_copy_extends_the_statistics_lerobot_reads(spec, tmp_path):
+    """stats.json and v2.1's episodes_stats.jsonl (which LeRobot's v2.1 loader aggregates)
+    gain next.*'s statistics; what they held is kept."""
+    root = lf.write_v21(tmp_path / "ds", [lf.mp4_frames(p) for p in DEMOS[:2]], CAMERA)
+    theirs = {"min": [0.0], "max": [1.0], "mean": [0.5], "std": [0.1], "count": [7]}
+    (root / "meta" / "stats.json").write_text(json.dumps({"action": theirs}))
+    rows = [{"episode_index": e, "stats": {"action": theirs}} for e in (0, 1)]
+    (root / "meta" / "episodes_stats.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    side = label_dataset(spec, root, CAMERA, tmp_path / "r.parquet").output
+    out = write_labelled_copy(root, side, tmp_path / "copy")
+    cols = next_columns(pq.read_table(side))
+    stats = json.loads((out / "meta" / "stats.json").read_text())
+    assert stats["action"] == theirs and stats["next.reward"]["count"] == [len(cols["index"])]
+    np.testing.assert_allclose(stats["next.reward"]["mean"], [cols["next.reward"].mean()], 1e-6)
+    lines = (out / "meta" / "episodes_stats.jsonl").read_text().splitlines()
+    for e, line in enumerate(lines):
+        row = json.loads(line)
+        mine = cols["episode_index"] == e
+        assert row["episode_index"] == e and row["stats"]["action"] == theirs
+        assert row["stats"]["next.done"]["count"] == [int(mine.sum())]
+        assert row["stats"]["next.done"]["max"] == [1.0]  # each episode ends once
+        np.testing.assert_allclose(
+            row["stats"]["next.reward"]["max"], [cols["next.reward"][mine].max()], 1e-6
+        )
+    assert len(lines) == 2
+    # the dataset itself is left as it was
+    assert "next.reward" not in (root / "meta" / "episodes_stats.jsonl").read_text()
+
+
 def test_next_columns_hand_computed():
     pa = pytest.importorskip("pyarrow")
     t = pa.table(
