@@ -190,8 +190,8 @@ def export(source: str | Path, output: str | Path) -> Exported:
     source, output = Path(source), Path(output)
     refuse_special(output, "ONNX graph")  # a folder such as '.': said as such
     if output.suffix.lower() != ".onnx":  # a .pt or .json there would be another output
-        fixed = output.with_name(output.stem) if output.stem.lower().endswith(".onnx") else None
-        fixed = fixed or output.with_suffix(".onnx")  # x.onnx.tmp -> x.onnx, not x.onnx.onnx
+        double = output.stem.lower().endswith(".onnx")  # x.onnx.tmp -> x.onnx, not x.onnx.onnx
+        fixed = output.with_name(output.stem) if double else output.with_suffix(".onnx")
         example = f": e.g. -o {fixed}" if output.stem else ""
         raise InputError(
             f"ONNX output '{output}' must end in .onnx (a graph written over a detector or a "

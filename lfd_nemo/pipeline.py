@@ -199,7 +199,7 @@ def load_cached(pt: Path, fp: str, warn: bool = True) -> Any:
         if warn:
             logger.warning("cached detector %s is unreadable (%s): training it again", pt, err)
         return None
-    if det.metadata.get("interrupted") and det.metadata.get("fingerprint") == fp:
+    if det.metadata.get("interrupted"):
         # `train --keep-interrupted` records the fingerprint too: its best-so-far model is
         # not the finished detector the cache promises
         if warn:
