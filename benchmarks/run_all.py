@@ -625,10 +625,11 @@ def _write_docs(opts: Options, results: dict, cfg: Any) -> None:
             else ab.markdown_ablations(abl, abl.get("_plot"))
         )
         text = replace_block(text, "ablations", body)
+    from benchmarks.targets import SPREAD_FIGURE
     from benchmarks.targets import markdown as seeds_markdown
 
     command = "python -m benchmarks.run_all " + ("--quick" if opts.quick else "--seeds")
-    body = seeds_markdown(_seed_records(opts), command)
+    body = seeds_markdown(_seed_records(opts), command, figure=doc.parent / SPREAD_FIGURE)
     text = replace_block(text, "seeds", body, after="accuracy")
     doc.parent.mkdir(parents=True, exist_ok=True)
     tmp = doc.with_name(f".{doc.name}.{os.getpid()}.tmp")

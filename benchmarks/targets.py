@@ -3,6 +3,7 @@
 `targets` computes each target's value and pass/fail from the records that
 `benchmarks.seeds` makes (setting -> rows of the studies' record formats); `markdown` renders
 the ``seeds`` section of docs/benchmarks.md from a records folder: the targets first, then
+(with ``figure``) `plot_spread`'s picture of every run against the target lines, then
 per-seed tables (tabletop and bin per object and seed, the bundled tasks per seed and task,
 the real clip per split and seed).
 """
@@ -202,6 +203,170 @@ def targets(records: Mapping[str, Sequence[dict]]) -> list[Target]:
     return out + _demo_targets(list(records.get("demos", ())), seeds)
 
 
+# -------------------------------------------------------------------------- the figure
+
+SPREAD_FIGURE = "bench_seeds.png"  # beside the markdown file the seeds section is in
+ALL = "all"  # the column of a panel that holds each seed's mean over the setting's runs
+
+
+@dataclass(frozen=True)
+class Panel:
+    """One panel of `plot_spread`: a value per column and seed, and the targets' lines.
+
+    Attributes:
+        title: the panel's title.
+        ylabel: what the values are.
+        values: column -> seed -> value; column `ALL` holds each seed's mean over the
+            other columns (tabletop and bin: the mean over objects that "worst seed" is of).
+        means: column -> the mean over its seeds.
+        lines: (value, label, scope) of each target: drawn over every column (scope
+            ``"every"``: each dot must be under it, or over for a minimum), over the `ALL`
+            column only (``"all"``: a mean or worst seed of the means), or over the other
+            columns (``"columns"``: each column's mean).
+    """
+
+    title: str
+    ylabel: str
+    values: dict[str, dict[int, float]]
+    means: dict[str, float]
+    lines: tuple[tuple[float, str, str], ...]
+
+
+def _panel(
+    rows: Sequence[dict], column: str, value: str, title: str, ylabel: str, lines, all_of=True
+) -> Panel:
+    values: dict[str, dict[int, float]] = {}
+    for r in rows:
+        values.setdefault(str(r[column]), {})[r["seed"]] = float(r[value])
+    values = dict(sorted(values.items()))
+    if all_of:
+        seeds = sorted({s for v in values.values() for s in v})
+        values[ALL] = {s: float(np.mean([v[s] for v in values.values() if s in v])) for s in seeds}
+    means = {c: float(np.mean(list(v.values()))) for c, v in values.items()}
+    return Panel(title, ylabel, values, means, tuple(lines))
+
+
+def spread_panels(records: Mapping[str, Sequence[dict]]) -> list[Panel]:
+    """What `plot_spread` draws: every run of the real clip, tabletop and bin records
+    (one variant's), with issue 13's target lines; settings without records are left out."""
+    out = []
+    real = list(records.get("real", ()))
+    if real:
+        out.append(
+            _panel(
+                real,
+                "split",
+                "error",
+                "Real clip: distance to the person's centre",
+                "% of the diagonal",
+                [(REAL_ERROR_MEAN, "mean", "all"), (REAL_ERROR_WORST, "every run", "every")],
+            )
+        )
+        out.append(
+            _panel(
+                real,
+                "split",
+                "inside",
+                "Real clip: test detections inside the person's box",
+                "% of test frames",
+                [(REAL_INSIDE_MIN, "every run", "every")],
+                all_of=False,
+            )
+        )
+    for key, name, lines in (
+        (
+            "tabletop",
+            "Tabletop",
+            [
+                (TABLETOP_MEAN, "mean", "all"),
+                (TABLETOP_WORST_SEED, "worst seed", "all"),
+                (TABLETOP_OBJECT_MEAN, "each object's mean", "columns"),
+            ],
+        ),
+        ("bin", "Bin", [(BIN_MEAN, "mean", "all"), (BIN_WORST_SEED, "worst seed", "all")]),
+    ):
+        rows = list(records.get(key, ()))
+        if rows:
+            title = f"{name}: distance to the object's centre"
+            out.append(_panel(rows, "object", "error", title, "% of the diagonal", lines))
+    return out
+
+
+def plot_spread(records: Mapping[str, Sequence[dict]], path: Path) -> Path | None:
+    """Every run of `spread_panels` as one dot per seed, each column's mean as a bar, the
+    targets as dashed lines; written to ``path`` (PNG). None when there is nothing to draw
+    or matplotlib is not installed (the tables say the same)."""
+    panels = spread_panels(records)
+    if not panels:
+        return None
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        logger.warning("matplotlib not installed: no plot %s (pip install matplotlib)", path)
+        return None
+    seeds = sorted({s for p in panels for v in p.values.values() for s in v})
+    colours = dict(zip(seeds, plt.get_cmap("tab10").colors, strict=False))
+    fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.6), squeeze=False)
+    for ax, panel in zip(axes[0], panels, strict=True):
+        columns = list(panel.values)
+        for i, c in enumerate(columns):
+            ax.bar(i, panel.means[c], width=0.6, color="0.85", zorder=1)
+            n = len(panel.values[c])
+            for j, (seed, v) in enumerate(sorted(panel.values[c].items())):
+                dx = 0.36 * (j / max(1, n - 1) - 0.5) if n > 1 else 0.0
+                ax.scatter(
+                    i + dx,
+                    v,
+                    s=18,
+                    color=colours[seed],
+                    zorder=3,
+                    label=f"seed {seed}" if i == 0 else None,
+                )
+        for value, label, scope in panel.lines:
+            x0, x1 = {
+                "every": (-0.45, len(columns) - 0.55),
+                "all": (len(columns) - 1.45, len(columns) - 0.55),
+                "columns": (-0.45, len(columns) - 1.55),
+            }[scope]
+            ax.hlines(value, x0, x1, color="C3", ls="--", lw=1, zorder=2)
+            ax.annotate(
+                f"{label} {value:g}",
+                (x1, value),
+                xytext=(0, 2),
+                textcoords="offset points",
+                ha="right",
+                va="bottom",
+                fontsize=7,
+                color="C3",
+            )
+        ax.set_xticks(range(len(columns)), columns, rotation=30, ha="right", fontsize=8)
+        ax.set_xlim(-0.6, len(columns) - 0.4)
+        ax.set_title(panel.title, fontsize=9)
+        ax.set_ylabel(panel.ylabel, fontsize=8)
+        top = max([max(v.values()) for v in panel.values.values()] + [v[0] for v in panel.lines])
+        if panel.ylabel.startswith("% of test"):
+            low = min(min(v.values()) for v in panel.values.values())
+            ax.set_ylim(min([low] + [v[0] for v in panel.lines]) - 1, 100.5)
+        else:
+            ax.set_ylim(0, 1.1 * top)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0][0].legend(fontsize=7, loc="upper left")
+    fig.suptitle(
+        "Every run against issue 13's targets (dots: seeds; grey bars: means over seeds; "
+        f"'{ALL}': each seed's mean over the columns; real clip columns: the held-out "
+        "visitors of a split; red: a target, over the columns it applies to)",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 # ------------------------------------------------------------------------- the section
 
 
@@ -310,13 +475,19 @@ def how_to() -> str:
     )
 
 
-def markdown(records_dir: Path, command: str = "python -m benchmarks.run_all --seeds") -> str:
+def markdown(
+    records_dir: Path,
+    command: str = "python -m benchmarks.run_all --seeds",
+    figure: Path | None = None,
+) -> str:
     """The ``seeds`` section of docs/benchmarks.md, from the records in ``records_dir``.
 
     Args:
         records_dir: a records folder of `benchmarks.seeds`.
         command: what made the records, for the text; one ending in ``--seeds`` gets the
             records' seeds appended.
+        figure: where to draw `plot_spread`'s PNG, linked by its name (so it belongs beside
+            the markdown file); None: no figure.
     """
     from benchmarks import real_study
 
@@ -355,6 +526,8 @@ def markdown(records_dir: Path, command: str = "python -m benchmarks.run_all --s
     ]
     lines += [f"| {t.text} | {t.measured} | {_verdict(t.ok)} | {t.runs} |" for t in found]
     lines.append("")
+    if figure is not None and plot_spread(records, figure) is not None:
+        lines += [f"![every run against the targets]({figure.name})", ""]
     for key, title in (("tabletop", "Tabletop"), ("bin", "Bin")):
         if records[key]:
             lines += [
@@ -401,7 +574,8 @@ def write_section(doc: Path, records: Path, command: str) -> None:
     from benchmarks.run_all import replace_block
 
     text = doc.read_text() if doc.is_file() else ""
-    text = replace_block(text, "seeds", markdown(records, command), after="accuracy")
+    body = markdown(records, command, figure=doc.parent / SPREAD_FIGURE)
+    text = replace_block(text, "seeds", body, after="accuracy")
     tmp = doc.with_name(f".{doc.name}.{os.getpid()}.tmp")
     tmp.write_text(text)
     os.replace(tmp, doc)

@@ -170,6 +170,31 @@ def test_seeds_section_leads_with_the_targets(tmp_path):
     assert "8: 4 splits x 2 seeds" in text  # what each value is computed over
 
 
+def test_spread_figure_draws_every_run_and_each_seeds_mean(tmp_path):
+    import json
+
+    from benchmarks.targets import ALL, SPREAD_FIGURE, markdown, spread_panels
+
+    records = _seed_records()
+    records["tabletop"][0]["error"] = records["tabletop"][1]["error"] = 6.0  # cow, seeds 0, 1
+    real_error, real_inside, tabletop, bin_ = spread_panels(records)
+    assert list(tabletop.values) == ["cow", "cube", ALL]
+    assert tabletop.values["cow"] == {0: 6.0, 1: 6.0, 2: 1.0, 3: 1.0, 4: 1.0}
+    assert tabletop.values[ALL] == {0: 3.5, 1: 3.5, 2: 1.0, 3: 1.0, 4: 1.0}  # the seed means
+    assert tabletop.means["cow"] == 3.0 and tabletop.means[ALL] == 2.0
+    assert ALL not in real_inside.values and len(real_error.values) == 5  # 4 splits + all
+    assert {scope for *_, scope in tabletop.lines} == {"all", "columns"}
+    assert bin_.title.startswith("Bin") and spread_panels({}) == []
+
+    for setting, rows in records.items():
+        (tmp_path / f"{setting}.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    figure = tmp_path / "docs" / SPREAD_FIGURE
+    text = markdown(tmp_path, figure=figure)
+    assert f"]({SPREAD_FIGURE})" in text
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert SPREAD_FIGURE not in markdown(tmp_path)  # no figure asked, none linked
+
+
 def _fake_record(calls):
     """A `benchmarks.seeds.run_job` that trains nothing and notes the jobs it gets."""
 
