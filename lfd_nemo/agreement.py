@@ -22,6 +22,9 @@ one detection pass and is returned unchanged.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
 
 from lfd_nemo.motion import background, evenly, foreground
@@ -31,6 +34,23 @@ AGREEMENT_FRAMES = 600  # held-out positive frames checked (evenly spaced)
 MIN_FRAMES = 20  # fewer held-out frames with any foreground: no verdict (None)
 TOLERANCE = 1  # cells between the reported centre and the foreground
 REDRAW_SEED_STEP = 1000  # draw k trains with seed + k * REDRAW_SEED_STEP
+
+
+def self_check_note(metadata: Mapping[str, Any]) -> str | None:
+    """What a user is told about a detector whose kept draw still disagrees with motion
+    (``metadata["agreement"]`` below `AGREEMENT_MIN` after its redraws); None for one that
+    agrees, has no verdict, or predates the check. Its locations may be the background's."""
+    agreement = metadata.get("agreement")
+    if not isinstance(agreement, int | float) or agreement >= AGREEMENT_MIN:
+        return None
+    draws = len(metadata.get("draws") or ()) or 1
+    return (
+        f"self-check failed: the detector's centre lies on what moves in only "
+        f"{100 * agreement:.0f} % of its positive video's held-out frames (a good detector: "
+        f">= {100 * AGREEMENT_MIN:.0f} %, best of {draws} draw{'s' * (draws != 1)}), so its "
+        "locations may be off the object: film the object's video again "
+        "(tasks/README.md, 'Checking the result')"
+    )
 
 
 def redraw_seed(seed: int, k: int) -> int:

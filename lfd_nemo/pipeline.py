@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from lfd_nemo.agreement import self_check_note
 from lfd_nemo.config import TaskConfig
 from lfd_nemo.demos import read_demo_ends
 from lfd_nemo.errors import InputError
@@ -685,7 +686,9 @@ def _goal_and_outputs(
         demos,
         {n: d.detect for n, d in dets.detectors.items()},
     )
-    goal = dataclasses.replace(goal, detector_fingerprints=fingerprints)
+    goal = dataclasses.replace(
+        goal, objects=_with_self_checks(goal, dets.detectors), detector_fingerprints=fingerprints
+    )
     reward = build_reward_spec(goal, {n: f"detectors/{n}.pt" for n in task.objects})
     reward = dataclasses.replace(
         reward, detector_fingerprints={n: fingerprints[n] for n in reward.detectors}
@@ -735,6 +738,17 @@ def _goal_and_outputs(
     if result.never_detected or result.motion_unknown:
         raise ExtractError(_unlearned(result, paths["summary"]), result)
     return result
+
+
+def _with_self_checks(goal: GoalSpec, detectors: dict[str, Any]) -> dict[str, Any]:
+    """The goal's objects, with a note on each whose detector failed its motion self-check
+    (`lfd_nemo.agreement.self_check_note`): the summary and goal.json say it beside the
+    locations it may have got wrong."""
+    out = {}
+    for name, o in goal.objects.items():
+        note = self_check_note(detectors[name].metadata)
+        out[name] = o if note is None else dataclasses.replace(o, notes=[*o.notes, note])
+    return out
 
 
 def _unlearned(result: ExtractResult, summary: Path) -> str:

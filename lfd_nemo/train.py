@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from lfd_nemo import __version__
-from lfd_nemo.agreement import AGREEMENT_MIN, motion_agreement, redraw_seed
+from lfd_nemo.agreement import AGREEMENT_MIN, motion_agreement, redraw_seed, self_check_note
 from lfd_nemo.batches import TrainingData
 from lfd_nemo.detector import Detector
 from lfd_nemo.errors import InputError
@@ -513,6 +513,8 @@ def _best_draw(
             for d in draws
         ],
     )
+    if not interrupted and (note := self_check_note(best.metadata)) is not None:
+        logger.warning("%s", note)
     return best
 
 

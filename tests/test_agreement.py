@@ -77,11 +77,23 @@ def test_a_draw_that_disagrees_with_motion_is_trained_again(synthetic_clip, monk
     assert [s for s, _ in steps] == list(range(1, 2 * one + 1)) and steps[-1][1] == 2 * one
 
 
-def test_the_draw_that_agrees_best_is_kept_when_none_agrees(synthetic_clip, monkeypatch):
+def test_the_draw_that_agrees_best_is_kept_when_none_agrees(synthetic_clip, monkeypatch, caplog):
     _agreements(monkeypatch, [0.5, 0.2, 0.4])
     det = train_detector(synthetic_clip.positive, [synthetic_clip.negative], TrainConfig(**TINY))
     assert [d["agreement"] for d in det.metadata["draws"]] == [0.5, 0.2, 0.4]
     assert det.metadata["draw"] == 0 and det.metadata["agreement"] == 0.5
+    failed = [r.getMessage() for r in caplog.records if "self-check failed" in r.getMessage()]
+    assert failed == [ag.self_check_note(det.metadata)], failed  # said once, of the kept draw
+    assert "50 %" in failed[0] and "best of 3 draws" in failed[0]
+
+
+def test_self_check_note_only_for_a_kept_draw_below_the_bar():
+    assert ag.self_check_note({"agreement": ag.AGREEMENT_MIN}) is None
+    assert ag.self_check_note({"agreement": 0.95, "draws": [{}]}) is None
+    assert ag.self_check_note({"agreement": None}) is None  # no verdict
+    assert ag.self_check_note({}) is None  # a detector from before the check
+    note = ag.self_check_note({"agreement": 0.364, "draws": [{}]})
+    assert note is not None and "36 %" in note and "best of 1 draw)" in note, note
 
 
 @pytest.mark.parametrize(("redraws", "value"), [(0, 0.1), (2, 0.9), (2, None)])

@@ -293,6 +293,30 @@ def test_objects_found_at_one_end_only_are_an_error_after_the_outputs(
     assert goal.relevant_objects == []
 
 
+def test_a_detector_that_failed_its_self_check_is_named_beside_its_locations(tmp_path):
+    """A detector whose best draw still disagrees with motion: the summary and goal.json
+    say so on its row (its locations may be the background's); the others have no note."""
+    task = TaskConfig.load(make_world(tmp_path / "w"))
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    run(task, out, cache)
+    set_thresholds(cache, -1e9)
+    for meta in (cache / "detectors").glob("*.json"):
+        d = json.loads(meta.read_text())
+        if d["name"] == "red":
+            d["agreement"], d["draws"] = 0.42, [{"seed": 0, "agreement": 0.3}] * 3
+        else:
+            d["agreement"] = 0.95
+        meta.write_text(json.dumps(d))
+    result = extract(task, out, cache_dir=cache)
+    assert result.trained == []  # the cached detectors, not retrained
+    goal = GoalSpec.load(out / "goal.json")
+    (note,) = [n for n in goal.objects["red"].notes if "self-check" in n]
+    assert "42 %" in note and "3 draws" in note and "tasks/README.md" in note, note
+    assert not any("self-check" in n for n in goal.objects["blue"].notes)
+    (row,) = [r for r in (out / "summary.md").read_text().splitlines() if r.startswith("| red ")]
+    assert "self-check failed" in row
+
+
 def test_one_failed_object_keeps_the_others(tmp_path, caplog):
     caplog.set_level(logging.INFO)
     task = TaskConfig.load(make_world(tmp_path / "w", short_blue=True))
