@@ -219,6 +219,7 @@ def _started(chunks: Iterator[T]) -> Iterator[T]:
 
 
 def _cmd_detect(args: argparse.Namespace) -> int:
+    from lfd_nemo.agreement import self_check_note
     from lfd_nemo.detector import Detector
     from lfd_nemo.fileio import check_output, metadata_path, remove_stale_temps
     from lfd_nemo.streams import detect_chunks
@@ -231,6 +232,8 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         remove_stale_temps(args.output.parent)  # a killed run's half-written file
     n = 0
     chunks = _started(detect_chunks(detector, args.video))
+    if (note := self_check_note(detector.metadata)) is not None:  # after the input checks
+        logger.warning("%s: %s", args.detector, note)
     with _csv_sink(args.output) as write:
         write("frame,x,y,confidence,present,x0,y0,x1,y1")
         for det in chunks:

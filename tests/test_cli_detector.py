@@ -6,6 +6,7 @@ import csv
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -100,6 +101,30 @@ def test_detect_stdout(trained, synthetic_clip, capsys):
     assert main(["-q", "detect", str(trained), str(synthetic_clip.negative_dir)]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[0] == "frame,x,y,confidence,present,x0,y0,x1,y1" and len(lines) == 241
+
+
+def test_detect_warns_of_a_detector_that_failed_its_self_check(
+    trained, synthetic_clip, tmp_path, capsys, caplog
+):
+    import json
+    import shutil
+
+    def copy(name: str, agreement: float) -> Path:
+        det = tmp_path / name
+        shutil.copyfile(trained, det)
+        meta = json.loads(trained.with_suffix(".json").read_text())
+        meta["agreement"], meta["draws"] = agreement, [{"seed": 0, "agreement": agreement}]
+        det.with_suffix(".json").write_text(json.dumps(meta))
+        return det
+
+    bad, good = copy("bad.pt", 0.5), copy("good.pt", 0.95)
+    assert main(["-q", "detect", str(bad), str(synthetic_clip.negative_dir)]) == 0
+    warned = [r.getMessage() for r in caplog.records if "self-check failed" in r.getMessage()]
+    assert len(warned) == 1 and warned[0].startswith(f"{bad}: ") and "50 %" in warned[0]
+    assert len(capsys.readouterr().out.splitlines()) == 241  # the detections all the same
+    caplog.clear()
+    assert main(["-q", "detect", str(good), str(synthetic_clip.negative_dir)]) == 0
+    assert not any("self-check" in r.getMessage() for r in caplog.records)
 
 
 def test_detect_on_a_bad_video_writes_one_line_and_no_csv(trained, tmp_path):
