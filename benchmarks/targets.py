@@ -16,6 +16,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -235,9 +236,12 @@ class Panel:
 def _panel(
     rows: Sequence[dict], column: str, value: str, title: str, ylabel: str, lines, all_of=True
 ) -> Panel:
+    """A `Panel` of ``rows``' ``value`` per ``column`` and seed (a run that found nothing is
+    NaN, and so is every mean over it); with ``all_of``, the `ALL` column."""
     values: dict[str, dict[int, float]] = {}
     for r in rows:
-        values.setdefault(str(r[column]), {})[r["seed"]] = float(r[value])
+        v = r.get(value)
+        values.setdefault(str(r[column]), {})[r["seed"]] = np.nan if v is None else float(v)
     values = dict(sorted(values.items()))
     if all_of:
         seeds = sorted({s for v in values.values() for s in v})
@@ -292,6 +296,56 @@ def spread_panels(records: Mapping[str, Sequence[dict]]) -> list[Panel]:
     return out
 
 
+def _draw_panel(ax, panel: Panel, colours: Mapping[int, Any]) -> None:
+    """One `Panel` on ``ax``: a bar per column's mean, a dot per seed (an ``x`` at the top
+    for a run that found nothing), the targets as dashed lines over their columns."""
+    columns = list(panel.values)
+    finite = [v for c in columns for v in panel.values[c].values() if np.isfinite(v)]
+    limits = [v[0] for v in panel.lines]
+    if panel.ylabel.startswith("% of test"):
+        bottom, top = min(finite + limits) - 1, 100.5
+    else:
+        bottom, top = 0.0, 1.1 * max(finite + limits)
+    for i, c in enumerate(columns):
+        if np.isfinite(panel.means[c]):
+            ax.bar(i, panel.means[c] - bottom, bottom=bottom, width=0.6, color="0.85", zorder=1)
+        runs = sorted(panel.values[c].items())
+        for j, (seed, v) in enumerate(runs):
+            dx = 0.36 * (j / (len(runs) - 1) - 0.5) if len(runs) > 1 else 0.0
+            found = bool(np.isfinite(v))
+            ax.scatter(
+                i + dx,
+                v if found else top - 0.04 * (top - bottom),
+                s=18,
+                marker="o" if found else "x",
+                color=colours[seed],
+                zorder=3,
+            )
+    for value, label, scope in panel.lines:
+        x0, x1 = {
+            "every": (-0.45, len(columns) - 0.55),
+            "all": (len(columns) - 1.45, len(columns) - 0.55),
+            "columns": (-0.45, len(columns) - 1.55),
+        }[scope]
+        ax.hlines(value, x0, x1, color="C3", ls="--", lw=1, zorder=2)
+        ax.annotate(
+            f"{label} {value:g}",
+            (x1, value),
+            xytext=(0, 2),
+            textcoords="offset points",
+            ha="right",
+            va="bottom",
+            fontsize=7,
+            color="C3",
+        )
+    ax.set_xticks(range(len(columns)), columns, rotation=30, ha="right", fontsize=8)
+    ax.set_xlim(-0.6, len(columns) - 0.4)
+    ax.set_ylim(bottom, top)
+    ax.set_title(panel.title, fontsize=9)
+    ax.set_ylabel(panel.ylabel, fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+
+
 def plot_spread(records: Mapping[str, Sequence[dict]], path: Path) -> Path | None:
     """Every run of `spread_panels` as one dot per seed, each column's mean as a bar, the
     targets as dashed lines; written to ``path`` (PNG). None when there is nothing to draw
@@ -308,52 +362,17 @@ def plot_spread(records: Mapping[str, Sequence[dict]], path: Path) -> Path | Non
         logger.warning("matplotlib not installed: no plot %s (pip install matplotlib)", path)
         return None
     seeds = sorted({s for p in panels for v in p.values.values() for s in v})
-    colours = dict(zip(seeds, plt.get_cmap("tab10").colors, strict=False))
+    cmap = plt.get_cmap("tab10")
+    colours = {seed: cmap(k % 10) for k, seed in enumerate(seeds)}
     fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.6), squeeze=False)
     for ax, panel in zip(axes[0], panels, strict=True):
-        columns = list(panel.values)
-        for i, c in enumerate(columns):
-            ax.bar(i, panel.means[c], width=0.6, color="0.85", zorder=1)
-            n = len(panel.values[c])
-            for j, (seed, v) in enumerate(sorted(panel.values[c].items())):
-                dx = 0.36 * (j / max(1, n - 1) - 0.5) if n > 1 else 0.0
-                ax.scatter(
-                    i + dx,
-                    v,
-                    s=18,
-                    color=colours[seed],
-                    zorder=3,
-                    label=f"seed {seed}" if i == 0 else None,
-                )
-        for value, label, scope in panel.lines:
-            x0, x1 = {
-                "every": (-0.45, len(columns) - 0.55),
-                "all": (len(columns) - 1.45, len(columns) - 0.55),
-                "columns": (-0.45, len(columns) - 1.55),
-            }[scope]
-            ax.hlines(value, x0, x1, color="C3", ls="--", lw=1, zorder=2)
-            ax.annotate(
-                f"{label} {value:g}",
-                (x1, value),
-                xytext=(0, 2),
-                textcoords="offset points",
-                ha="right",
-                va="bottom",
-                fontsize=7,
-                color="C3",
-            )
-        ax.set_xticks(range(len(columns)), columns, rotation=30, ha="right", fontsize=8)
-        ax.set_xlim(-0.6, len(columns) - 0.4)
-        ax.set_title(panel.title, fontsize=9)
-        ax.set_ylabel(panel.ylabel, fontsize=8)
-        top = max([max(v.values()) for v in panel.values.values()] + [v[0] for v in panel.lines])
-        if panel.ylabel.startswith("% of test"):
-            low = min(min(v.values()) for v in panel.values.values())
-            ax.set_ylim(min([low] + [v[0] for v in panel.lines]) - 1, 100.5)
-        else:
-            ax.set_ylim(0, 1.1 * top)
-        ax.grid(axis="y", alpha=0.3)
-    axes[0][0].legend(fontsize=7, loc="upper left")
+        _draw_panel(ax, panel, colours)
+    handles = [
+        plt.Line2D([], [], ls="", marker="o", ms=4, color=colours[s], label=f"seed {s}")
+        for s in seeds
+    ]
+    handles.append(plt.Line2D([], [], ls="", marker="x", color="k", label="nothing found"))
+    axes[0][0].legend(handles=handles, fontsize=7, loc="upper left")
     fig.suptitle(
         "Every run against issue 13's targets (dots: seeds; grey bars: means over seeds; "
         f"'{ALL}': each seed's mean over the columns; real clip columns: the held-out "
@@ -362,8 +381,10 @@ def plot_spread(records: Mapping[str, Sequence[dict]], path: Path) -> Path | Non
     )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    fig.savefig(tmp, dpi=110)
     plt.close(fig)
+    os.replace(tmp, path)
     return path
 
 

@@ -38,17 +38,23 @@ REDRAW_SEED_STEP = 1000  # draw k trains with seed + k * REDRAW_SEED_STEP
 
 def self_check_note(metadata: Mapping[str, Any]) -> str | None:
     """What a user is told about a detector whose kept draw still disagrees with motion
-    (``metadata["agreement"]`` below `AGREEMENT_MIN` after its redraws); None for one that
-    agrees, has no verdict, or predates the check. Its locations may be the background's."""
+    (``metadata["agreement"]`` below `AGREEMENT_MIN`), with the fix that fits how it was
+    trained; None for one that agrees, has no verdict, or predates the check."""
     agreement = metadata.get("agreement")
     if not isinstance(agreement, int | float) or agreement >= AGREEMENT_MIN:
         return None
     draws = len(metadata.get("draws") or ()) or 1
+    redraws = (metadata.get("config") or {}).get("redraws")
+    if metadata.get("out_of_time"):
+        fix = "its training was cut short by time_budget: give it more time"
+    elif redraws == 0:
+        fix = "no other draw was tried (redraws: 0): allow redraws, or film its video again"
+    else:
+        fix = "as the redraws did not help, its video is the likely cause: film it again"
     return (
-        f"self-check failed: the detector's centre lies on what moves in only "
-        f"{100 * agreement:.0f} % of its positive video's held-out frames (a good detector: "
-        f">= {100 * AGREEMENT_MIN:.0f} %, best of {draws} draw{'s' * (draws != 1)}), so its "
-        "locations may be off the object: film the object's video again "
+        f"self-check failed: the centre lies on what moves in only {100 * agreement:.0f} % "
+        f"of the positive video's held-out frames (kept draw of {draws}; good detectors: "
+        f">= {100 * AGREEMENT_MIN:.0f} %), so its locations may be off the object; {fix} "
         "(tasks/README.md, 'Checking the result')"
     )
 

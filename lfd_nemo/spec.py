@@ -351,7 +351,8 @@ class ObjectGoal:
         start: First-frame statistics, None when the object was never found at a start.
         goal: Last-frame statistics, None when the object was never found at an end.
         demos: One entry per demonstration, in task order.
-        notes: Human-readable remarks (fallback frames used, never detected).
+        notes: Human-readable remarks (fallback frames used, never detected, a detector
+            that failed its motion self-check).
         box_size: Mean ``(width, height)`` px of the object's boxes at the demos' ends
             (extension, issue 13: written when the detector reports boxes), or None.
         relative_to: The goal's frame (extension, issue 15): None for the image frame, else

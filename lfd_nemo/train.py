@@ -514,7 +514,7 @@ def _best_draw(
         ],
     )
     if not interrupted and (note := self_check_note(best.metadata)) is not None:
-        logger.warning("%s", note)
+        logger.warning("positive video %s: %s", pos.path, note)
     return best
 
 

@@ -83,8 +83,10 @@ def test_the_draw_that_agrees_best_is_kept_when_none_agrees(synthetic_clip, monk
     assert [d["agreement"] for d in det.metadata["draws"]] == [0.5, 0.2, 0.4]
     assert det.metadata["draw"] == 0 and det.metadata["agreement"] == 0.5
     failed = [r.getMessage() for r in caplog.records if "self-check failed" in r.getMessage()]
-    assert failed == [ag.self_check_note(det.metadata)], failed  # said once, of the kept draw
-    assert "50 %" in failed[0] and "best of 3 draws" in failed[0]
+    video = synthetic_clip.positive
+    note = ag.self_check_note(det.metadata)
+    assert failed == [f"positive video {video}: {note}"], failed  # once, of the kept draw
+    assert "50 %" in failed[0] and "kept draw of 3;" in failed[0] and "film it again" in failed[0]
 
 
 def test_self_check_note_only_for_a_kept_draw_below_the_bar():
@@ -93,7 +95,12 @@ def test_self_check_note_only_for_a_kept_draw_below_the_bar():
     assert ag.self_check_note({"agreement": None}) is None  # no verdict
     assert ag.self_check_note({}) is None  # a detector from before the check
     note = ag.self_check_note({"agreement": 0.364, "draws": [{}]})
-    assert note is not None and "36 %" in note and "best of 1 draw)" in note, note
+    assert note is not None and "36 %" in note and "kept draw of 1;" in note, note
+    # the fix that fits how it was trained
+    cut = ag.self_check_note({"agreement": 0.5, "out_of_time": True, "config": {"redraws": 2}})
+    assert cut is not None and "give it more time" in cut and "film it" not in cut
+    none = ag.self_check_note({"agreement": 0.5, "config": {"redraws": 0}})
+    assert none is not None and "allow redraws" in none
 
 
 @pytest.mark.parametrize(("redraws", "value"), [(0, 0.1), (2, 0.9), (2, None)])

@@ -311,7 +311,7 @@ def test_a_detector_that_failed_its_self_check_is_named_beside_its_locations(tmp
     assert result.trained == []  # the cached detectors, not retrained
     goal = GoalSpec.load(out / "goal.json")
     (note,) = [n for n in goal.objects["red"].notes if "self-check" in n]
-    assert "42 %" in note and "3 draws" in note and "tasks/README.md" in note, note
+    assert "42 %" in note and "kept draw of 3" in note and "tasks/README.md" in note, note
     assert not any("self-check" in n for n in goal.objects["blue"].notes)
     (row,) = [r for r in (out / "summary.md").read_text().splitlines() if r.startswith("| red ")]
     assert "self-check failed" in row

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from benchmarks.demo_study import markdown
 from benchmarks.seed_study import analyse, parse_variant, variant_name
 from lfd_nemo.train import TrainConfig
@@ -173,7 +175,7 @@ def test_seeds_section_leads_with_the_targets(tmp_path):
 def test_spread_figure_draws_every_run_and_each_seeds_mean(tmp_path):
     import json
 
-    from benchmarks.targets import ALL, SPREAD_FIGURE, markdown, spread_panels
+    from benchmarks.targets import ALL, SPREAD_FIGURE, markdown, spread_panels, write_section
 
     records = _seed_records()
     records["tabletop"][0]["error"] = records["tabletop"][1]["error"] = 6.0  # cow, seeds 0, 1
@@ -188,11 +190,25 @@ def test_spread_figure_draws_every_run_and_each_seeds_mean(tmp_path):
 
     for setting, rows in records.items():
         (tmp_path / f"{setting}.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    figure = tmp_path / "docs" / SPREAD_FIGURE
-    text = markdown(tmp_path, figure=figure)
-    assert f"]({SPREAD_FIGURE})" in text
-    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    doc = tmp_path / "docs" / "benchmarks.md"
+    write_section(doc, tmp_path, "python -m benchmarks.seeds --seeds")
+    assert f"]({SPREAD_FIGURE})" in doc.read_text()
+    assert (doc.parent / SPREAD_FIGURE).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert SPREAD_FIGURE not in markdown(tmp_path)  # no figure asked, none linked
+
+
+def test_spread_figure_of_a_run_that_found_nothing_and_of_many_seeds(tmp_path):
+    from benchmarks.targets import ALL, plot_spread, spread_panels
+
+    records = _seed_records(seeds=range(12))
+    records["tabletop"][0]["error"] = float("nan")  # the cow never detected at seed 0
+    records["bin"][3]["error"] = None
+    (_, _, tabletop, bin_) = spread_panels(records)
+    assert np.isnan(tabletop.values["cow"][0]) and np.isnan(tabletop.means["cow"])
+    assert np.isnan(tabletop.values[ALL][0]) and tabletop.values[ALL][1] == 1.0
+    assert np.isnan(bin_.values["ball"][3])
+    assert plot_spread(records, tmp_path / "f.png") == tmp_path / "f.png"
+    assert [p.name for p in tmp_path.iterdir()] == ["f.png"]  # no temporary file left
 
 
 def _fake_record(calls):
