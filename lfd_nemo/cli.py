@@ -623,6 +623,8 @@ def _ray_arguments(p: argparse.ArgumentParser, job: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The `lfd-nemo` command line: ``--version``, ``-v``/``-q`` (before or after the
+    command), and one subcommand from each ``_add_<command>`` below."""
     parser = _Parser(
         prog="lfd-nemo",
         description="Learn object detectors from motion (NEMO) and task goals from demonstrations.",
@@ -643,6 +645,18 @@ def build_parser() -> argparse.ArgumentParser:
     def command(name: str, help: str) -> argparse.ArgumentParser:
         return sub.add_parser(name, help=help, parents=[common])
 
+    _add_train(command)
+    _add_detect(command)
+    _add_extract(command)
+    _add_reward(command)
+    _add_label(command)
+    _add_export(command)
+    _add_render_demos(command)
+    return parser
+
+
+def _add_train(command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`lfd-nemo train`: one detector from a positive and negative videos."""
     p = command("train", help="train a detector from a positive and negative videos")
     p.add_argument(
         "--positive",
@@ -697,6 +711,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_train)
 
+
+def _add_detect(command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`lfd-nemo detect`: a detector on every frame of a video, as CSV."""
     p = command("detect", help="run a detector on every frame of a video (CSV)")
     p.add_argument("detector", type=_path, metavar="DET.pt")
     p.add_argument("video", type=_path, metavar="VIDEO")
@@ -709,6 +726,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_detect)
 
+
+def _add_extract(command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`lfd-nemo extract`: tasks' goals, rewards and recordings."""
     p = command("extract", help="from demonstrations to goal spec, reward and recording")
     p.add_argument(
         "task",
@@ -748,6 +768,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_extract)
 
+
+def _add_reward(command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`lfd-nemo reward`: the learned reward of every frame of a video, as CSV."""
     p = command("reward", help="the learned reward of every frame of a video (CSV)")
     p.add_argument("spec", type=_path, metavar="reward.json")
     p.add_argument("video", type=_path, metavar="VIDEO")
@@ -766,6 +789,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_reward)
 
+
+def _add_label(command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`lfd-nemo label`: the reward of every frame of a LeRobot dataset."""
     p = command("label", help="the reward of every frame of a LeRobot dataset (sidecar parquet)")
     p.add_argument("spec", type=_path, metavar="reward.json")
     p.add_argument(
@@ -814,11 +840,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_label)
 
+
+def _add_export(command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`lfd-nemo export`: a detector or a reward's detectors as an ONNX graph."""
     p = command("export", help="a detector or a reward's detectors as an ONNX graph (onnxruntime)")
     p.add_argument("source", type=_path, metavar="DET.pt|reward.json")
     p.add_argument("-o", "--output", required=True, type=_file_path, metavar="OUT.onnx")
     p.set_defaults(func=_cmd_export)
 
+
+def _add_render_demos(command: Callable[..., argparse.ArgumentParser]) -> None:
+    """`lfd-nemo render-demos`: the bundled demo videos, rendered again."""
     p = command("render-demos", help="re-render the bundled demo videos (MuJoCo)")
     p.add_argument(
         "dir",
@@ -846,7 +878,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="write only the ground-truth JSON (no RGB rendering or encoding; fast)",
     )
     p.set_defaults(func=_cmd_render_demos)
-    return parser
 
 
 def _ours_or_a_warning(record: logging.LogRecord) -> bool:
