@@ -202,11 +202,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 130
+    agreement = detector.metadata.get("agreement")
     logger.info(
-        "wrote %s (%.1f s, threshold %.3f)",
+        "wrote %s (%.1f s, threshold %.3f%s)",
         args.output,
         detector.metadata["seconds"],
         detector.threshold,
+        ""
+        if agreement is None
+        else f", centre on what moves in {100 * agreement:.0f} % of held-out frames",
     )
     return 0
 

@@ -127,6 +127,22 @@ def test_detect_warns_of_a_detector_that_failed_its_self_check(
     assert not any("self-check" in r.getMessage() for r in caplog.records)
 
 
+def test_train_says_how_its_detector_did_on_the_self_check(
+    synthetic_clip, tmp_path, monkeypatch, caplog
+):
+    import logging
+
+    import lfd_nemo.train as tr
+
+    caplog.set_level(logging.INFO)
+    monkeypatch.setattr(tr, "motion_agreement", lambda *a: 0.934)
+    out = tmp_path / "d.pt"
+    args = _train_args(synthetic_clip.positive, synthetic_clip.negative, out, *TINY)
+    assert main(args[1:]) == 0  # without -q: the closing info line
+    (line,) = [r.getMessage() for r in caplog.records if r.getMessage().startswith("wrote ")]
+    assert "centre on what moves in 93 % of held-out frames" in line, line
+
+
 def test_detect_on_a_bad_video_writes_one_line_and_no_csv(trained, tmp_path):
     """An .mp4 that is not one: stdout stays empty (not a lone header), and stderr has our
     line only (FFmpeg's own "moov atom not found" came first; it is written by C code, so
