@@ -36,6 +36,9 @@ TOLERANCE = 1  # cells between the reported centre and the foreground
 REDRAW_SEED_STEP = 1000  # draw k trains with seed + k * REDRAW_SEED_STEP
 
 
+SELF_CHECK_FAILED = "self-check failed"  # how `self_check_note` begins
+
+
 def self_check_note(metadata: Mapping[str, Any]) -> str | None:
     """What a user is told about a detector whose kept draw still disagrees with motion
     (``metadata["agreement"]`` below `AGREEMENT_MIN`), with the fix that fits how it was
@@ -52,7 +55,7 @@ def self_check_note(metadata: Mapping[str, Any]) -> str | None:
     else:
         fix = "as the redraws did not help, its video is the likely cause: film it again"
     return (
-        f"self-check failed: the centre lies on what moves in only {100 * agreement:.0f} % "
+        f"{SELF_CHECK_FAILED}: the centre lies on what moves in only {100 * agreement:.0f} % "
         f"of the positive video's held-out frames (kept draw of {draws}; good detectors: "
         f">= {100 * AGREEMENT_MIN:.0f} %), so its locations may be off the object; {fix} "
         "(tasks/README.md, 'Checking the result')"

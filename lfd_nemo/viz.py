@@ -51,6 +51,7 @@ import cv2
 import numpy as np
 import rerun as rr
 
+from lfd_nemo.agreement import SELF_CHECK_FAILED
 from lfd_nemo.fileio import OutputError, write_bytes_atomic
 from lfd_nemo.goals import DemoEnds
 from lfd_nemo.spec import EndDetection, GoalSpec, RewardSpec
@@ -437,6 +438,10 @@ def _log_goal(
     for c, (n, o) in enumerate(goal.objects.items()):
         ent = f"goal/image/{_entity(n)}"
         motion = "?" if o.motion_px is None else f"{o.motion_px:.0f} px"
+        # a detector off what moves in its own video: said where its locations are drawn
+        doubt = (
+            ", self-check failed" if any(m.startswith(SELF_CHECK_FAILED) for m in o.notes) else ""
+        )
         if not o.relevant or o.goal is None:
             # Where it is in the backdrop (the first demo's last frame), small and grey: its
             # spread of placements is not a goal, so no ellipse.
@@ -448,7 +453,7 @@ def _log_goal(
                 rr.Points2D([_px(where)], radii=2.0, class_ids=[c + 1], show_labels=False),
                 static=True,
             )
-            labels.append((ent, c + 1, where, f"{n}: {motion}", ABSENT))
+            labels.append((ent, c + 1, where, f"{n}: {motion}{doubt}", ABSENT))
             continue
         g = o.goal
         rec.log(
@@ -502,7 +507,7 @@ def _log_goal(
             _log_relative_goal(rec, f"{ent}/relative_goal", goal, n, 0, c + 1)
             anchor = relative_goal_centre(goal, n, 0) or g.mean
             text += f", goal relative to {o.relative_to}"
-        labels.append((ent, c + 1, anchor, text, colors[n]))
+        labels.append((ent, c + 1, anchor, text + doubt, colors[n]))
     size = (goal.frame_size.width, goal.frame_size.height)
     spots = place_labels(
         [a for _, _, a, _, _ in labels], [t for *_, t, _ in labels], size, GOAL_VIEW_PX / size[0]

@@ -256,6 +256,22 @@ def test_detection_labels_say_present_or_absent(recording):
     assert column(chunks, "/goal/image/cube/label", "Points2D:labels") == [["cube: 0 px"]]
 
 
+def test_goal_labels_say_a_failed_self_check(tmp_path):
+    import dataclasses
+
+    from lfd_nemo.agreement import self_check_note
+
+    goal, demos = make_run()
+    note = self_check_note({"agreement": 0.4})
+    objects = {n: dataclasses.replace(o, notes=[*o.notes, note]) for n, o in goal.objects.items()}
+    goal = dataclasses.replace(goal, objects=objects)
+    chunks = chunks_of(write_recording(tmp_path / "r.rrd", goal, demos))
+    mean = column(chunks, "/goal/image/cow/label", "Points2D:labels")
+    assert mean == [["cow: moved 14 px \u2265 10, self-check failed"]]
+    where = column(chunks, "/goal/image/cube/label", "Points2D:labels")
+    assert where == [["cube: 0 px, self-check failed"]]
+
+
 def test_boxes_drawn_when_detections_have_them(tmp_path):
     goal, demos = make_run()
     path = write_recording(tmp_path / "r.rrd", goal, demos, detectors=records(box=True))
