@@ -302,10 +302,12 @@ def _draw_panel(ax, panel: Panel, colours: Mapping[int, Any]) -> None:
     columns = list(panel.values)
     finite = [v for c in columns for v in panel.values[c].values() if np.isfinite(v)]
     limits = [v[0] for v in panel.lines]
-    if panel.ylabel.startswith("% of test"):
+    higher_is_better = panel.ylabel.startswith("% of test")
+    if higher_is_better:
         bottom, top = min(finite + limits) - 1, 100.5
     else:
         bottom, top = 0.0, 1.1 * max(finite + limits)
+    worst = bottom if higher_is_better else top  # where a run that found nothing is drawn
     for i, c in enumerate(columns):
         if np.isfinite(panel.means[c]):
             ax.bar(i, panel.means[c] - bottom, bottom=bottom, width=0.6, color="0.85", zorder=1)
@@ -315,7 +317,7 @@ def _draw_panel(ax, panel: Panel, colours: Mapping[int, Any]) -> None:
             found = bool(np.isfinite(v))
             ax.scatter(
                 i + dx,
-                v if found else top - 0.04 * (top - bottom),
+                v if found else worst + 0.04 * (bottom + top - 2 * worst),
                 s=18,
                 marker="o" if found else "x",
                 color=colours[seed],
@@ -371,7 +373,8 @@ def plot_spread(records: Mapping[str, Sequence[dict]], path: Path) -> Path | Non
         plt.Line2D([], [], ls="", marker="o", ms=4, color=colours[s], label=f"seed {s}")
         for s in seeds
     ]
-    handles.append(plt.Line2D([], [], ls="", marker="x", color="k", label="nothing found"))
+    if any(not np.isfinite(v) for p in panels for c in p.values.values() for v in c.values()):
+        handles.append(plt.Line2D([], [], ls="", marker="x", color="k", label="nothing found"))
     axes[0][0].legend(handles=handles, fontsize=7, loc="upper left")
     fig.suptitle(
         "Every run against issue 13's targets (dots: seeds; grey bars: means over seeds; "
@@ -382,9 +385,12 @@ def plot_spread(records: Mapping[str, Sequence[dict]], path: Path) -> Path | Non
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
     return path
 
 

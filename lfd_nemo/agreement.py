@@ -22,7 +22,9 @@ one detection pass and is returned unchanged.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -42,24 +44,53 @@ SELF_CHECK_FAILED = "self-check failed"  # how `self_check_note` begins
 def self_check_note(metadata: Mapping[str, Any]) -> str | None:
     """What a user is told about a detector whose kept draw still disagrees with motion
     (``metadata["agreement"]`` below `AGREEMENT_MIN`), with the fix that fits how it was
-    trained; None for one that agrees, has no verdict, or predates the check."""
+    trained; None for one that agrees, has no verdict, predates the check, or whose
+    metadata holds no number there (a hand-edited file is not worth a traceback)."""
     agreement = metadata.get("agreement")
-    if not isinstance(agreement, int | float) or agreement >= AGREEMENT_MIN:
+    if (
+        isinstance(agreement, bool)
+        or not isinstance(agreement, int | float)
+        or not 0 <= agreement < AGREEMENT_MIN  # NaN fails every comparison
+    ):
         return None
-    draws = len(metadata.get("draws") or ()) or 1
-    redraws = (metadata.get("config") or {}).get("redraws")
-    if metadata.get("out_of_time"):
+    draws = metadata.get("draws")
+    tried = len(draws) if isinstance(draws, list) and draws else 1
+    config = metadata.get("config")
+    config = config if isinstance(config, dict) else {}
+    redraws = config.get("redraws")
+    allowed = redraws + 1 if isinstance(redraws, int) and not isinstance(redraws, bool) else None
+    if metadata.get("out_of_time") is True:
         fix = "its training was cut short by time_budget: give it more time"
     elif redraws == 0:
         fix = "no other draw was tried (redraws: 0): allow redraws, or film its video again"
+    elif allowed is not None and tried < allowed:
+        fix = f"time_budget left time for {tried} of its {allowed} draws: give it more time"
+    elif config.get("time_budget") is not None:
+        fix = "give it more time (time_budget), or film its video again"
     else:
         fix = "as the redraws did not help, its video is the likely cause: film it again"
     return (
         f"{SELF_CHECK_FAILED}: the centre lies on what moves in only {100 * agreement:.0f} % "
-        f"of the positive video's held-out frames (kept draw of {draws}; good detectors: "
+        f"of the positive video's held-out frames (kept draw of {tried}; good detectors: "
         f">= {100 * AGREEMENT_MIN:.0f} %), so its locations may be off the object; {fix} "
         "(tasks/README.md, 'Checking the result')"
     )
+
+
+def detector_notes(spec_path: Path, detectors: Mapping[str, str]) -> dict[str, str]:
+    """Object -> `self_check_note` of each of a reward spec's detectors that failed the
+    check (``detectors``: object -> its ``.pt`` relative to the spec's folder), read from
+    their ``.json``; a file that cannot be read is left to the code that loads it."""
+    out = {}
+    for name, rel in detectors.items():
+        try:
+            meta = json.loads((spec_path.parent / rel).with_suffix(".json").read_text())
+        except (OSError, ValueError):
+            continue
+        note = self_check_note(meta) if isinstance(meta, dict) else None
+        if note is not None:
+            out[name] = note
+    return out
 
 
 def redraw_seed(seed: int, k: int) -> int:

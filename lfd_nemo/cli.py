@@ -407,6 +407,7 @@ def _cmd_reward(args: argparse.Namespace) -> int:
         remove_stale_temps(args.output.parent)  # a killed run's half-written file
     n = 0
     chunks = _started(reward_chunks(rf, args.video))
+    _say_self_checks(args.spec, rf.spec.detectors)  # after the input checks
     with _csv_sink(args.output) as write:
         write(",".join(["frame", "reward", *[f"term_{k}" for k in rf.objects], "success"]))
         for res in chunks:
@@ -417,6 +418,15 @@ def _cmd_reward(args: argparse.Namespace) -> int:
     if args.output is not None:
         logger.info("wrote the reward of %d frames to %s", n, args.output)
     return 0
+
+
+def _say_self_checks(spec: Path, detectors: dict[str, str]) -> None:
+    """A warning per detector of the reward spec that failed its motion self-check: the
+    rewards come from its locations."""
+    from lfd_nemo.agreement import detector_notes
+
+    for name, note in detector_notes(spec, detectors).items():
+        logger.warning("%s: %s", spec.parent / detectors[name], note)
 
 
 def _cmd_label(args: argparse.Namespace) -> int:
@@ -447,6 +457,7 @@ def _cmd_label(args: argparse.Namespace) -> int:
         check_folder(args.into_dataset.parent, what="--into-dataset folder", create=False)
     check_output(output, inputs=inputs, what="reward parquet")
     remove_stale_temps(output.parent)  # a killed run's half-written file
+    _say_self_checks(args.spec, rf.spec.detectors)
     bar = tqdm(total=0, unit="frame", desc="label", disable=args.quiet, dynamic_ncols=True)
 
     def start(total: int) -> None:
@@ -660,7 +671,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_train(command: Callable[..., argparse.ArgumentParser]) -> None:
-    """`lfd-nemo train`: one detector from a positive and negative videos."""
+    """Adds `lfd-nemo train`: one detector from a positive video and negative videos."""
     p = command("train", help="train a detector from a positive and negative videos")
     p.add_argument(
         "--positive",
@@ -717,7 +728,7 @@ def _add_train(command: Callable[..., argparse.ArgumentParser]) -> None:
 
 
 def _add_detect(command: Callable[..., argparse.ArgumentParser]) -> None:
-    """`lfd-nemo detect`: a detector on every frame of a video, as CSV."""
+    """Adds `lfd-nemo detect`: a detector on every frame of a video, as CSV."""
     p = command("detect", help="run a detector on every frame of a video (CSV)")
     p.add_argument("detector", type=_path, metavar="DET.pt")
     p.add_argument("video", type=_path, metavar="VIDEO")
@@ -732,7 +743,7 @@ def _add_detect(command: Callable[..., argparse.ArgumentParser]) -> None:
 
 
 def _add_extract(command: Callable[..., argparse.ArgumentParser]) -> None:
-    """`lfd-nemo extract`: tasks' goals, rewards and recordings."""
+    """Adds `lfd-nemo extract`: tasks' goals, rewards and recordings."""
     p = command("extract", help="from demonstrations to goal spec, reward and recording")
     p.add_argument(
         "task",
@@ -774,7 +785,7 @@ def _add_extract(command: Callable[..., argparse.ArgumentParser]) -> None:
 
 
 def _add_reward(command: Callable[..., argparse.ArgumentParser]) -> None:
-    """`lfd-nemo reward`: the learned reward of every frame of a video, as CSV."""
+    """Adds `lfd-nemo reward`: the learned reward of every frame of a video, as CSV."""
     p = command("reward", help="the learned reward of every frame of a video (CSV)")
     p.add_argument("spec", type=_path, metavar="reward.json")
     p.add_argument("video", type=_path, metavar="VIDEO")
@@ -795,7 +806,7 @@ def _add_reward(command: Callable[..., argparse.ArgumentParser]) -> None:
 
 
 def _add_label(command: Callable[..., argparse.ArgumentParser]) -> None:
-    """`lfd-nemo label`: the reward of every frame of a LeRobot dataset."""
+    """Adds `lfd-nemo label`: the reward of every frame of a LeRobot dataset."""
     p = command("label", help="the reward of every frame of a LeRobot dataset (sidecar parquet)")
     p.add_argument("spec", type=_path, metavar="reward.json")
     p.add_argument(
@@ -846,7 +857,7 @@ def _add_label(command: Callable[..., argparse.ArgumentParser]) -> None:
 
 
 def _add_export(command: Callable[..., argparse.ArgumentParser]) -> None:
-    """`lfd-nemo export`: a detector or a reward's detectors as an ONNX graph."""
+    """Adds `lfd-nemo export`: a detector or a reward's detectors as an ONNX graph."""
     p = command("export", help="a detector or a reward's detectors as an ONNX graph (onnxruntime)")
     p.add_argument("source", type=_path, metavar="DET.pt|reward.json")
     p.add_argument("-o", "--output", required=True, type=_file_path, metavar="OUT.onnx")
@@ -854,7 +865,7 @@ def _add_export(command: Callable[..., argparse.ArgumentParser]) -> None:
 
 
 def _add_render_demos(command: Callable[..., argparse.ArgumentParser]) -> None:
-    """`lfd-nemo render-demos`: the bundled demo videos, rendered again."""
+    """Adds `lfd-nemo render-demos`: the bundled demo videos, rendered again."""
     p = command("render-demos", help="re-render the bundled demo videos (MuJoCo)")
     p.add_argument(
         "dir",

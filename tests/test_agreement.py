@@ -101,6 +101,27 @@ def test_self_check_note_only_for_a_kept_draw_below_the_bar():
     assert cut is not None and "give it more time" in cut and "film it" not in cut
     none = ag.self_check_note({"agreement": 0.5, "config": {"redraws": 0}})
     assert none is not None and "allow redraws" in none
+    # the time budget stopped the redraws: one of three draws trained
+    short = ag.self_check_note({"agreement": 0.5, "draws": [{}], "config": {"redraws": 2}})
+    assert short is not None and "1 of its 3 draws: give it more time" in short
+    # a hand-edited file: no note, no traceback
+    for odd in ("0.5", True, False, float("nan"), -1.0, [0.5]):
+        assert ag.self_check_note({"agreement": odd}) is None, odd
+    bad = ag.self_check_note({"agreement": 0.5, "draws": 3, "config": ["redraws"]})
+    assert bad is not None and "kept draw of 1;" in bad
+
+
+def test_detector_notes_of_a_reward_spec_read_each_detectors_json(tmp_path):
+    import json
+
+    spec = tmp_path / "out" / "reward.json"
+    (tmp_path / "out" / "detectors").mkdir(parents=True)
+    for name, meta in {"bad": {"agreement": 0.2}, "good": {"agreement": 0.9}, "list": [1]}.items():
+        (tmp_path / "out" / "detectors" / f"{name}.json").write_text(json.dumps(meta))
+    (tmp_path / "out" / "detectors" / "torn.json").write_text("{")
+    rel = {n: f"detectors/{n}.pt" for n in ("bad", "good", "list", "torn", "missing")}
+    notes = ag.detector_notes(spec, rel)
+    assert list(notes) == ["bad"] and "20 %" in notes["bad"]
 
 
 @pytest.mark.parametrize(("redraws", "value"), [(0, 0.1), (2, 0.9), (2, None)])

@@ -125,6 +125,17 @@ def test_detect_warns_of_a_detector_that_failed_its_self_check(
     caplog.clear()
     assert main(["-q", "detect", str(good), str(synthetic_clip.negative_dir)]) == 0
     assert not any("self-check" in r.getMessage() for r in caplog.records)
+    # a bad video: its one-line error alone, the warning not before it
+    video = tmp_path / "bad.mp4"
+    video.write_bytes(b"\x00garbage" * 500)
+    run = subprocess.run(
+        [sys.executable, "-m", "lfd_nemo.cli", "detect", str(bad), str(video)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    err = run.stderr.strip().splitlines()
+    assert run.returncode == 2 and len(err) == 1 and "cannot be decoded" in err[0], err
 
 
 def test_train_says_how_its_detector_did_on_the_self_check(

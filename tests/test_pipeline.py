@@ -224,7 +224,7 @@ def test_spawn_opens_the_viewer_or_says_how_without_a_display(tmp_path, monkeypa
     assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
 
 
-def test_cli_extract_and_reward(tmp_path, capsys):
+def test_cli_extract_and_reward(tmp_path, capsys, caplog):
     world = make_world(tmp_path / "w")
     out, cache = tmp_path / "out", tmp_path / "cache"
     args = ["-q", "extract", str(world), "--out", str(out), "--cache-dir", str(cache)]
@@ -237,6 +237,10 @@ def test_cli_extract_and_reward(tmp_path, capsys):
 
     csv = tmp_path / "r.csv"
     demo = tmp_path / "w" / "demos" / "demo_01"
+    for meta in (out / "detectors").glob("*.json"):  # as if every one failed its self-check
+        meta.write_text(json.dumps(json.loads(meta.read_text()) | {"agreement": 0.3}))
+    caplog.set_level(logging.WARNING)
+    caplog.clear()
     assert main(["reward", str(out / "reward.json"), str(demo), "-o", str(csv)]) == 0
     lines = csv.read_text().splitlines()
     relevant = GoalSpec.load(out / "goal.json").relevant_objects
@@ -244,6 +248,9 @@ def test_cli_extract_and_reward(tmp_path, capsys):
     assert len(lines) == 11
     values = [float(x) for x in lines[1].split(",")[1:-1]]
     assert all(0.0 <= v <= 1.0 for v in values)
+    warned = [r.getMessage() for r in caplog.records if "self-check failed" in r.getMessage()]
+    assert relevant and len(warned) == len(relevant), warned  # one per detector of the reward
+    assert all(str(out / "detectors") in w and "30 %" in w for w in warned), warned
 
     # Never detected: outputs written with null locations, one line, exit 2.
     set_thresholds(cache, 1e9)
