@@ -103,21 +103,23 @@ def test_detect_stdout(trained, synthetic_clip, capsys):
     assert lines[0] == "frame,x,y,confidence,present,x0,y0,x1,y1" and len(lines) == 241
 
 
-def test_detect_warns_of_a_detector_that_failed_its_self_check(
-    trained, synthetic_clip, tmp_path, capsys, caplog
-):
+def _with_agreement(trained: Path, det: Path, agreement: float) -> Path:
+    """A copy of the ``trained`` detector at ``det`` whose self-check gave ``agreement``."""
     import json
     import shutil
 
-    def copy(name: str, agreement: float) -> Path:
-        det = tmp_path / name
-        shutil.copyfile(trained, det)
-        meta = json.loads(trained.with_suffix(".json").read_text())
-        meta["agreement"], meta["draws"] = agreement, [{"seed": 0, "agreement": agreement}]
-        det.with_suffix(".json").write_text(json.dumps(meta))
-        return det
+    shutil.copyfile(trained, det)
+    meta = json.loads(trained.with_suffix(".json").read_text())
+    meta["agreement"], meta["draws"] = agreement, [{"seed": 0, "agreement": agreement}]
+    det.with_suffix(".json").write_text(json.dumps(meta))
+    return det
 
-    bad, good = copy("bad.pt", 0.5), copy("good.pt", 0.95)
+
+def test_detect_warns_of_a_detector_that_failed_its_self_check(
+    trained, synthetic_clip, tmp_path, capsys, caplog
+):
+    bad = _with_agreement(trained, tmp_path / "bad.pt", 0.5)
+    good = _with_agreement(trained, tmp_path / "good.pt", 0.95)
     assert main(["-q", "detect", str(bad), str(synthetic_clip.negative_dir)]) == 0
     warned = [r.getMessage() for r in caplog.records if "self-check failed" in r.getMessage()]
     assert len(warned) == 1 and warned[0].startswith(f"{bad}: ") and "50 %" in warned[0]
@@ -125,17 +127,6 @@ def test_detect_warns_of_a_detector_that_failed_its_self_check(
     caplog.clear()
     assert main(["-q", "detect", str(good), str(synthetic_clip.negative_dir)]) == 0
     assert not any("self-check" in r.getMessage() for r in caplog.records)
-    # a bad video: its one-line error alone, the warning not before it
-    video = tmp_path / "bad.mp4"
-    video.write_bytes(b"\x00garbage" * 500)
-    run = subprocess.run(
-        [sys.executable, "-m", "lfd_nemo.cli", "detect", str(bad), str(video)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    err = run.stderr.strip().splitlines()
-    assert run.returncode == 2 and len(err) == 1 and "cannot be decoded" in err[0], err
 
 
 def test_train_says_how_its_detector_did_on_the_self_check(
@@ -154,14 +145,16 @@ def test_train_says_how_its_detector_did_on_the_self_check(
     assert "centre on what moves in 93 % of held-out frames" in line, line
 
 
-def test_detect_on_a_bad_video_writes_one_line_and_no_csv(trained, tmp_path):
+@pytest.mark.parametrize("agreement", [0.95, 0.5])
+def test_detect_on_a_bad_video_writes_one_line_and_no_csv(trained, tmp_path, agreement):
     """An .mp4 that is not one: stdout stays empty (not a lone header), and stderr has our
     line only (FFmpeg's own "moov atom not found" came first; it is written by C code, so
-    the test runs the command in a child process)."""
+    the test runs the command in a child process), a failed self-check's warning included."""
+    det = _with_agreement(trained, tmp_path / "d.pt", agreement)
     bad = tmp_path / "bad.mp4"
     bad.write_bytes(b"\x00garbage" * 500)
     run = subprocess.run(
-        [sys.executable, "-m", "lfd_nemo.cli", "detect", str(trained), str(bad)],
+        [sys.executable, "-m", "lfd_nemo.cli", "detect", str(det), str(bad)],
         capture_output=True,
         text=True,
         timeout=120,
