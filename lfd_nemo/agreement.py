@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from lfd_nemo.fileio import metadata_path
 from lfd_nemo.motion import background, evenly, foreground
 
 AGREEMENT_MIN = 0.8  # a draw agreeing on fewer held-out frames is redrawn
@@ -84,7 +85,7 @@ def detector_notes(spec_path: Path, detectors: Mapping[str, str]) -> dict[str, s
     out = {}
     for name, rel in detectors.items():
         try:
-            meta = json.loads((spec_path.parent / rel).with_suffix(".json").read_text())
+            meta = json.loads(metadata_path(spec_path.parent / rel).read_text())
         except (OSError, ValueError):
             continue
         note = self_check_note(meta) if isinstance(meta, dict) else None

@@ -50,7 +50,7 @@ from lfd_nemo.fileio import (
 )
 from lfd_nemo.goals import DemoEnds, goal_spec, motion_unknown, never_detected
 from lfd_nemo.reward import build_reward_spec
-from lfd_nemo.spec import FrameSize, GoalSpec, RewardSpec
+from lfd_nemo.spec import FrameSize, GoalSpec, ObjectGoal, RewardSpec
 
 if TYPE_CHECKING:
     from lfd_nemo.ray_backend import RayOptions
@@ -740,7 +740,7 @@ def _goal_and_outputs(
     return result
 
 
-def _with_self_checks(goal: GoalSpec, detectors: dict[str, Any]) -> dict[str, Any]:
+def _with_self_checks(goal: GoalSpec, detectors: dict[str, Any]) -> dict[str, ObjectGoal]:
     """The goal's objects, with a note on each whose detector failed its motion self-check
     (`lfd_nemo.agreement.self_check_note`): the summary and goal.json say it beside the
     locations it may have got wrong."""
