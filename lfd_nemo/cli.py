@@ -238,6 +238,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     chunks = _started(detect_chunks(detector, args.video))
     if (note := self_check_note(detector.metadata)) is not None:  # after the input checks
         logger.warning("%s: %s", args.detector, note)
+    _say_other_camera(detector.metadata, args.detector, args.video)
     with _csv_sink(args.output) as write:
         write("frame,x,y,confidence,present,x0,y0,x1,y1")
         for det in chunks:
@@ -249,6 +250,30 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     if args.output is not None:
         logger.info("wrote %d detections to %s", n, args.output)
     return 0
+
+
+def _say_other_camera(metadata: dict, detector: Path, video: Path) -> None:
+    """Warn where `video` has another aspect ratio than the detector's training video (from
+    its metadata; a detector without one is not checked): it is another camera's, and the
+    network sees it squashed (`coords.other_aspect`)."""
+    from lfd_nemo.coords import other_aspect
+    from lfd_nemo.video import video_size
+
+    trained = metadata.get("original_size")
+    ok = isinstance(trained, list) and len(trained) == 2
+    if not (ok and all(isinstance(v, (int, float)) and v > 0 for v in trained)):
+        return
+    size = video_size(video)
+    if other_aspect(size, (trained[0], trained[1])):
+        logger.warning(
+            "%s: %s is %dx%d but the detector was trained on %dx%d frames (another aspect "
+            "ratio: another camera, or turned?): it sees these frames squashed; film with "
+            "the training video's camera, held the same way",
+            detector,
+            video,
+            *size,
+            *trained,
+        )
 
 
 def _ray_options(args: argparse.Namespace):  # -> lfd_nemo.ray_backend.RayOptions | None

@@ -12,6 +12,21 @@ from typing import Any
 
 import numpy as np
 
+# Relative difference of width / height above which two frame sizes are taken for two
+# cameras': rounding a resize changes it by well under 1 %.
+ASPECT_TOLERANCE = 0.02
+
+
+def other_aspect(size: tuple[int, int], reference: tuple[int, int]) -> bool:
+    """Whether ``(width, height)`` `size` has another aspect ratio than `reference`'s.
+
+    Frames are resized to the network's input without keeping their aspect ratio, so a
+    video of another aspect ratio (another camera, a phone turned) reaches the detector
+    squashed; sizes within `ASPECT_TOLERANCE` (an encoder's 1088 rows for 1080) are the same.
+    """
+    (w, h), (rw, rh) = size, reference
+    return abs((w / h) / (rw / rh) - 1.0) > ASPECT_TOLERANCE
+
 
 def z_to_pixels(z: Any, size: tuple[int, int]) -> np.ndarray:
     """Normalised network coordinates to original-frame pixels.

@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 
 from lfd_nemo.agreement import self_check_note
 from lfd_nemo.config import TaskConfig
+from lfd_nemo.coords import other_aspect
 from lfd_nemo.demos import read_demo_ends
 from lfd_nemo.errors import InputError
 from lfd_nemo.fileio import (
@@ -271,8 +272,9 @@ def _untrainable(
     positive: Path, negatives: list[Path], digest: Callable[[Path], str], frames: int
 ) -> str | None:
     """Why `train_detector` would refuse these videos, found before anything trains (a
-    negative with the positive's content, a positive shorter than `frames`); None: none."""
-    from lfd_nemo.video import declared_frame_count, frame_count
+    negative with the positive's content or of another aspect ratio, a positive shorter
+    than `frames`); None: none."""
+    from lfd_nemo.video import declared_frame_count, frame_count, require_same_camera, video_size
 
     for n in negatives:
         if digest(n) == digest(positive):
@@ -281,6 +283,13 @@ def _untrainable(
                 f"'{positive}': pass a video without the object"
             )
     try:
+        size = video_size(positive)
+        for n in negatives:
+            try:
+                n_size = video_size(n)
+            except InputError as err:
+                return f"negative video: {err}"
+            require_same_camera(n, n_size, positive, size)
         if not positive.is_dir() and declared_frame_count(positive) > 1.1 * frames + 2:
             return None  # surely long enough: no decoding pass just to count (train decodes it)
         count = frame_count(positive)
@@ -414,7 +423,7 @@ def _read_demos_before_training(
     and not after it. Kept for the goal stage while they fit in `EARLY_ENDS_BYTES` in all
     (None: decoded again there, the warning said again); with nothing to train (all cached,
     or only detectors that cannot train), the goal stage or the failure is next."""
-    if not any(p.detector is None and p.error is None for ps in plans for p in ps):
+    if not _trains_any(plans):
         return [None] * len(tasks)
     progress.stage("reading demonstrations")
     kept: list[tuple[list[DemoEnds], FrameSize] | None] = []
@@ -424,11 +433,43 @@ def _read_demos_before_training(
             ends = read_demo_ends(task.demonstrations, datasets=task.datasets)
         except InputError as err:
             raise InputError(f"task '{task.name}': {err}" if len(tasks) > 1 else str(err)) from None
+        _say_other_camera(task, ends[1])
         size = sum(d.first_frames.nbytes + d.last_frames.nbytes for d in ends[0])
         fits = total + size <= EARLY_ENDS_BYTES
         kept.append(ends if fits else None)
         total += size if fits else 0
     return kept
+
+
+def _trains_any(plans: list[list[_Planned]]) -> bool:
+    """Whether any detector of these tasks is to be trained (not cached, not refused)."""
+    return any(p.detector is None and p.error is None for ps in plans for p in ps)
+
+
+def _say_other_camera(task: TaskConfig, frame_size: FrameSize) -> None:
+    """Warn where an object's video has another aspect ratio than the demonstrations: they
+    were most likely filmed with another camera or framing, and its detector sees them
+    squashed (`coords.other_aspect`). One warning per task, naming every such object."""
+    from lfd_nemo.video import video_size
+
+    demo = (frame_size.width, frame_size.height)
+    other = []
+    for name, path in task.objects.items():
+        try:
+            size = video_size(path)
+        except InputError:
+            continue  # the detector is cached (its video gone), or its training says why
+        if other_aspect(size, demo):
+            other.append(f"'{name}' {size[0]}x{size[1]}")
+    if other:
+        logger.warning(
+            "task %s: the demonstrations are %dx%d but the videos of %s (another aspect "
+            "ratio: another camera, or turned?): the detectors see the demonstrations "
+            "squashed; film the demonstrations with the objects' camera, held the same way",
+            task.name,
+            *demo,
+            ", ".join(other),
+        )
 
 
 def _fmt_xy(v: tuple[float, float] | None, digits: int = 1) -> str:
@@ -599,6 +640,7 @@ def extract_tasks(
         for f in (plan.cached_pt, plan.cached_pt.with_suffix(".json")):
             refuse_special(f, "detector cache entry")  # a folder there: say so before training
     early = _read_demos_before_training(tasks, plans, progress)
+    read_early = _trains_any(plans)  # and their camera checked (`_say_other_camera`)
     if ray is not None:
         from lfd_nemo.ray_train import train_on_ray
 
@@ -616,7 +658,9 @@ def extract_tasks(
         done.update({p.fingerprint: dets.detectors[p.name] for p in task_plans})
         try:
             results.append(
-                _goal_and_outputs(task, dets, out, paths, progress, recording, t0, early[k])
+                _goal_and_outputs(
+                    task, dets, out, paths, progress, recording, t0, early[k], not read_early
+                )
             )
         except ExtractError as err:
             results.append(err.result)
@@ -670,13 +714,17 @@ def _goal_and_outputs(
     recording: bool,
     t0: float,
     ends: tuple[list[DemoEnds], FrameSize] | None = None,
+    check_camera: bool = True,
 ) -> ExtractResult:
     """From trained detectors to the task's goal, reward, recording and summary files
-    (`ends`: the demonstrations' ends if they were kept from before training)."""
+    (`ends`: the demonstrations' ends if they were kept from before training;
+    `check_camera`: warn of object videos of another aspect ratio, unless said then)."""
     if ends is None:
         progress.stage("reading demonstrations")
         ends = read_demo_ends(task.demonstrations, datasets=task.datasets)
     demos, frame_size = ends
+    if check_camera:
+        _say_other_camera(task, frame_size)
     progress.stage("detecting objects in the demonstrations")
     fingerprints = {n: str(d.metadata.get("fingerprint", "")) for n, d in dets.detectors.items()}
     goal = goal_spec(

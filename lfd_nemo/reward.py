@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from lfd_nemo.coords import other_aspect
 from lfd_nemo.errors import InputError
 from lfd_nemo.spec import FrameSize, GoalSpec, RewardSpec, RewardTerm
 
@@ -41,10 +42,6 @@ if TYPE_CHECKING:
     from lfd_nemo.onnx_backend import OnnxGraph
 
 logger = logging.getLogger(__name__)
-
-# Relative difference of width / height from the demonstrations' frames above which images
-# are taken for another camera's (a warning): rounding a resize changes it by well under 1 %.
-ASPECT_TOLERANCE = 0.02
 
 REWARD_SIGMA = 3.0  # the reward's Gaussian is that of the 3-sigma goal ellipse
 MIN_STD_FRACTION = 0.02  # default floor on goal std: this fraction of the frame diagonal
@@ -355,11 +352,11 @@ class RewardFunction:
 
     def _check_aspect(self, w: int, h: int) -> None:
         """Warn, once per reward function (a robot's loop, random crops), where `w` x `h`
-        has another aspect ratio than the demonstrations' frames (`ASPECT_TOLERANCE`)."""
+        has another aspect ratio than the demonstrations' frames (`coords.other_aspect`)."""
         if self._aspect_said:
             return
         fw, fh = self.spec.frame_size.width, self.spec.frame_size.height
-        if abs((w / h) / (fw / fh) - 1.0) > ASPECT_TOLERANCE:
+        if other_aspect((w, h), (fw, fh)):
             self._aspect_said = True
             logger.warning(
                 "reward of task %s: %dx%d images, but its demonstrations are %dx%d (another "

@@ -43,7 +43,15 @@ from lfd_nemo.model import (
 from lfd_nemo.motion import evenly
 from lfd_nemo.sizing import choose_input_size
 from lfd_nemo.train_config import TrainConfig
-from lfd_nemo.video import Video, file_digest, read_video, require_frames, resize_frames, video_size
+from lfd_nemo.video import (
+    Video,
+    file_digest,
+    read_video,
+    require_frames,
+    require_same_camera,
+    resize_frames,
+    video_size,
+)
 
 __all__ = [
     "StepCallback",
@@ -396,7 +404,8 @@ def train_detector(
 
     Raises:
         InputError: Missing or undecodable videos, a positive video shorter than
-            ``d_max + 1`` frames, a negative identical to the positive, or a config whose
+            ``d_max + 1`` frames, a negative identical to the positive or of another aspect
+            ratio (`require_same_camera`), or a config whose
             training diverged in every restart.
         KeyboardInterrupt: Interrupted before any model was validated (otherwise the best
             model so far is returned).
@@ -411,6 +420,8 @@ def train_detector(
     pos = _load(positive, size, "positive video")
     require_frames(pos, cfg.d_max + 1, "positive video")
     negs = [_load(v, size, "negative video") for v in negatives]
+    for n in negs:
+        require_same_camera(n.path, n.original_size, pos.path, pos.original_size)
     pos_hash = _content_hash(positive)
     for v in negatives:
         if _content_hash(v) == pos_hash:

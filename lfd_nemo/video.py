@@ -25,6 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from lfd_nemo.coords import other_aspect
 from lfd_nemo.errors import InputError
 from lfd_nemo.fileio import check_readable, refuse_special_input
 
@@ -264,6 +265,31 @@ def require_frames(video: Video, needed: int, role: str = "video") -> None:
             f"{role} '{video.path}' has {len(video)} frames but at least {needed} are needed "
             f"(the variation loss compares frames that far apart): use a longer video or "
             f"lower d_max"
+        )
+
+
+def require_same_camera(
+    negative: str | Path,
+    size: tuple[int, int],
+    positive: str | Path,
+    positive_size: tuple[int, int],
+) -> None:
+    """Raise `InputError` when a negative video has another aspect ratio than the positive.
+
+    A negative shows the positive's scene without the object, so it comes from the same
+    camera; one of another aspect ratio (another camera, a phone held the other way) would
+    reach the network squashed (`coords.other_aspect`).
+
+    Args:
+        negative, positive: The videos, named in the message.
+        size, positive_size: Their ``(width, height)``.
+    """
+    if other_aspect(size, positive_size):
+        raise InputError(
+            f"negative video '{negative}' is {size[0]}x{size[1]} but the positive video "
+            f"'{positive}' is {positive_size[0]}x{positive_size[1]} (another aspect ratio: "
+            f"another camera, or turned?): film the negatives with the positive's camera, "
+            f"held the same way"
         )
 
 

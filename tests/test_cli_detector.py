@@ -129,6 +129,32 @@ def test_detect_warns_of_a_detector_that_failed_its_self_check(
     assert not any("self-check" in r.getMessage() for r in caplog.records)
 
 
+def test_detect_warns_of_a_video_of_another_camera(trained, synthetic_clip, tmp_path, caplog):
+    """Frames of another aspect ratio than the training video's are detected, with one
+    warning; other sizes of the same aspect ratio, and old detectors without the size, none."""
+    import json
+
+    from lfd_nemo.video import read_video, resize_frames
+
+    frames = read_video(synthetic_clip.negative).frames[:5]
+    h, w = frames.shape[1:3]
+    write_video(tmp_path / "turned.mp4", resize_frames(frames, (w, h)))
+    write_video(tmp_path / "larger.mp4", resize_frames(frames, (2 * h, 2 * w)))
+    assert main(["-q", "detect", str(trained), str(tmp_path / "turned.mp4")]) == 0
+    (said,) = [r.getMessage() for r in caplog.records if "aspect ratio" in r.getMessage()]
+    assert said.startswith(f"{trained}: ") and f"turned.mp4 is {h}x{w} but the detector" in said
+    assert f"trained on {w}x{h} frames" in said, said
+    caplog.clear()
+    assert main(["-q", "detect", str(trained), str(tmp_path / "larger.mp4")]) == 0
+    old = tmp_path / "old.pt"
+    old.write_bytes(trained.read_bytes())
+    meta = json.loads(trained.with_suffix(".json").read_text())
+    del meta["original_size"]
+    old.with_suffix(".json").write_text(json.dumps(meta))
+    assert main(["-q", "detect", str(old), str(tmp_path / "turned.mp4")]) == 0
+    assert not any("aspect ratio" in r.getMessage() for r in caplog.records)
+
+
 def test_train_says_how_its_detector_did_on_the_self_check(
     synthetic_clip, tmp_path, monkeypatch, caplog
 ):

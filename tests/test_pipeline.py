@@ -429,6 +429,63 @@ def test_demos_are_read_before_training_and_once(tmp_path, caplog, monkeypatch):
     assert sorted(calls) == ["demo_01", "demo_01", "demo_02.avi", "demo_02.avi"]
 
 
+def _other_camera(folder: Path, size: tuple[int, int]) -> None:
+    """Rewrite a frame folder's frames at ``(width, height)`` `size` (another camera's)."""
+    import cv2
+
+    for f in sorted(folder.iterdir()):
+        cv2.imwrite(str(f), cv2.resize(cv2.imread(str(f)), size, interpolation=cv2.INTER_AREA))
+
+
+def test_a_negative_of_another_camera_is_refused_before_training(tmp_path, capsys):
+    """A negative of another aspect ratio than the positive (another camera, or turned)
+    would reach the network squashed: both detectors that it is a negative of are refused
+    before either trains, in one line. A row more (97 for 96, as an encoder's 1088 for 1080)
+    is the same camera."""
+    world = make_world(tmp_path / "w")
+    _other_camera(tmp_path / "w" / "objects" / "hand", (H, W))  # turned: 48x64 for 64x48
+    cache = tmp_path / "cache"
+    assert main(["-q", "extract", str(world), "--cache-dir", str(cache)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "2 of 2 detectors failed" in err, err
+    assert "objects/hand' is 48x64" in err and "is 64x48 (another aspect ratio" in err, err
+    assert not list((cache / "detectors").glob("*.pt"))
+
+    _other_camera(tmp_path / "w" / "objects" / "hand", (2 * W, 2 * H + 1))  # within 2 %
+    task = TaskConfig.load(world)
+    assert run(task, tmp_path / "out", cache).trained == ["red", "blue"]
+
+
+def test_demonstrations_of_another_camera_are_warned_of_once(tmp_path, caplog, monkeypatch):
+    """Demonstrations of another aspect ratio than the object videos are warned of once per
+    run: before training when anything trains (the ends read then or, over the memory
+    budget, read again), by the goal stage when everything is cached."""
+    import lfd_nemo.pipeline as pipeline
+
+    world = make_world(tmp_path / "w")
+    for demo in (tmp_path / "w" / "demos").iterdir():
+        _other_camera(demo, (W, W))
+    task, cache = TaskConfig.load(world), tmp_path / "cache"
+
+    def warnings() -> list[str]:
+        said = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+        caplog.clear()
+        return [m for m in said if "another aspect ratio" in m]
+
+    caplog.set_level(logging.INFO)
+    run(task, tmp_path / "out", cache)
+    (said,) = warnings()
+    assert "demonstrations are 64x64 but the videos of 'red' 64x48, 'blue' 64x48" in said, said
+    run(task, tmp_path / "out", cache)  # all cached
+    assert len(warnings()) == 1
+    monkeypatch.setattr(pipeline, "EARLY_ENDS_BYTES", 0)
+    run(task, tmp_path / "out", cache, retrain=True)
+    assert len(warnings()) == 1
+    make_world(tmp_path / "same")  # the demos of the objects' camera: nothing said
+    run(TaskConfig.load(tmp_path / "same" / "task.yaml"), tmp_path / "out2", cache)
+    assert warnings() == []
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [

@@ -234,6 +234,13 @@ def test_identical_negative_is_rejected(synthetic_clip, tmp_path):
         train_detector(synthetic_clip.positive, [copy], TrainConfig(**TINY))
 
 
+def test_a_negative_of_another_aspect_ratio_is_rejected():
+    pos = np.zeros((120, 48, 64, 3), np.uint8)
+    turned = np.zeros((120, 64, 48, 3), np.uint8)
+    with pytest.raises(InputError, match=r"negative video 'hand' is 48x64 .* 'cow' is 64x48"):
+        train_detector(_video(pos, "cow"), [_video(turned, "hand")], TrainConfig(**TINY))
+
+
 def test_missing_negative_names_role(synthetic_clip, tmp_path):
     with pytest.raises(InputError, match="negative video.*not found"):
         train_detector(synthetic_clip.positive, [tmp_path / "x.mp4"], TrainConfig(**TINY))
