@@ -416,12 +416,11 @@ def train_detector(
         raise InputError("no negative video given: pass at least one video without the object")
     t0 = time.perf_counter()
     original = positive.original_size if isinstance(positive, Video) else video_size(positive)
+    _same_camera(positive, original, negatives)
     size = cfg.input_size(original)
     pos = _load(positive, size, "positive video")
     require_frames(pos, cfg.d_max + 1, "positive video")
     negs = [_load(v, size, "negative video") for v in negatives]
-    for n in negs:
-        require_same_camera(n.path, n.original_size, pos.path, pos.original_size)
     pos_hash = _content_hash(positive)
     for v in negatives:
         if _content_hash(v) == pos_hash:
@@ -445,6 +444,24 @@ def train_detector(
     detector.metadata["config"]["half_blocks"] = given_half_blocks  # the sizing's is in "sizing"
     detector.metadata["sizing"] = sizing.to_dict()
     return detector
+
+
+def _same_camera(
+    positive: str | Path | Video, size: tuple[int, int], negatives: Sequence[str | Path | Video]
+) -> None:
+    """`require_same_camera` of every negative, from the videos' first frames (before the
+    long decoding)."""
+    for v in negatives:
+        if isinstance(v, Video):
+            n_size, name = v.original_size, v.path
+        else:
+            try:
+                n_size, name = video_size(v), v
+            except InputError as err:
+                raise InputError(f"negative video: {err}") from err
+        require_same_camera(
+            name, n_size, positive.path if isinstance(positive, Video) else positive, size
+        )
 
 
 def _or(value: float | None, default: float) -> float:
