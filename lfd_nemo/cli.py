@@ -276,6 +276,18 @@ def _say_other_camera(metadata: dict, detector: Path, video: Path) -> None:
         )
 
 
+def _ray_took_a_file(argv: Sequence[str]) -> str | None:
+    """The error for ``--ray TASK.yaml``: argparse gives the file to ``--ray`` as its
+    optional address (then misses the task, or runs without it); None when no file follows."""
+    for flag, value in zip(argv[:-1], argv[1:], strict=True):
+        if flag == "--ray" and Path(value).suffix.lower() in (".yaml", ".yml", ".json"):
+            return (
+                f"--ray took '{value}' as the Ray address: put --ray after the task files, "
+                f"or write --ray=ADDRESS"
+            )
+    return None
+
+
 def _ray_options(args: argparse.Namespace):  # -> lfd_nemo.ray_backend.RayOptions | None
     """`--ray [ADDRESS]` and its settings; None without `--ray` (Ray is then not imported)."""
     if args.ray is None:
@@ -283,11 +295,6 @@ def _ray_options(args: argparse.Namespace):  # -> lfd_nemo.ray_backend.RayOption
     from lfd_nemo.ray_backend import RayOptions
 
     address = None if args.ray == _LOCAL_RAY else args.ray
-    if address is not None and Path(address).suffix in (".yaml", ".yml", ".json"):
-        raise InputError(
-            f"--ray took '{address}' as the Ray address: put --ray after the task files, "
-            f"or write --ray=ADDRESS"
-        )
     return RayOptions(
         address=address,
         cpus=args.ray_cpus,
@@ -955,6 +962,10 @@ def _ffmpeg_quiet(quiet: bool) -> Iterator[None]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if (taken := _ray_took_a_file(argv)) is not None:  # before argparse's two-line usage error
+        print(f"lfd-nemo: error: {taken}", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     _setup_logging(args.verbose, args.quiet)
     with _ffmpeg_quiet(not args.verbose):

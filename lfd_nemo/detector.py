@@ -84,6 +84,13 @@ def _refuse_other_kind(path: Path) -> None:
         )
 
 
+def _is_state_dict(state: object) -> bool:
+    """Whether `state` is a mapping of names to tensors (some network's weights)."""
+    return isinstance(state, dict) and all(
+        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
+    )
+
+
 def _unreadable(path: Path, err: Exception) -> InputError:
     return InputError(
         f"'{path}' is not a readable lfd-nemo detector ({type(err).__name__}): retrain it"
@@ -394,6 +401,17 @@ class Detector:
             )
             model.load_state_dict(state)
         except Exception as err:  # other shapes, a state_dict of something else, ...
+            if isinstance(err, RuntimeError) and _is_state_dict(state):  # the .json's shape
+                shape = ", ".join(
+                    f"{k} {m[k]!r}"
+                    for k in ("depth", "channels", "extent", "half_blocks")
+                    if k in m
+                )
+                raise InputError(
+                    f"detector '{path}': its weights are not of the network '{meta_file}' "
+                    f"describes ('model': {shape or 'none'}): copy a detector's .pt and .json "
+                    f"together, or retrain it"
+                ) from None
             raise _unreadable(path, err) from None
         bad = next(
             (k for k, v in state.items() if v.is_floating_point() and not v.isfinite().all()), None

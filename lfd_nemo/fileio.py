@@ -273,7 +273,23 @@ def check_output(
     refuse_link(p, what)
     _refuse_unwritable(p, what)
     check_folder(p.parent, what=f"{what} folder")
+    _refuse_long_name(p, what)
     return p
+
+
+def _refuse_long_name(p: Path, what: str) -> None:
+    """Create and remove the temporary file `_new_temp` will write `p` through: its name is
+    longer than `p`'s, and a file system's limit on names (255 bytes) would otherwise be met
+    only by the write at the end of the work (issue 18: nothing computed is lost)."""
+    try:
+        os.unlink(_new_temp(p))
+    except OSError as err:
+        if err.errno == errno.ENAMETOOLONG:
+            raise InputError(
+                f"{what} '{p}': its file name is too long for the file system once the "
+                f"temporary file written first adds about 20 characters: choose a shorter name"
+            ) from None
+        raise output_error(p, err, what) from None
 
 
 def check_folder(folder: str | Path, what: str = "output folder", create: bool = True) -> Path:

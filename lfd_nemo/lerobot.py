@@ -118,9 +118,11 @@ class LeRobotDataset:
             )
         features = info.get("features")
         fps = info.get("fps")
-        if not isinstance(features, dict) or not isinstance(fps, (int, float)) or fps <= 0:
+        rate = isinstance(fps, int | float) and not isinstance(fps, bool)
+        if not isinstance(features, dict) or not (rate and math.isfinite(fps) and fps > 0):
             raise InputError(
-                f"LeRobot dataset '{r}': {INFO_PATH} needs 'features' (a mapping) and 'fps' > 0"
+                f"LeRobot dataset '{r}': {INFO_PATH} needs 'features' (a mapping) and 'fps' "
+                f"(a finite number > 0)"
             )
         if not isinstance(info.get("video_path"), str):
             raise InputError(f"LeRobot dataset '{r}' has no videos ('video_path' is not set)")

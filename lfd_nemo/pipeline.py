@@ -28,7 +28,7 @@ import logging
 import os
 import shutil
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -55,6 +55,7 @@ from lfd_nemo.spec import FrameSize, GoalSpec, ObjectGoal, RewardSpec
 
 if TYPE_CHECKING:
     from lfd_nemo.ray_backend import RayOptions
+    from lfd_nemo.train_config import TrainConfig
 
 logger = logging.getLogger(__name__)
 
@@ -219,8 +220,9 @@ def load_cached(pt: Path, fp: str, warn: bool = True) -> Any:
     return det
 
 
-def _plan(task: TaskConfig, cache: Path, retrain: bool) -> list[_Planned]:
-    """Fingerprint every object's detector and look it up in the cache (nothing is trained)."""
+def _plan(task: TaskConfig, cache: Path, retrain: bool, here: bool = True) -> list[_Planned]:
+    """Fingerprint every object's detector and look it up in the cache (nothing is trained);
+    `here`: the detectors train on this machine (not on Ray), whose memory is checked."""
     from lfd_nemo.video import file_digest
 
     cfg = task.train_config()
@@ -244,7 +246,7 @@ def _plan(task: TaskConfig, cache: Path, retrain: bool) -> list[_Planned]:
         elif not retrain:
             plan.detector = load_cached(plan.cached_pt, fp)
         if plan.detector is None and plan.error is None:
-            plan.error = _untrainable(positive, negatives, digest, cfg.d_max + 1)
+            plan.error = _untrainable(positive, negatives, digest, cfg, task.objects, here)
         plans.append(plan)
     return plans
 
@@ -269,15 +271,27 @@ def _say_untrainable(plans: list[list[_Planned]], ray: bool) -> None:
 
 
 def _untrainable(
-    positive: Path, negatives: list[Path], digest: Callable[[Path], str], frames: int
+    positive: Path,
+    negatives: list[Path],
+    digest: Callable[[Path], str],
+    cfg: TrainConfig,
+    objects: Mapping[str, Path],
+    here: bool = True,
 ) -> str | None:
     """Why `train_detector` would refuse these videos, found before anything trains (a
-    negative with the positive's content or of another aspect ratio, a positive shorter
-    than `frames`); None: none."""
+    negative with the positive's content, another object's included, or of another aspect
+    ratio, a positive shorter than ``cfg.d_max + 1`` frames, a training that needs more
+    memory than this machine has, where it trains `here`); None: none."""
     from lfd_nemo.video import declared_frame_count, frame_count, require_same_camera, video_size
 
     for n in negatives:
         if digest(n) == digest(positive):
+            other = next((k for k, v in objects.items() if v == n), None)
+            if other is not None:  # the task names no such negative: two copies of a video
+                return (
+                    f"the video of object '{other}' ('{n}') has the same content as this "
+                    f"one's ('{positive}'): film each object in a video of its own"
+                )
             return (
                 f"negative video '{n}' has the same content as the positive video "
                 f"'{positive}': pass a video without the object"
@@ -290,6 +304,9 @@ def _untrainable(
             except InputError as err:
                 return f"negative video: {err}"
             require_same_camera(n, n_size, positive, size)
+        if here:  # a Ray worker checks its own (`train_detector`)
+            cfg.check_memory(cfg.input_size(size))
+        frames = cfg.d_max + 1
         if not positive.is_dir() and declared_frame_count(positive) > 1.1 * frames + 2:
             return None  # surely long enough: no decoding pass just to count (train decodes it)
         count = frame_count(positive)
@@ -632,9 +649,9 @@ def extract_tasks(
     outs = [_output_paths(t, d, recording) for t, d in zip(tasks, dirs, strict=True)]
     _distinct_outputs(tasks, [o for o, _ in outs])
     remove_stale_temps(cache / "detectors")
-    plans = [_plan(t, cache, retrain) for t in tasks]
+    plans = [_plan(t, cache, retrain, here=ray is None) for t in tasks]
     _say_untrainable(plans, ray is not None)
-    if any(p.detector is None for ps in plans for p in ps):
+    if _trains_any(plans):
         check_folder(cache / "detectors", what="detector cache folder")
     for plan in (p for ps in plans for p in ps if p.detector is None):
         for f in (plan.cached_pt, plan.cached_pt.with_suffix(".json")):

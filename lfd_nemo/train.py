@@ -405,8 +405,9 @@ def train_detector(
     Raises:
         InputError: Missing or undecodable videos, a positive video shorter than
             ``d_max + 1`` frames, a negative identical to the positive or of another aspect
-            ratio (`require_same_camera`), or a config whose
-            training diverged in every restart.
+            ratio (`require_same_camera`), an input size whose training needs more memory
+            than there is (`TrainConfig.check_memory`), or a config whose training diverged
+            in every restart.
         KeyboardInterrupt: Interrupted before any model was validated (otherwise the best
             model so far is returned).
     """
@@ -418,6 +419,7 @@ def train_detector(
     original = positive.original_size if isinstance(positive, Video) else video_size(positive)
     _same_camera(positive, original, negatives)
     size = cfg.input_size(original)
+    cfg.check_memory(size)
     pos = _load(positive, size, "positive video")
     require_frames(pos, cfg.d_max + 1, "positive video")
     negs = [_load(v, size, "negative video") for v in negatives]

@@ -17,8 +17,29 @@ from lfd_nemo.model import MAX_CHANNELS, MAX_DEPTH, MAX_SIZE
 
 __all__ = ["MAX_SIZE", "TrainConfig"]
 
-# Upper bounds of the integer fields: far above any useful value, below what exhausts memory
-# or overflows a seed (`seed * 1000 + restart` seeds torch, within +-2^63).
+# The number fields the training computes with in float32 (lr last), and float32's largest.
+FLOAT32_FIELDS = (
+    "beta",
+    "w_variation",
+    "w_slowness",
+    "w_presence",
+    "w_extent",
+    "min_object_width",
+    "noise_std",
+    "grad_clip",
+    "lr",
+)
+FLOAT32_MAX = 3.4028234663852886e38
+
+# A training's peak memory (`TrainConfig.training_bytes`): a base, and per network input pixel
+# at 16 channels, of which `TRAIN_CHANNEL_SHARE` grows with the channels.
+TRAIN_BASE_BYTES = 0.3e9
+TRAIN_PIXEL_BYTES = 268e3
+TRAIN_CHANNEL_SHARE = 0.8
+
+# Upper bounds of the integer fields: far above any useful value, below what overflows a seed
+# (`seed * 1000 + restart` seeds torch, within +-2^63) or a detector file's sizes; what fits
+# in memory depends on the machine (`TrainConfig.check_memory`).
 LIMITS = {
     "height": MAX_SIZE,
     "width": MAX_SIZE,
@@ -95,8 +116,8 @@ class TrainConfig:
     def validate(self) -> None:
         """Raise `InputError` naming the first field whose value is not allowed.
 
-        Integers are integers (``true`` is not 1), numbers are finite, sizes are at most
-        `MAX_SIZE` pixels.
+        Integers are integers (``true`` is not 1), numbers are finite (the training's are at
+        most `FLOAT32_MAX`), sizes are at most `MAX_SIZE` pixels.
         """
 
         def bad(field: str, allowed: str) -> InputError:
@@ -129,21 +150,15 @@ class TrainConfig:
             raise bad("d_min", "use a positive integer")
         if not is_int(self.d_max) or self.d_max < self.d_min:
             raise bad("d_max", f"use an integer >= d_min ({self.d_min})")
-        for f in (
-            "beta",
-            "w_variation",
-            "w_slowness",
-            "w_presence",
-            "w_extent",
-            "min_object_width",
-            "noise_std",
-            "grad_clip",
-        ):
+        for f in FLOAT32_FIELDS[:-1]:  # all but lr
             v = getattr(self, f)
             if not is_number(v) or not v >= 0:
                 raise bad(f, "use a finite number >= 0")
         if not is_number(self.lr) or not self.lr > 0:
             raise bad("lr", "use a finite number > 0, e.g. 1e-3")
+        for f in FLOAT32_FIELDS:
+            if getattr(self, f) > FLOAT32_MAX:  # torch's optimiser and losses overflow
+                raise bad(f, f"use a number float32 can hold (at most {FLOAT32_MAX:.3g})")
         if not is_number(self.val_fraction) or not 0 <= self.val_fraction < 0.5:
             raise bad("val_fraction", "use a number in [0, 0.5)")
         for f in ("val_every", "val_batches"):
@@ -245,3 +260,41 @@ class TrainConfig:
                 f"'width'"
             )
         return self.height, width
+
+    def check_memory(self, size: tuple[int, int]) -> None:
+        """Refuse a training at input ``(height, width)`` `size` that needs more memory than
+        the machine has available (`training_bytes`): Linux's out-of-memory killer would
+        end it without a word, after minutes of work; unknown availability: no check."""
+        need, have = self.training_bytes(size), available_memory()
+        if have is not None and need > have:
+            raise InputError(
+                f"training a detector at {size[0]}x{size[1]} px needs about "
+                f"{need / 2**30:.1f} GiB of memory, more than the {have / 2**30:.1f} GiB "
+                f"available: lower the detector config's 'height' (or 'batch_size')"
+            )
+
+    def training_bytes(self, size: tuple[int, int]) -> float:
+        """Peak memory of training at input ``(height, width)`` `size`, estimated.
+
+        `TRAIN_BASE_BYTES` and, per input pixel, `TRAIN_PIXEL_BYTES` at 16 channels, of
+        which `TRAIN_CHANNEL_SHARE` grows with the channels: fitted to the higher of the peaks
+        measured at 60x80, 120x160 and 240x320 (1.6, 5.3 and 20.9 GB at the default; fp32;
+        `benchmarks/studies/train_memory`). A config's peak scatters by up to a third from
+        run to run, more than depth and batch size change it, so this is a central value
+        (within 35 % of every recorded peak): enough to refuse a training well over the
+        machine's memory, not to promise one near it.
+        """
+        channels = 1 - TRAIN_CHANNEL_SHARE + TRAIN_CHANNEL_SHARE * self.channels / 16
+        return TRAIN_BASE_BYTES + size[0] * size[1] * TRAIN_PIXEL_BYTES * channels
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new job (Linux's ``MemAvailable``); None elsewhere."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None

@@ -110,8 +110,10 @@ def frame_order(name: str) -> tuple:
 
 
 def _frame_files(folder: Path) -> list[Path]:
+    """The folder's images in frame order; hidden files are none of them (macOS writes a
+    ``._frame_0.png`` of metadata beside each image it copies to another file system)."""
     files = sorted(
-        (f for f in folder.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES),
+        (f for f in folder.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES and f.name[0] != "."),
         key=lambda f: frame_order(f.name),
     )
     for f in files:

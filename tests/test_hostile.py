@@ -309,6 +309,15 @@ def negative_is_a_link_to_a_positive(ctx: Ctx) -> list[str]:
     return ctx.extract(task)
 
 
+def two_objects_one_video_copied(ctx: Ctx) -> list[str]:
+    """Blue's video a copy of red's: said as two objects with one video (the task names no
+    negative with red's content), before anything trains."""
+    _no_cache(ctx)
+    task = ctx.task(task_yaml().replace("blue: objects/blue", "blue: objects/red_copy"))
+    shutil.copytree(task.parent / "objects" / "red", task.parent / "objects" / "red_copy")
+    return ctx.extract(task)
+
+
 def _extract_task(text: str) -> Callable[[Ctx], list[str]]:
     def build(ctx: Ctx) -> list[str]:
         _no_cache(ctx)  # every such error comes before any training
@@ -639,6 +648,12 @@ def train_height_zero(ctx: Ctx) -> list[str]:
     return ctx.train(ctx.tmp / "d.pt", "--height", "0")
 
 
+def train_o_long_name(ctx: Ctx) -> list[str]:
+    """A name that fits the file system but not with the temporary file's prefix and suffix:
+    refused before the training, not by the write after it."""
+    return ctx.train(ctx.tmp / ("m" * 240 + ".pt"))
+
+
 @dataclass(frozen=True)
 class Case:
     id: str
@@ -673,6 +688,7 @@ CASES = [
     Case("detect-o-in-frames", detect_o_inside_frame_folder, 2, ("999999.png", "input folder")),
     Case("detect-o-hard-link", detect_o_hard_link_of_video, 2, ("alias.csv", "also an input")),
     Case("train-json-is-folder", train_json_is_a_folder, 2, ("d.json", "is a folder")),
+    Case("train-o-long-name", train_o_long_name, 2, ("mmm.pt': its file name is too long",)),
     # 6. late or missing validation
     Case("dup-object-key", dup_object_key, 2, ("task.yaml", "'red' appears twice", "line 5")),
     Case(
@@ -767,6 +783,12 @@ CASES = [
         ("'negatives[1]' is the positive video of object 'red'",),
     ),
     Case("task-folder-glob-chars", glob_chars_in_task_folder, 2, ("w[1]", "'relevance_px'")),
+    Case(
+        "two-objects-one-video-copied",
+        two_objects_one_video_copied,
+        2,
+        ("the video of object 'blue'", "red_copy') has the same content", "of its own"),
+    ),
     Case("utf16-task", utf16_task, 2, ("task.yaml", "not UTF-8")),
     Case("corrupt-demo-frame", corrupt_last_demo_frame, 2, ("demonstrations", "cannot be decoded")),
     Case("train-set-bool", train_set_bool, 2, ("'val_every' = True (a bool)",)),
@@ -838,6 +860,19 @@ CASES = [
         ("red.json", "'schema'", "acme/detector/7"),
     ),
     Case("depth-true", _detect_with(_set("model.depth", True)), 2, ("'model.depth'",)),
+    # a hand-edited shape: named in the .json, not blamed on the weights as unreadable
+    Case(
+        "depth-other",
+        _detect_with(_set("model.depth", 2)),
+        2,
+        ("red.pt': its weights are not of the network", "red.json", "depth 2"),
+    ),
+    Case(
+        "extent-gone",
+        _detect_with(_set("model.extent", KeyError)),
+        2,
+        ("its weights are not of the network", "red.json' describes ('model': depth 1"),
+    ),
     Case(
         "radius-negative",
         _detect_with(_set("model.readout_radius", -1)),

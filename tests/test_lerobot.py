@@ -265,6 +265,21 @@ def test_video_of_another_rate_than_the_metadata_is_refused(datasets, tmp_path, 
         assert "\n" not in str(err.value)
 
 
+@pytest.mark.parametrize("fps", [float("nan"), float("inf"), 0, -10, True, "10"])
+def test_an_fps_that_is_not_a_rate_is_refused(datasets, tmp_path, fps):
+    """NaN passed the `fps <= 0` test, and labels were read at the wrong frames."""
+    import json
+    import shutil
+
+    root = shutil.copytree(datasets[LAYOUTS[0]], tmp_path / "ds")
+    info_path = root / "meta" / "info.json"
+    info = json.loads(info_path.read_text())
+    info["fps"] = fps
+    info_path.write_text(json.dumps(info))  # NaN and Infinity as Python's json writes them
+    with pytest.raises(InputError, match=r"'fps' \(a finite number > 0\)"):
+        LeRobotDataset.open(root)
+
+
 def test_a_dataset_listed_twice_is_refused(datasets, tmp_path):
     # its episodes counted twice in the goal's mean and spread
     entry = {"lerobot": str(datasets[("v2.1", "libx264")]), "camera": CAMERA}

@@ -456,6 +456,20 @@ def test_a_negative_of_another_camera_is_refused_before_training(tmp_path, capsy
     assert run(task, tmp_path / "out", cache).trained == ["red", "blue"]
 
 
+def test_a_training_that_cannot_fit_in_memory_is_refused_before_any_trains(
+    tmp_path, capsys, monkeypatch
+):
+    import lfd_nemo.train_config as tc
+
+    monkeypatch.setattr(tc, "available_memory", lambda: int(1e8))
+    cache = tmp_path / "cache"
+    assert main(["-q", "extract", str(make_world(tmp_path / "w")), "--cache-dir", str(cache)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "2 of 2 detectors failed" in err, err
+    assert "needs about 0.4 GiB of memory, more than the 0.1 GiB available" in err, err
+    assert not list(cache.rglob("*.pt"))
+
+
 def test_demonstrations_of_another_camera_are_warned_of_once(tmp_path, caplog, monkeypatch):
     """Demonstrations of another aspect ratio than the object videos are warned of once per
     run: before training when anything trains (the ends read then or, over the memory

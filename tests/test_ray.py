@@ -294,6 +294,10 @@ def test_cli_extract_two_tasks_on_ray(tmp_path, capsys, monkeypatch):
     assert main(["-q", "extract", str(paths[0]), "--out", "x", "--ray", str(paths[1])]) == 2
     err = capsys.readouterr().err
     assert "--ray took" in err and err.count("\n") == 1
+    # the only task after --ray: argparse's usage error (two lines) came first
+    assert main(["-q", "extract", "--ray", str(paths[0])]) == 2
+    err = capsys.readouterr().err
+    assert "--ray took" in err and err.count("\n") == 1, err
 
 
 # --------------------------------------------------------------------------------------------

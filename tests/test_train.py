@@ -65,11 +65,42 @@ def test_config_unknown_key_names_it():
         ("half_blocks", 5),
         ("half_blocks", -1),
         ("half_blocks", True),
+        # finite, but over float32's largest: torch's optimiser overflowed (a traceback)
+        ("lr", 1e39),
+        ("beta", 1e300),
     ],
 )
 def test_config_invalid_value_names_field(key, value):
     with pytest.raises(InputError, match=f"'{key}'"):
         TrainConfig.from_dict({key: value})
+
+
+def test_training_memory_is_estimated_and_a_training_that_cannot_fit_refused(monkeypatch):
+    """The estimate reproduces the measured peaks (`TrainConfig.training_bytes`); a training
+    it puts over the available memory is refused before it starts, where Linux's
+    out-of-memory killer used to end it without a word (height 1500 on a 23 GB machine)."""
+    import json
+
+    import lfd_nemo.train_config as tc
+
+    record = Path(__file__).parents[1] / "benchmarks/studies/train_memory/record.txt"
+    rows = [json.loads(r) for r in record.read_text().splitlines() if r.startswith("{")]
+    assert len(rows) == 7
+    for row in rows:
+        h, w = map(int, row["input"].split("x"))
+        changes = {k: v for k, v in row.items() if k in ("channels", "depth", "batch_size")}
+        est = TrainConfig(**changes).training_bytes((h, w))
+        assert abs(est / (row["peak_gb"] * 1e9) - 1) < 0.35, (row, est)
+    monkeypatch.setattr(tc, "available_memory", lambda: int(6e9))
+    TrainConfig().check_memory((120, 160))  # 5.1 GiB
+    with pytest.raises(InputError, match=r"at 240x320 px needs about 19\.4 GiB .* 5\.6 GiB"):
+        TrainConfig().check_memory((240, 320))
+    monkeypatch.setattr(tc, "available_memory", lambda: int(1e9))  # TINY's network: 7.9 GiB
+    pos = np.zeros((120, 48, 64, 3), np.uint8)
+    with pytest.raises(InputError, match="lower the detector config's 'height'"):
+        train_detector(_video(pos), [_video(pos + 1)], TrainConfig(**{**TINY, "height": 240}))
+    monkeypatch.setattr(tc, "available_memory", lambda: None)  # not Linux: no check
+    TrainConfig().check_memory((2048, 2048))
 
 
 def test_a_derived_input_width_over_the_limit_is_refused_before_training():

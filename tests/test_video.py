@@ -170,6 +170,22 @@ def test_zero_padded_frame_folders_keep_their_order_and_fingerprint(tmp_path):
     assert read_video(folder).frames[:, 0, 0, 0].tolist() == [0, 9, 10, 99, 100, 101]
 
 
+def test_hidden_files_in_a_frame_folder_are_not_frames(tmp_path):
+    """macOS copies a ``._name`` of metadata beside each image: it was read as a broken frame."""
+    import cv2
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(3):
+        cv2.imwrite(str(folder / f"frame_{i}.png"), np.full((4, 4, 3), 10 * i, np.uint8))
+        (folder / f"._frame_{i}.png").write_bytes(b"\x00\x05\x16\x07 AppleDouble")
+    digest = file_digest(folder)
+    assert read_video(folder).frames[:, 0, 0, 0].tolist() == [0, 10, 20]
+    for f in folder.glob("._*"):
+        f.unlink()
+    assert file_digest(folder) == digest  # the detector cache key ignores them too
+
+
 def test_empty_folder(tmp_path):
     with pytest.raises(InputError, match=r"no \.jpg/\.png frames"):
         read_video(tmp_path)
