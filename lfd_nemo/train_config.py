@@ -270,7 +270,7 @@ class TrainConfig:
             raise InputError(
                 f"training a detector at {size[0]}x{size[1]} px needs about "
                 f"{need / 2**30:.1f} GiB of memory, more than the {have / 2**30:.1f} GiB "
-                f"available: lower the detector config's 'height' (or 'batch_size')"
+                f"available: lower the detector config's 'height' (or 'channels')"
             )
 
     def training_bytes(self, size: tuple[int, int]) -> float:
