@@ -119,6 +119,9 @@ def _train_config(args: argparse.Namespace):  # -> lfd_nemo.train.TrainConfig
     for key in ("steps", "seed", "time_budget", "restarts", "height", "precision"):
         value = getattr(args, key)
         if value is not None:
+            if key in overrides:  # the flag used to win without a word
+                flag = "--" + key.replace("_", "-")
+                raise InputError(f"'{key}' is given twice, by {flag} and by --set: give one")
             overrides[key] = value
     return TrainConfig.from_dict(overrides)
 

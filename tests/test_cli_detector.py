@@ -276,6 +276,14 @@ def test_unknown_config_key(tmp_path, synthetic_clip, capsys):
     assert "'stepz'" in err
 
 
+def test_a_key_given_by_its_flag_and_by_set_is_refused(tmp_path, synthetic_clip, capsys):
+    """`--steps 4 --set steps=5` used to train 4 steps without a word."""
+    args = _train_args(synthetic_clip.positive, synthetic_clip.negative, tmp_path / "d.pt", *TINY)
+    err = _error([*args, "--set", "steps=5"], capsys)
+    assert "'steps' is given twice, by --steps and by --set: give one" in err, err
+    assert not (tmp_path / "d.pt").exists()
+
+
 def test_detect_missing_detector(tmp_path, synthetic_clip, capsys):
     err = _error(["detect", str(tmp_path / "no.pt"), str(synthetic_clip.positive)], capsys)
     assert "no.pt" in err
