@@ -142,8 +142,21 @@ def _invertible(c: Mat2) -> bool:
     return bool(np.isfinite(inv).all())
 
 
+# What each of lfd-nemo's own schemas is, for a file given where another kind goes
+_KINDS = {
+    GOAL_SCHEMA: "a goal spec (goal.json)",
+    REWARD_SCHEMA: "a reward spec (reward.json)",
+    "lfd-nemo/detector/1": "a detector's metadata (DET.json)",
+}
+
+
 def _check_schema(r: _Reader, d: Mapping[str, Any], schema: str) -> None:
     got = d.get("schema")
+    if got != schema and isinstance(got, str) and got in _KINDS:  # our file, the wrong kind
+        raise InputError(
+            f"{r.what}: it is {_KINDS[got]}, not {_KINDS[schema]}: give the file of that kind "
+            f"(extract writes both specs into its output folder)"
+        )
     if got != schema:
         raise InputError(
             f"{r.what}: schema is {got!r}, expected '{schema}': write it with this version of "

@@ -169,7 +169,10 @@ def test_goal_validation_names_the_field(path, value, message):
 @pytest.mark.parametrize(
     ("path", "value", "message"),
     [
-        (["schema"], "lfd-nemo/goal/1", "expected 'lfd-nemo/reward/1'"),
+        # a goal spec where a reward spec goes: said as such, not "write it with this version"
+        (["schema"], "lfd-nemo/goal/1", "it is a goal spec (goal.json), not a reward spec"),
+        (["schema"], "lfd-nemo/detector/1", "it is a detector's metadata (DET.json), not a"),
+        (["schema"], "lfd-nemo/reward/0", "expected 'lfd-nemo/reward/1'"),
         (["terms", 0, "cov"], [[1.0, 0.0], [0.0, -1.0]], "symmetric positive definite"),
         (["terms", 0, "weight"], 0.0, "'terms[0].weight' must be > 0"),
         (["detectors"], {}, "no entry for it"),
