@@ -69,13 +69,20 @@ MIRRORS = ((), (3,), (2,), (2, 3))  # input dims flipped by each test-time view:
 
 
 def _refuse_other_kind(path: Path) -> None:
-    """Raise `InputError` when `path` names the other file of a detector (its ``.json``) or
-    an exported graph (``.onnx``) instead of the ``.pt``: each would read as a broken
-    detector, with "retrain it" as the fix."""
+    """Raise `InputError` when `path` names the other file of a detector (its ``.json``), an
+    exported graph (``.onnx``) or a video instead of the ``.pt``: each would read as a broken
+    or missing detector, with "retrain it" as the fix."""
     suffix = path.suffix.lower()
     if suffix == ".json" and path.with_suffix(".pt").is_file():
         raise InputError(
             f"'{path}' is a detector's metadata: give its weights, '{path.with_suffix('.pt')}'"
+        )
+    video = suffix in (".mp4", ".avi", ".mov", ".mkv", ".webm") and path.is_file()
+    if video or path.is_dir():  # (a pipe or a device is refused as such, later)
+        kind = "a folder" if path.is_dir() else "a video"
+        raise InputError(
+            f"'{path}' is {kind}, not a detector: give the DET.pt that 'lfd-nemo train' or "
+            f"'extract' wrote (`lfd-nemo detect DET.pt VIDEO`: the detector comes first)"
         )
     if suffix == ".onnx":
         raise InputError(

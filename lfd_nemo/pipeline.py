@@ -712,7 +712,12 @@ def _output_paths(
 
 def _distinct_outputs(tasks: Sequence[TaskConfig], outs: list[Path]) -> None:
     seen: dict[Path, str] = {}
+    files: set[Path] = set()
     for task, out in zip(tasks, outs, strict=True):
+        if task.source is not None:
+            if Path(task.source).resolve() in files:
+                raise InputError(f"task file '{task.source}' is given twice: give it once")
+            files.add(Path(task.source).resolve())
         key = out.resolve()
         if key in seen:
             raise InputError(

@@ -456,6 +456,22 @@ def test_a_negative_of_another_camera_is_refused_before_training(tmp_path, capsy
     assert run(task, tmp_path / "out", cache).trained == ["red", "blue"]
 
 
+def test_a_task_file_given_twice_and_a_video_given_as_the_detector_are_named(
+    tmp_path, capsys, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)
+    task = make_world(tmp_path / "w")
+    cache = tmp_path / "cache"
+    assert main(["-q", "extract", str(task), str(task), "--cache-dir", str(cache)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"lfd-nemo: error: task file '{task}' is given twice: give it once", err
+    assert not cache.exists()
+    demo = next((tmp_path / "w" / "demos").iterdir())
+    assert main(["-q", "detect", str(demo), str(demo)]) == 2  # a frame folder
+    err = capsys.readouterr().err.strip()
+    assert "is a folder, not a detector" in err and "the detector comes first" in err, err
+
+
 def test_a_training_that_cannot_fit_in_memory_is_refused_before_any_trains(
     tmp_path, capsys, monkeypatch
 ):
