@@ -28,7 +28,7 @@ import logging
 import os
 import shutil
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -223,15 +223,21 @@ def load_cached(pt: Path, fp: str, warn: bool = True) -> Any:
 def _plan(task: TaskConfig, cache: Path, retrain: bool, here: bool = True) -> list[_Planned]:
     """Fingerprint every object's detector and look it up in the cache (nothing is trained);
     `here`: the detectors train on this machine (not on Ray), whose memory is checked."""
-    from lfd_nemo.video import file_digest
+    from lfd_nemo.video import file_digest, video_size
 
     cfg = task.train_config()
     digests: dict[Path, str] = {}
+    sizes: dict[Path, tuple[int, int]] = {}
 
     def digest(p: Path) -> str:
         if p not in digests:
             digests[p] = file_digest(p)
         return digests[p]
+
+    def size_of(p: Path) -> tuple[int, int]:  # each video's first frame decoded once
+        if p not in sizes:
+            sizes[p] = video_size(p)
+        return sizes[p]
 
     plans = []
     for name in task.objects:
@@ -246,7 +252,7 @@ def _plan(task: TaskConfig, cache: Path, retrain: bool, here: bool = True) -> li
         elif not retrain:
             plan.detector = load_cached(plan.cached_pt, fp)
         if plan.detector is None and plan.error is None:
-            plan.error = _untrainable(positive, negatives, digest, cfg, task.objects, here)
+            plan.error = _untrainable(positive, negatives, digest, size_of, cfg, task, here)
         plans.append(plan)
     return plans
 
@@ -274,19 +280,21 @@ def _untrainable(
     positive: Path,
     negatives: list[Path],
     digest: Callable[[Path], str],
+    size_of: Callable[[Path], tuple[int, int]],
     cfg: TrainConfig,
-    objects: Mapping[str, Path],
+    task: TaskConfig,
     here: bool = True,
 ) -> str | None:
     """Why `train_detector` would refuse these videos, found before anything trains (a
     negative with the positive's content, another object's included, or of another aspect
     ratio, a positive shorter than ``cfg.d_max + 1`` frames, a training that needs more
-    memory than this machine has, where it trains `here`); None: none."""
-    from lfd_nemo.video import declared_frame_count, frame_count, require_same_camera, video_size
+    memory than this machine has, where it trains `here`); None: none. `digest` and
+    `size_of`: the task's `file_digest` and `video_size`, each video's computed once."""
+    from lfd_nemo.video import declared_frame_count, frame_count, require_same_cameras
 
     for n in negatives:
         if digest(n) == digest(positive):
-            other = next((k for k, v in objects.items() if v == n), None)
+            other = next((k for k, v in task.objects.items() if v == n), None)
             if other is not None:  # the task names no such negative: two copies of a video
                 return (
                     f"the video of object '{other}' ('{n}') has the same content as this "
@@ -297,13 +305,8 @@ def _untrainable(
                 f"'{positive}': pass a video without the object"
             )
     try:
-        size = video_size(positive)
-        for n in negatives:
-            try:
-                n_size = video_size(n)
-            except InputError as err:
-                return f"negative video: {err}"
-            require_same_camera(n, n_size, positive, size)
+        size = size_of(positive)
+        require_same_cameras(positive, size, negatives, size_of)
         if here:  # a Ray worker checks its own (`train_detector`)
             cfg.check_memory(cfg.input_size(size))
         frames = cfg.d_max + 1

@@ -48,7 +48,7 @@ from lfd_nemo.video import (
     file_digest,
     read_video,
     require_frames,
-    require_same_camera,
+    require_same_cameras,
     resize_frames,
     video_size,
 )
@@ -405,7 +405,7 @@ def train_detector(
     Raises:
         InputError: Missing or undecodable videos, a positive video shorter than
             ``d_max + 1`` frames, a negative identical to the positive or of another aspect
-            ratio (`require_same_camera`), an input size whose training needs more memory
+            ratio (`require_same_cameras`), an input size whose training needs more memory
             than there is (`TrainConfig.check_memory`), or a config whose training diverged
             in every restart.
         KeyboardInterrupt: Interrupted before any model was validated (otherwise the best
@@ -417,7 +417,7 @@ def train_detector(
         raise InputError("no negative video given: pass at least one video without the object")
     t0 = time.perf_counter()
     original = positive.original_size if isinstance(positive, Video) else video_size(positive)
-    _same_camera(positive, original, negatives)
+    require_same_cameras(positive, original, negatives)
     size = cfg.input_size(original)
     cfg.check_memory(size)
     pos = _load(positive, size, "positive video")
@@ -446,24 +446,6 @@ def train_detector(
     detector.metadata["config"]["half_blocks"] = given_half_blocks  # the sizing's is in "sizing"
     detector.metadata["sizing"] = sizing.to_dict()
     return detector
-
-
-def _same_camera(
-    positive: str | Path | Video, size: tuple[int, int], negatives: Sequence[str | Path | Video]
-) -> None:
-    """`require_same_camera` of every negative, from the videos' first frames (before the
-    long decoding)."""
-    for v in negatives:
-        if isinstance(v, Video):
-            n_size, name = v.original_size, v.path
-        else:
-            try:
-                n_size, name = video_size(v), v
-            except InputError as err:
-                raise InputError(f"negative video: {err}") from err
-        require_same_camera(
-            name, n_size, positive.path if isinstance(positive, Video) else positive, size
-        )
 
 
 def _or(value: float | None, default: float) -> float:

@@ -18,7 +18,7 @@ import logging
 import re
 import threading
 from collections import OrderedDict, deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -293,6 +293,31 @@ def require_same_camera(
             f"another camera, or turned?): film the negatives with the positive's camera, "
             f"held the same way"
         )
+
+
+def require_same_cameras(
+    positive: str | Path | Video,
+    positive_size: tuple[int, int],
+    negatives: Sequence[str | Path | Video],
+    size_of: Callable[[Path], tuple[int, int]] | None = None,
+) -> None:
+    """`require_same_camera` of every negative, from its first frame (`video_size`, or
+    `size_of` where the caller keeps the sizes) or, decoded, its ``original_size``: before
+    the long decoding, and before anything trains in `extract`.
+
+    Raises:
+        InputError: A negative of another aspect ratio, or one that cannot be read.
+    """
+    name = positive.path if isinstance(positive, Video) else positive
+    for v in negatives:
+        if isinstance(v, Video):
+            require_same_camera(v.path, v.original_size, name, positive_size)
+            continue
+        try:
+            size = (size_of or video_size)(Path(v))
+        except InputError as err:
+            raise InputError(f"negative video: {err}") from None
+        require_same_camera(v, size, name, positive_size)
 
 
 def read_frames(path: str | Path, indices: Sequence[int]) -> np.ndarray:
