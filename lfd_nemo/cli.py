@@ -126,9 +126,11 @@ def _train_config(args: argparse.Namespace):  # -> lfd_nemo.train.TrainConfig
     return TrainConfig.from_dict(overrides)
 
 
-def _detector_output(path: Path, inputs: list[Path]) -> None:
-    """`train -o`: a ``.pt`` path whose ``.pt`` and ``.json`` destroy no input."""
-    from lfd_nemo.fileio import check_output
+def _detector_output(path: Path, inputs: list[Path], config: Any) -> None:
+    """`train -o`: a ``.pt`` path whose ``.pt`` and ``.json`` destroy no input, on a disk with
+    room for them."""
+    from lfd_nemo.detector import saved_bytes
+    from lfd_nemo.fileio import check_output, check_room
 
     if path.suffix != ".pt":
         raise InputError(
@@ -137,6 +139,34 @@ def _detector_output(path: Path, inputs: list[Path]) -> None:
         )
     check_output(path, inputs=inputs, what="detector")
     check_output(path.with_suffix(".json"), inputs=inputs, what="detector metadata")
+    shape = (config.depth, config.channels, config.extent, config.half_blocks)
+    check_room(path.parent, saved_bytes(*shape), what=f"detector '{path.name}'")
+
+
+def _save_trained(detector: Any, path: Path) -> None:
+    """Write the trained detector; where `path` cannot be written after all (the disk filled
+    during the training), write it to the temporary folder instead and say where, so that
+    the training is not lost."""
+    import shutil
+    import tempfile
+
+    try:
+        detector.save(path)
+    except InputError as err:
+        try:
+            folder = Path(tempfile.mkdtemp(prefix="lfd-nemo-train-"))
+        except OSError:
+            raise err from None
+        spare = folder / path.name
+        try:
+            detector.save(spare)
+        except InputError:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise err from None
+        raise InputError(
+            f"{err}; the trained detector was written to '{spare}' (and its .json) instead: "
+            f"move both there once there is room"
+        ) from None
 
 
 def _record_inputs(detector: Any, positive: Path, negatives: list[Path], config: Any) -> None:
@@ -163,7 +193,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             f"'_' and '-'"
         )
     config = _train_config(args)
-    _detector_output(args.output, [args.positive, *args.negative])
+    _detector_output(args.output, [args.positive, *args.negative], config)
     remove_stale_temps(args.output.parent)
     bar = None  # made at the first step: an error in the inputs comes without a bar before it
 
@@ -197,7 +227,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.name:
         detector.name = args.name
     _record_inputs(detector, args.positive, args.negative, config)
-    detector.save(args.output)
+    _save_trained(detector, args.output)
     if interrupted:
         print(
             f"lfd-nemo: interrupted; wrote the best model so far to {args.output} "

@@ -68,6 +68,24 @@ READOUTS = ("local", "global", "argmax")
 MIRRORS = ((), (3,), (2,), (2, 3))  # input dims flipped by each test-time view: none, x, y, both
 
 
+#: Room for a detector's ``.json`` and torch's container around its weights, bytes (the
+#: defaults': 80 KB of float32 weights, a 98 KB ``.pt`` and a 10 KB ``.json``).
+SAVE_OVERHEAD_BYTES = 64 * 1024
+
+
+def saved_bytes(depth: int, channels: int, extent: bool, half_blocks: int | None) -> int:
+    """About how many bytes `Detector.save` writes for a network of this shape (at most,
+    where `half_blocks` is not yet chosen: the stride-2 convolution is counted)."""
+    net = SpatialEncoder(
+        depth,
+        channels,
+        extent=extent,
+        half_blocks=min(1, depth) if half_blocks is None else half_blocks,
+    )
+    weights = sum(t.numel() * t.element_size() for t in net.state_dict().values())
+    return weights + SAVE_OVERHEAD_BYTES
+
+
 def _refuse_other_kind(path: Path) -> None:
     """Raise `InputError` when `path` names the other file of a detector (its ``.json``), an
     exported graph (``.onnx``) or a video instead of the ``.pt``: each would read as a broken

@@ -7,7 +7,7 @@ previous file or the new one, never half of one, and a full disk leaves the prev
 
 - `check_output` refuses, before any long job, a target that exists and is not a regular
   file (``/dev/full``, a folder), that is one of the command's inputs, or whose folder cannot
-  be written.
+  be written; `check_room`, one whose disk has no room for it.
 - `OutputError` (an `InputError`: exit code 2, one line) names the path and the reason
   (``ENOSPC``, ``EROFS``, ``EACCES``, ...); temporary files are removed on every error.
 - `StagedFiles` writes several files that belong together (a detector's ``.pt`` and
@@ -27,6 +27,7 @@ import json
 import logging
 import os
 import re
+import shutil
 import signal
 import stat
 import tempfile
@@ -290,6 +291,20 @@ def _refuse_long_name(p: Path, what: str) -> None:
                 f"temporary file written first adds about 20 characters: choose a shorter name"
             ) from None
         raise output_error(p, err, what) from None
+
+
+def check_room(folder: str | Path, need: int, what: str) -> None:
+    """Refuse, before a long job, to write `what` into a `folder` whose file system has less
+    than `need` bytes free (a disk already full would take the job's result at its end)."""
+    try:
+        free = shutil.disk_usage(folder).free
+    except OSError:
+        return  # check_folder has said what is wrong with the folder
+    if free < need:
+        raise OutputError(
+            f"no room for {what} in '{folder}': {free / 1024:.0f} KiB free there, it needs "
+            f"about {need / 1024:.0f} KiB; free some space or choose another folder"
+        )
 
 
 def check_folder(folder: str | Path, what: str = "output folder", create: bool = True) -> Path:

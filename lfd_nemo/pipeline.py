@@ -43,6 +43,7 @@ from lfd_nemo.fileio import (
     StagedFiles,
     check_folder,
     check_output,
+    check_room,
     file_lock,
     output_error,
     refuse_special,
@@ -435,6 +436,23 @@ def record_inputs(det: Any, positive: Path, negatives: Sequence[Path], fp: str) 
     )
 
 
+def _check_cache_room(
+    tasks: Sequence[TaskConfig], plans: list[list[_Planned]], folder: Path
+) -> None:
+    """A cache on a disk without room for the detectors to train is said before the first
+    trains (its write would fail after it, and the run stop there)."""
+    from lfd_nemo.detector import saved_bytes
+
+    need: dict[str, int] = {}  # fingerprint -> bytes: one detector for tasks that share it
+    for task, task_plans in zip(tasks, plans, strict=True):
+        c = task.train_config()
+        for p in task_plans:
+            if p.detector is None and p.error is None:
+                need[p.fingerprint] = saved_bytes(c.depth, c.channels, c.extent, c.half_blocks)
+    n = len(need)
+    check_room(folder, sum(need.values()), f"{n} detector{'s' * (n != 1)} of this run")
+
+
 def _read_demos_before_training(
     tasks: Sequence[TaskConfig], plans: list[list[_Planned]], progress: ExtractProgress
 ) -> list[tuple[list[DemoEnds], FrameSize] | None]:
@@ -656,6 +674,7 @@ def extract_tasks(
     _say_untrainable(plans, ray is not None)
     if _trains_any(plans):
         check_folder(cache / "detectors", what="detector cache folder")
+        _check_cache_room(tasks, plans, cache / "detectors")
     for plan in (p for ps in plans for p in ps if p.detector is None):
         for f in (plan.cached_pt, plan.cached_pt.with_suffix(".json")):
             refuse_special(f, "detector cache entry")  # a folder there: say so before training

@@ -795,7 +795,7 @@ def _read(path: str | Path, what: str) -> str:
     except OSError as err:
         raise InputError(f"{what} '{p}' cannot be read: {err.strerror or err}") from None
     try:
-        return data.decode("utf-8")
+        return data.decode("utf-8-sig")  # a byte-order mark (Windows editors write one) is not text
     except UnicodeDecodeError:
         raise InputError(
             f"{what} '{p}' is not UTF-8 text (binary, or saved as UTF-16?): regenerate it with "

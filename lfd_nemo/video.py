@@ -118,12 +118,28 @@ def _frame_files(folder: Path) -> list[Path]:
     )
     for f in files:
         refuse_special_input(f, "frame", fix="make it an image file or move it out of the folder")
+    _refuse_same_number(files, folder)
     if not files:
         raise InputError(
             f"video folder '{folder}' has no .jpg/.png frames: "
             "point to a video file or a frame folder"
         )
     return files
+
+
+def _refuse_same_number(files: list[Path], folder: Path) -> None:
+    """Two names that number alike (``img1.png``, ``img01.png``) are two sequences mixed in one
+    folder (two exports, two cameras), not one frame order: say which."""
+    seen: dict[tuple, Path] = {}
+    for f in files:
+        parts = re.split(r"(\d+)", f.stem.lower())
+        key = tuple(int(p) if i % 2 else p for i, p in enumerate(parts))
+        if key in seen:
+            raise InputError(
+                f"video folder '{folder}' has two frames numbered alike, '{seen[key].name}' and "
+                f"'{f.name}': keep one naming of the frames (move the other sequence out)"
+            )
+        seen[key] = f
 
 
 def _cache_key(path: Path, size: tuple[int, int] | None) -> tuple:

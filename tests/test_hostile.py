@@ -361,6 +361,45 @@ def train_readonly(ctx: Ctx) -> list[str]:
     return ctx.train(ro / "d.pt")
 
 
+def train_full_disk(ctx: Ctx) -> list[str]:
+    """`train -o` onto a full disk: refused before the training, not after it."""
+    disk = ctx.stack.enter_context(tmpfs(ctx.tmp / "disk", "1m"))
+    fill(disk, leave=16 * 1024)
+    ctx.monkeypatch.setattr("lfd_nemo.train.train_detector", _must_not_train)
+    return ctx.train(disk / "d.pt")
+
+
+def _must_not_train(*args, **kwargs):
+    pytest.fail("it trained")
+
+
+def cache_full_disk(ctx: Ctx) -> list[str]:
+    """`extract` with its cache on a full disk: said before the first detector trains (its
+    write failed after the training, and the run stopped there)."""
+    disk = ctx.stack.enter_context(tmpfs(ctx.tmp / "disk", "1m"))
+    fill(disk, leave=16 * 1024)
+    ctx.monkeypatch.setattr("lfd_nemo.train.train_detector", _must_not_train)
+    return ctx.extract(ctx.base.task, ctx.tmp / "out", disk / "cache")
+
+
+def train_disk_fills_during_training(ctx: Ctx) -> list[str]:
+    """The disk fills while `train` runs (its room check passed): the trained detector goes
+    to the temporary folder, and the one line says where."""
+    disk = ctx.stack.enter_context(tmpfs(ctx.tmp / "disk", "1m"))
+    fill(disk)
+    ctx.monkeypatch.setattr("lfd_nemo.fileio.check_room", lambda *a, **k: None)
+    spare = ctx.tmp / "spare"
+    spare.mkdir()
+    ctx.monkeypatch.setattr("tempfile.tempdir", str(spare))
+
+    def kept() -> None:
+        (det,) = spare.glob("lfd-nemo-train-*/d.pt")
+        assert Detector.load(det).metadata["config"]["steps"] == 4
+
+    ctx.checks.append(kept)
+    return ctx.train(disk / "d.pt")
+
+
 def csv_full_disk_injected(ctx: Ctx) -> list[str]:
     """ENOSPC while a CSV is written (injected): the previous CSV stays, no temp file."""
     out = ctx.tmp / "old.csv"
@@ -669,6 +708,15 @@ CASES = [
     Case("out-read-only", out_readonly, 2, ("output folder", "/ro/out", "EROFS")),
     Case("cache-read-only", cache_readonly_missing, 2, ("detector cache folder", "EROFS")),
     Case("train-o-read-only", train_readonly, 2, ("detector folder", "/ro'", "EROFS")),
+    Case("train-full-disk", train_full_disk, 2, ("no room for detector", "d.pt'", "KiB free")),
+    Case("cache-full-disk", cache_full_disk, 2, ("no room for 2 detectors of this run", "KiB")),
+    Case(
+        "train-disk-fills",
+        train_disk_fills_during_training,
+        2,
+        ("cannot write detector", "ENOSPC", "was written to", "spare/lfd-nemo-train-"),
+        changes=True,
+    ),
     Case("csv-enospc", csv_full_disk_injected, 2, ("cannot write output", "old.csv", "ENOSPC")),
     Case("parent-is-a-file", parent_is_a_file, 2, ("output folder", "file'", "not a folder")),
     # 2. interrupts

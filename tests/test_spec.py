@@ -90,6 +90,14 @@ def test_goal_round_trip_exact(tmp_path):
     assert (tmp_path / "goal.json").read_text() == g.to_json()
 
 
+def test_specs_saved_with_a_byte_order_mark_load(tmp_path):
+    """Windows editors (Notepad) save UTF-8 with a byte-order mark: the spec is the same."""
+    for spec, name in ((make_goal(), "goal.json"), (make_reward(), "reward.json")):
+        p = tmp_path / name
+        p.write_bytes(b"\xef\xbb\xbf" + spec.to_json().encode("utf-8"))
+        assert type(spec).load(p) == spec
+
+
 def test_goal_json_layout_matches_design():
     d = json.loads(make_goal().to_json())
     assert d["schema"] == GOAL_SCHEMA == "lfd-nemo/goal/1"

@@ -186,6 +186,23 @@ def test_hidden_files_in_a_frame_folder_are_not_frames(tmp_path):
     assert file_digest(folder) == digest  # the detector cache key ignores them too
 
 
+def test_two_frames_numbered_alike_are_named_not_interleaved(tmp_path):
+    """``img1.png`` and ``img01.png`` (two exports in one folder) used to both count as frame 1,
+    the two sequences read interleaved without a word."""
+    import cv2
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for name in ("img1.png", "img2.png", "img01.png"):
+        cv2.imwrite(str(folder / name), np.zeros((4, 4, 3), np.uint8))
+    with pytest.raises(InputError, match=r"numbered alike, 'img01.png' and 'img1.png'"):
+        read_video(folder)
+    with pytest.raises(InputError, match="keep one naming"):
+        file_digest(folder)  # so extract's planning says it before anything trains
+    (folder / "img01.png").unlink()
+    assert read_video(folder).frames.shape[0] == 2
+
+
 def test_empty_folder(tmp_path):
     with pytest.raises(InputError, match=r"no \.jpg/\.png frames"):
         read_video(tmp_path)
