@@ -26,8 +26,12 @@ VIDEO_MODES = ("auto", "path", "store")
 #: a multi-thread job's OpenMP threads, and the job waits for it at every barrier. With one
 #: of two cores busy, a `--ray-cpus 2` detector took 5.7x its idle time at nice 15 and 1.9x
 #: at nice 0 (benchmarks/studies/ray_niceness). At nice 0 the workers share the CPU as
-#: `extract` without Ray does.
-LOCAL_SYSTEM_CONFIG = {"worker_niceness": 0}
+#: `extract` without Ray does. Idle workers are kept, not killed: Ray stops an idle worker
+#: beyond one per CPU (a labelling actor needs one of its own after the detector jobs'), and a
+#: worker stopped so can hang at exit with gRPC's thread-pool lifeguard spinning a core; the
+#: raylet then started no worker for the actors and `label --ray` waited for ever (seen once
+#: in the test suite, 2026-12-24). The kept workers exit with the instance.
+LOCAL_SYSTEM_CONFIG = {"worker_niceness": 0, "kill_idle_workers_interval_ms": 0}
 
 logger = logging.getLogger(__name__)
 

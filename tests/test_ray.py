@@ -140,13 +140,15 @@ def test_more_cpus_per_job_than_any_node_has_is_said_not_waited_on(caplog):
 
 @pytest.fixture(scope="module", autouse=True)
 def local_ray() -> Iterator[None]:
-    """A 2-CPU local Ray instance whose workers import this checkout, one thread each."""
+    """A 2-CPU local Ray instance whose workers import this checkout, one thread each, with
+    the settings of the instance `connect` starts (`LOCAL_SYSTEM_CONFIG`)."""
     env = {"PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
     ray.init(
         num_cpus=2,
         include_dashboard=False,
         logging_level="WARNING",
         runtime_env={"env_vars": env},
+        _system_config=LOCAL_SYSTEM_CONFIG,
     )
     try:
         yield
