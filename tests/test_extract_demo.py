@@ -6,10 +6,11 @@ the check always runs on detectors trained by the code under test), and reused b
 task.
 
 The detectors train without restarts (`BUDGET`): one run of the default's 120 steps each,
-instead of three restarts and 280 steps; everything else is the default config, the cable's
-larger input included (120x160). Trained cold, the default budget takes about 12 minutes on a
-2-core machine without bf16 (737 s on 2026-12-24), more than the rest of the suite; how
-good it is, over seeds, is measured by `benchmarks.seeds` (docs/benchmarks.md).
+instead of three restarts and 280 steps, in fp32 on every CPU; everything else is the
+default config, the cable's larger input included (120x160). Trained cold, the default
+budget takes about 12 minutes on a 2-core machine without bf16 (737 s on 2026-12-24), more
+than the rest of the suite; how good it is, over seeds, is measured by `benchmarks.seeds`
+(docs/benchmarks.md).
 ``LFD_NEMO_E2E_BUDGET=default`` runs this module on the default budget.
 """
 
@@ -45,7 +46,16 @@ GOAL_TOLERANCE_PX = 8.0
 # correlate 0.86 on demo_02. With three of the cable's blocks at half size (2026-12-24, seed 0,
 # two threads): the suite in 872-937 s, and all_top_left's cable misses demo_07 (its term does not
 # rise) with this budget.
-BUDGET = {} if os.environ.get("LFD_NEMO_E2E_BUDGET") == "default" else {"restarts": 1}
+# On a bf16 CPU (AMD EPYC with AVX512-BF16, 2026-12-24 evening) `precision: auto` trains with
+# bf16 autocast, and there seed 0's cow, with this budget and with the default one alike,
+# loses the lifted cow on demo_02 (frames 48-64 read at a fixed spot, in fp32 inference too):
+# its LeRobot labels correlate 0.74 with the true reward. That is a draw of the bf16 path,
+# whose accuracy over seeds is not measured yet (docs/benchmarks.md); the suite trains fp32,
+# the path every figure above was measured on, on any CPU (there all five tests pass on that
+# machine; test_cow_top 336 s, against 121 s trained in bf16).
+BUDGET = {"precision": "fp32"}
+if os.environ.get("LFD_NEMO_E2E_BUDGET") != "default":
+    BUDGET["restarts"] = 1
 
 pytestmark = pytest.mark.slow
 

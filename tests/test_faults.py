@@ -294,7 +294,9 @@ def test_every_write_of_extract_can_fail(
 
 
 def test_full_disk_under_train(base, tmp_path):
-    """`train -o` onto a full disk: one line, the existing detector as it was, no temp file."""
+    """`train -o` onto a full disk: refused before training (one line naming the room it
+    needs), the existing detector as it was, no temp file. (A disk that fills during
+    training: tests/test_hostile.py's ``train-disk-fills``.)"""
     with tmpfs(tmp_path / "disk", "256k") as disk:
         shutil.copy2(base.red, disk / "red.pt")
         shutil.copy2(base.red.with_suffix(".json"), disk / "red.json")
@@ -320,7 +322,8 @@ def test_full_disk_under_train(base, tmp_path):
             ]
         )
         rc, err = run.finish()
-        assert rc == 2 and len(err.strip().splitlines()) == 1 and "ENOSPC" in err, err
+        assert rc == 2 and len(err.strip().splitlines()) == 1, err
+        assert "no room for detector 'red.pt'" in err and "KiB free" in err, err
         assert tree_hashes(disk / "red.pt", disk / "red.json") == before
         assert not temp_files(disk)
 

@@ -374,7 +374,10 @@ def test_onnx_reward_cli_matches_torch(reward_dir, reward_graph, tmp_path):
     t = np.genfromtxt(tmp_path / "t.csv", delimiter=",", names=True)
     o = np.genfromtxt(tmp_path / "o.csv", delimiter=",", names=True)
     assert t.dtype.names == o.dtype.names and len(t) == 12
-    np.testing.assert_allclose(o["reward"], t["reward"], atol=1e-4)
+    # the graph is fp32; on a bf16 CPU the CLI's torch side autocasts (up to 6e-4 off,
+    # 2026-12-24); test_onnx_reward_equals_torch compares both in fp32 at 1e-4
+    bf16 = any(d.precision == "bf16" for d in RewardFunction.from_spec(spec).detectors.values())
+    np.testing.assert_allclose(o["reward"], t["reward"], atol=2e-3 if bf16 else 1e-4)
     np.testing.assert_array_equal(o["success"], t["success"])
 
 
