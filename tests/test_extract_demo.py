@@ -51,8 +51,8 @@ GOAL_TOLERANCE_PX = 8.0
 # loses the lifted cow on demo_02 (frames 48-64 read at a fixed spot, in fp32 inference too):
 # its LeRobot labels correlate 0.74 with the true reward. That is a draw of the bf16 path,
 # whose accuracy over seeds is not measured yet (docs/benchmarks.md); the suite trains fp32,
-# the path every figure above was measured on, on any CPU (there all five tests pass on that
-# machine; test_cow_top 336 s, against 121 s trained in bf16).
+# the path every figure above was measured on, on any CPU. In fp32 with this budget all five
+# tests pass on that bf16 machine (test_cow_top 336 s, against 121 s trained in bf16).
 BUDGET = {"precision": "fp32"}
 if os.environ.get("LFD_NEMO_E2E_BUDGET") != "default":
     BUDGET["restarts"] = 1
